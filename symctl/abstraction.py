@@ -1,0 +1,246 @@
+"""Sound grid abstraction of an ODE spec by a growth bound, stored as boxes.
+
+For a cell with centre ``c``, radius ``r0 = width/2`` and input ``u``, the
+reachable set after ``tau`` under every disturbance ``|w| <= w_max`` lies in
+the closed box ``[phi(tau; c, u) - r, phi(tau; c, u) + r]`` with ``r`` the
+growth-bound radius (:mod:`symctl.dynamics`).  The successors of the pair are
+the cells that meet that box, touching included; a box that leaves a
+non-periodic domain makes the pair fail.
+
+Factored storage
+----------------
+The vector field usually reads only some state dimensions (the vehicle's
+dynamics do not depend on its position).  Along a dimension that ``f`` does
+not read, the flow is a translation, so the successor box *relative to the
+cell*, in cells, is the same for every cell that agrees on the dimensions
+``f`` reads.  Those dimensions (``dep_dims``) span a sub-grid of *classes*;
+the abstraction stores, per class and input, the box offset ``off_lo``
+(first successor index minus the cell index, per dimension) and extent
+``ext`` (number of cells).  The successor box of cell ``j`` under ``u`` is
+``[j + off_lo, j + off_lo + ext - 1]`` per dimension, wrapped in periodic
+dimensions, failing when it leaves a non-periodic one.  When ``f`` reads every
+dimension each cell is its own class: the ordinary per-pair table.
+
+Beyond SCOTS, the radius is inflated by an estimate of the RK4 truncation
+error (twice the difference between ``substeps`` and ``2*substeps``), and the
+growth bound is integrated by an upper-bounding matrix exponential.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .dynamics import growth_radius, rk4
+from .errors import SynthesisError
+from .grid import Grid
+
+#: Relative inflation of the radius at the start and at the end (SCOTS: 1e-10).
+MARGIN = 1e-10
+
+
+def subgrid_strides(counts, dims):
+    """Strides of the row-major sub-grid over ``dims``; 0 elsewhere: (d,) int64."""
+    s = np.zeros(len(counts), dtype=np.int64)
+    acc = 1
+    for i in sorted(dims, reverse=True):
+        s[i] = acc
+        acc *= int(counts[i])
+    return s
+
+
+def subgrid_coords(counts, dims):
+    """Per-class cell coordinates of the sub-grid over ``dims``:
+    (n_class, d) int64, zero in the other dimensions."""
+    dims = sorted(dims)
+    n = int(np.prod([counts[i] for i in dims])) if dims else 1
+    coords = np.zeros((n, len(counts)), dtype=np.int64)
+    if dims:
+        sub = np.array(np.unravel_index(np.arange(n), tuple(int(counts[i]) for i in dims)))
+        for row, i in enumerate(dims):
+            coords[:, i] = sub[row]
+    return coords
+
+
+@dataclass
+class BoxAbstraction:
+    """Transitions of a grid abstraction in factored box form.
+
+    Attributes
+    ----------
+    grid : Grid
+    inputs : ndarray (nu, m), float64
+        Input values, one row per input symbol (row-major over input dims).
+    dep_dims : ndarray (k,), int64
+        Dimensions the successor boxes depend on (sorted).
+    off_lo : ndarray (n_class, nu, d), int32
+        First successor index minus the cell's index.
+    ext : ndarray (n_class, nu, d), int32
+        Number of successor cells per dimension (capped at the count in a
+        periodic dimension).
+    valid : ndarray (n_class, nu), bool
+        ``False`` where the nominal successor is not finite: the pair fails.
+    cost_dims : ndarray (k',), int64
+        Dimensions the running cost depends on.
+    cost : ndarray (n_cost_class, nu), float64
+        Running cost per step, evaluated at the cell centre, > 0.
+    radius : ndarray (nu, d), float64
+        Growth-bound radius per input (for reports and tests).
+    """
+
+    grid: Grid
+    inputs: np.ndarray
+    dep_dims: np.ndarray
+    off_lo: np.ndarray
+    ext: np.ndarray
+    valid: np.ndarray
+    cost_dims: np.ndarray
+    cost: np.ndarray
+    radius: np.ndarray
+
+    @property
+    def n_inputs(self) -> int:
+        return self.inputs.shape[0]
+
+    @property
+    def cls_stride(self):
+        return subgrid_strides(self.grid.counts, self.dep_dims)
+
+    @property
+    def cost_stride(self):
+        return subgrid_strides(self.grid.counts, self.cost_dims)
+
+    @property
+    def cls_coords(self):
+        return subgrid_coords(self.grid.counts, self.dep_dims)
+
+    def cell_class(self, flat):
+        """Class index of cells: (M,) int64."""
+        idx = self.grid.unravel(flat)
+        return (idx * self.cls_stride[:, None]).sum(axis=0)
+
+    def cell_cost_class(self, flat):
+        idx = self.grid.unravel(flat)
+        return (idx * self.cost_stride[:, None]).sum(axis=0)
+
+    def successor_box(self, cell, u):
+        """Successor box of one pair: ``(lo (d,), ext (d,), ok)`` in cell
+        indices, ``lo`` not yet wrapped; ``ok`` is False when the pair fails."""
+        g = self.grid
+        j = g.unravel([cell])[:, 0]
+        k = int((j * self.cls_stride).sum())
+        lo = j + self.off_lo[k, u].astype(np.int64)
+        ext = self.ext[k, u].astype(np.int64)
+        ok = bool(self.valid[k, u])
+        per = g.periodic
+        ok = ok and bool(np.all(per | ((lo >= 0) & (lo + ext <= g.counts))))
+        return lo, ext, ok
+
+
+def input_grid(inputs):
+    """All input symbols as rows: (nu, m) float64, row-major over dims."""
+    axes = [np.asarray(u.values, dtype=np.float64) for u in inputs]
+    mesh = np.meshgrid(*axes, indexing="ij")
+    return np.stack([m.reshape(-1) for m in mesh], axis=1)
+
+
+def _box_offsets(disp, radius, width, counts, periodic):
+    """Offsets and extents in cells of the closed boxes ``disp +- radius``
+    relative to a cell centre.
+
+    Cell ``j + o`` (closed) meets ``[c + disp - r, c + disp + r]`` iff
+    ``ceil(t_lo) - 1 <= o <= floor(t_hi)`` with ``t = 0.5 + (disp -+ r)/width``.
+    """
+    t_lo = 0.5 + (disp - radius) / width
+    t_hi = 0.5 + (disp + radius) / width
+    lo = np.ceil(t_lo) - 1
+    hi = np.floor(t_hi)
+    ext = hi - lo + 1
+    cap = np.where(periodic, counts, np.iinfo(np.int32).max // 4).astype(np.float64)
+    ext = np.minimum(ext, cap)
+    big = np.iinfo(np.int32).max // 4
+    lo = np.clip(lo, -big, big)
+    return lo.astype(np.int32), ext.astype(np.int32)
+
+
+def build_abstraction(spec, progress=None, chunk=1 << 18):
+    """Compute the growth-bound abstraction of an :class:`~symctl.spec.OdeSpec`.
+
+    Parameters
+    ----------
+    spec : OdeSpec
+    progress : callable, optional
+        ``progress(done, total)`` called while integrating.
+    chunk : int
+        Number of (class, input) pairs integrated at once.
+
+    Returns
+    -------
+    BoxAbstraction
+    """
+    grid = Grid.from_states(spec.states)
+    U = input_grid(spec.inputs)
+    nu, d = U.shape[0], grid.ndim
+    width = grid.width
+    dep = np.array(sorted(spec.f_deps), dtype=np.int64)
+    coords = subgrid_coords(grid.counts, dep)
+    n_class = coords.shape[0]
+    centres = grid.lower[None, :] + (coords + 0.5) * width[None, :]  # (n_class, d)
+
+    # growth-bound radius per input (closed form upper bound)
+    L = np.asarray(spec.growth_bound(U.T), dtype=np.float64).reshape(nu, d, d)
+    if not np.all(np.isfinite(L)):
+        bad = int(np.argwhere(~np.isfinite(L))[0][0])
+        raise SynthesisError(f"growth_bound is not finite at input {U[bad].tolist()}")
+    r0 = width / 2 + MARGIN * width
+    w = np.asarray(spec.disturbance, dtype=np.float64)
+    radius = np.empty((nu, d))
+    for k in range(nu):
+        radius[k] = growth_radius(L[k], r0, w, spec.tau) + MARGIN * width
+
+    total = n_class * nu
+    off_lo = np.empty((n_class, nu, d), dtype=np.int32)
+    ext = np.empty((n_class, nu, d), dtype=np.int32)
+    valid = np.empty((n_class, nu), dtype=bool)
+    pair_cls = np.repeat(np.arange(n_class), nu)
+    pair_u = np.tile(np.arange(nu), n_class)
+    done = 0
+    with np.errstate(all="ignore"):
+        for s in range(0, total, chunk):
+            e = min(total, s + chunk)
+            kc, ku = pair_cls[s:e], pair_u[s:e]
+            x0 = centres[kc].T
+            uu = U[ku].T
+            x1 = rk4(spec.f, x0, uu, spec.tau, spec.substeps)
+            x2 = rk4(spec.f, x0, uu, spec.tau, 2 * spec.substeps)
+            disp = (x1 - x0).T
+            trunc = 2.0 * np.abs(x1 - x2).T
+            ok = np.all(np.isfinite(disp), axis=1) & np.all(np.isfinite(trunc), axis=1)
+            disp = np.where(ok[:, None], disp, 0.0)
+            trunc = np.where(ok[:, None], trunc, 0.0)
+            lo, ex = _box_offsets(disp, radius[ku] + trunc, width, grid.counts, grid.periodic)
+            off_lo[kc, ku] = lo
+            ext[kc, ku] = ex
+            valid[kc, ku] = ok
+            done = e
+            if progress:
+                progress(done, total)
+
+    cost_dims = np.array(sorted(spec.cost_deps), dtype=np.int64)
+    ccoords = subgrid_coords(grid.counts, cost_dims)
+    ccent = grid.lower[None, :] + (ccoords + 0.5) * width[None, :]
+    nc = ccent.shape[0]
+    xs = np.repeat(ccent, nu, axis=0).T
+    us = np.tile(U, (nc, 1)).T
+    with np.errstate(all="ignore"):
+        cost = np.asarray(spec.cost(xs, us), dtype=np.float64)
+    cost = np.broadcast_to(cost, (nc * nu,)).reshape(nc, nu).copy()
+    bad = ~(np.isfinite(cost) & (cost > 0))
+    if bad.any():
+        c, u = np.argwhere(bad)[0]
+        raise SynthesisError(
+            f"cost is {cost[c, u]!r} at state {ccent[c].tolist()} and input {U[u].tolist()}; "
+            "the running cost must be positive and finite everywhere")
+    return BoxAbstraction(grid=grid, inputs=U, dep_dims=dep, off_lo=off_lo, ext=ext,
+                          valid=valid, cost_dims=cost_dims, cost=cost, radius=radius)

@@ -1,0 +1,1 @@
+"""The ``symctl`` command line: a click group and one thin module per subcommand."""

@@ -1,0 +1,107 @@
+"""Numerical integration of the nominal ODE and of the growth bound.
+
+Two quantities make a growth-bound abstraction (SCOTS's "GB" method):
+
+* the nominal successor ``phi(tau; c, u)`` of a cell centre ``c``, by a
+  fixed-step RK4 with ``substeps`` steps (:func:`rk4`);
+* the radius ``r(tau)`` of the reachable box, the solution of the linear
+  comparison system ``r' = L(u) r + w``, ``r(0) = r0`` (:func:`growth_radius`).
+
+``growth_radius`` computes an *upper bound* of ``r(tau)``: with
+``A = [[L, w], [0, 0]]``, ``r(tau) = (exp(tau A) [r0; 1])[:d]``.  ``A`` is
+Metzler (off-diagonal entries are >= 0), so ``A + s I`` is entrywise
+non-negative for ``s = max(0, -min diag A)`` and
+``exp(tau A) = exp(-s tau) exp(tau (A + s I))``.  The exponential of a
+non-negative matrix is bounded from above entrywise by a truncated Taylor sum
+plus a bound of its remainder, and products of entrywise upper bounds of
+non-negative matrices are upper bounds of the product: scaling and squaring
+keeps the bound.  (An RK4 solution of ``r' = L r + w`` is a Taylor truncation
+from *below* when ``L >= 0``, i.e. slightly unsound.)
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+
+def rk4(f, x0, u, tau, substeps):
+    """Fixed-step classical Runge-Kutta.
+
+    Parameters
+    ----------
+    f : callable
+        ``f(x, u) -> (d, M)`` for ``x`` (d, M) and ``u`` (m, M).
+    x0 : ndarray (d, M), float64
+    u : ndarray (m, M), float64
+        Held constant over ``[0, tau]`` (zero-order hold).
+    tau : float
+    substeps : int
+
+    Returns
+    -------
+    ndarray (d, M), float64
+        The state after ``tau``.
+    """
+    h = tau / substeps
+    x = np.array(x0, dtype=np.float64, copy=True)
+    for _ in range(substeps):
+        k1 = f(x, u)
+        k2 = f(x + (0.5 * h) * k1, u)
+        k3 = f(x + (0.5 * h) * k2, u)
+        k4 = f(x + h * k3, u)
+        x = x + (h / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+    return x
+
+
+def _expm_upper_nonneg(B):
+    """Entrywise upper bound of ``exp(B)`` for an entrywise non-negative
+    square matrix ``B`` (float64)."""
+    n = B.shape[0]
+    norm = float(np.abs(B).sum(axis=1).max()) if n else 0.0  # infinity norm
+    squarings = max(0, int(math.ceil(math.log2(norm))) + 1) if norm > 0.5 else 0
+    M = B / (2.0 ** squarings)
+    mnorm = norm / (2.0 ** squarings)  # <= 0.5
+    K = 18
+    term = np.eye(n)
+    E = np.eye(n)
+    for k in range(1, K + 1):
+        term = term @ M / k
+        E = E + term
+    # remainder sum_{k>K} M^k/k!: every entry <= ||M||^{K+1}/(K+1)! * e^{||M||}
+    tail = mnorm ** (K + 1) / math.factorial(K + 1) * math.exp(mnorm)
+    E = E + tail
+    E = E * (1.0 + 1e-14)  # rounding of the sums
+    for _ in range(squarings):
+        E = (E @ E) * (1.0 + 1e-14)
+    return E
+
+
+def growth_radius(L, r0, w, tau):
+    """Upper bound of the solution of ``r' = L r + w`` at ``tau``.
+
+    Parameters
+    ----------
+    L : ndarray (d, d), float64
+        Metzler matrix (off-diagonal >= 0).
+    r0 : ndarray (d,), float64, >= 0
+    w : ndarray (d,), float64, >= 0
+    tau : float, > 0
+
+    Returns
+    -------
+    ndarray (d,), float64
+    """
+    d = L.shape[0]
+    A = np.zeros((d + 1, d + 1))
+    A[:d, :d] = L
+    A[:d, d] = w
+    off = A - np.diag(np.diag(A))
+    if (off < 0).any():
+        raise ValueError("growth bound has a negative off-diagonal entry")
+    s = max(0.0, -float(np.diag(A).min()))
+    B = tau * (A + s * np.eye(d + 1))
+    E = _expm_upper_nonneg(B) * math.exp(-s * tau) * (1.0 + 1e-14)
+    v = np.concatenate([np.asarray(r0, dtype=np.float64), [1.0]])
+    return (E @ v)[:d]

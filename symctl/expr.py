@@ -1,0 +1,381 @@
+"""A small, whitelisted expression language for specs.
+
+Expressions such as ``u1*cos(alpha + x3)/cos(alpha)`` are parsed with Python's
+:mod:`ast` module (``mode="eval"``) and then *compiled into nested closures*
+that evaluate with numpy on float64 scalars or arrays.  Nothing is ever passed
+to ``eval``/``exec``/``compile``: only the node types listed below are
+accepted, everything else raises :class:`symctl.errors.ExpressionError`.
+
+Accepted constructs
+-------------------
+* numeric literals (``3``, ``0.5``, ``1e-3``); ``bool``/``complex``/``str`` are
+  rejected;
+* the constants ``pi``, ``e``, ``inf``;
+* declared names (the ``names`` argument of :func:`compile_expr`);
+* binary ``+ - * / ** %`` (``%`` is the floored modulo of :func:`numpy.mod`),
+  unary ``+ -``;
+* calls of the functions in :data:`FUNCTIONS` by plain name with positional
+  arguments only.
+
+Public API: :func:`compile_expr`, :func:`eval_constant`, :class:`Expr`,
+:data:`FUNCTIONS`, :data:`CONSTANTS`, :data:`RESERVED`.
+"""
+
+from __future__ import annotations
+
+import ast
+import math
+from typing import Callable, Iterable, Optional
+
+import numpy as np
+
+from .errors import ExpressionError
+
+__all__ = [
+    "Expr",
+    "compile_expr",
+    "eval_constant",
+    "FUNCTIONS",
+    "CONSTANTS",
+    "RESERVED",
+]
+
+#: Named constants usable in every expression.
+CONSTANTS = {"pi": math.pi, "e": math.e, "inf": math.inf}
+
+
+def _min(*args):
+    out = args[0]
+    for a in args[1:]:
+        out = np.minimum(out, a)
+    return out
+
+
+def _max(*args):
+    out = args[0]
+    for a in args[1:]:
+        out = np.maximum(out, a)
+    return out
+
+
+def _clip(x, lo, hi):
+    return np.minimum(np.maximum(x, lo), hi)
+
+
+#: Whitelisted functions: name -> (implementation, min #args, max #args or None).
+FUNCTIONS = {
+    "sin": (np.sin, 1, 1),
+    "cos": (np.cos, 1, 1),
+    "tan": (np.tan, 1, 1),
+    "asin": (np.arcsin, 1, 1),
+    "acos": (np.arccos, 1, 1),
+    "atan": (np.arctan, 1, 1),
+    "atan2": (np.arctan2, 2, 2),
+    "sinh": (np.sinh, 1, 1),
+    "cosh": (np.cosh, 1, 1),
+    "tanh": (np.tanh, 1, 1),
+    "exp": (np.exp, 1, 1),
+    "log": (np.log, 1, 1),
+    "log10": (np.log10, 1, 1),
+    "sqrt": (np.sqrt, 1, 1),
+    "abs": (np.abs, 1, 1),
+    "min": (_min, 2, None),
+    "max": (_max, 2, None),
+    "clip": (_clip, 3, 3),
+    "floor": (np.floor, 1, 1),
+    "ceil": (np.ceil, 1, 1),
+    "mod": (np.mod, 2, 2),
+    "hypot": (np.hypot, 2, 2),
+    "sign": (np.sign, 1, 1),
+}
+
+#: Names a spec may not declare (functions and constants).
+RESERVED = frozenset(FUNCTIONS) | frozenset(CONSTANTS)
+
+_BINOPS = {
+    ast.Add: (np.add, "+"),
+    ast.Sub: (np.subtract, "-"),
+    ast.Mult: (np.multiply, "*"),
+    ast.Div: (np.divide, "/"),
+    ast.Pow: (np.power, "**"),
+    ast.Mod: (np.mod, "%"),
+}
+
+_UNARYOPS = {
+    ast.UAdd: (np.positive, "+"),
+    ast.USub: (np.negative, "-"),
+}
+
+_MAX_TEXT = 10_000
+
+_ALLOWED_HELP = (
+    "allowed: numbers, pi, e, inf, declared names, + - * / ** %, unary + -, "
+    "and calls " + ", ".join(sorted(FUNCTIONS)) + " with positional arguments"
+)
+
+
+def _short(value, limit=60):
+    r = repr(value)
+    return r if len(r) <= limit else r[: limit - 3] + "..."
+
+
+def _arity_text(lo, hi):
+    if hi is None:
+        return f"at least {lo} arguments"
+    if lo == hi:
+        return f"{lo} argument" + ("" if lo == 1 else "s")
+    return f"{lo} to {hi} arguments"
+
+
+class Expr:
+    """A compiled expression.
+
+    Attributes
+    ----------
+    text : str
+        The source text.
+    names : frozenset of str
+        Declared names the expression reads directly (constants excluded).
+    is_constant : bool
+        True when the expression uses no declared name.
+
+    Calling ``expr(env)`` with ``env`` a mapping name -> float or ndarray
+    returns a float or an ndarray (numpy broadcasting of the inputs).  Floating
+    point warnings are suppressed: a division by zero gives ``inf``/``nan``,
+    which callers check where it matters.
+    """
+
+    __slots__ = ("text", "names", "_fn", "_const")
+
+    def __init__(self, text: str, names: frozenset, fn: Callable, const: Optional[float]):
+        self.text = text
+        self.names = names
+        self._fn = fn
+        self._const = const
+
+    @property
+    def is_constant(self) -> bool:
+        return self._const is not None
+
+    def constant_value(self) -> float:
+        """The value of a constant expression (raises ``ValueError`` otherwise)."""
+        if self._const is None:
+            raise ValueError(f"expression {self.text!r} is not constant")
+        return self._const
+
+    def __call__(self, env=None):
+        if self._const is not None:
+            return self._const
+        with np.errstate(all="ignore"):
+            return self._fn(env if env is not None else {})
+
+    def __repr__(self):
+        return f"Expr({self.text!r})"
+
+
+class _Compiler:
+    def __init__(self, text, names, key, source):
+        self.text = text
+        self.names = names
+        self.key = key
+        self.source = source
+        self.used = set()
+
+    def fail(self, message):
+        raise ExpressionError(self.key, message, self.source)
+
+    def seg(self, node):
+        s = ast.get_source_segment(self.text, node)
+        return s if s is not None else type(node).__name__
+
+    def declared_text(self):
+        if not self.names:
+            return "no names may be used here, only numbers and pi, e, inf"
+        return "declared names: " + ", ".join(sorted(self.names))
+
+    # Each visit returns (closure, constant-or-None).
+    def visit(self, node):
+        if isinstance(node, ast.Constant):
+            v = node.value
+            if isinstance(v, bool) or not isinstance(v, (int, float)):
+                self.fail(
+                    f"{self.seg(node)!s} is not a number in {self.text!r} "
+                    f"(only int/float literals are allowed; {_ALLOWED_HELP})"
+                )
+            try:
+                c = float(v)
+            except OverflowError:
+                self.fail(f"number {self.seg(node)} is too large in {self.text!r}")
+            return None, c
+
+        if isinstance(node, ast.Name):
+            n = node.id
+            if n in self.names:
+                self.used.add(n)
+                return (lambda env, n=n: env[n]), None
+            if n in CONSTANTS:
+                return None, CONSTANTS[n]
+            if n in FUNCTIONS:
+                self.fail(f"function '{n}' used without a call in {self.text!r}")
+            self.fail(f"unknown name '{n}' in {self.text!r}; {self.declared_text()}")
+
+        if isinstance(node, ast.BinOp):
+            op = _BINOPS.get(type(node.op))
+            if op is None:
+                self.fail(
+                    f"operator in '{self.seg(node)}' is not allowed in {self.text!r}; "
+                    "allowed operators: + - * / ** %"
+                )
+            fn = op[0]
+            return self.combine(fn, [node.left, node.right])
+
+        if isinstance(node, ast.UnaryOp):
+            op = _UNARYOPS.get(type(node.op))
+            if op is None:
+                self.fail(
+                    f"unary operator in '{self.seg(node)}' is not allowed in {self.text!r}; "
+                    "allowed: unary + and -"
+                )
+            return self.combine(op[0], [node.operand])
+
+        if isinstance(node, ast.Call):
+            if not isinstance(node.func, ast.Name):
+                self.fail(
+                    f"call '{self.seg(node)}' is not allowed in {self.text!r}; only "
+                    "whitelisted functions called by plain name: " + ", ".join(sorted(FUNCTIONS))
+                )
+            fname = node.func.id
+            if fname not in FUNCTIONS:
+                self.fail(
+                    f"unknown function '{fname}' in {self.text!r}; allowed functions: "
+                    + ", ".join(sorted(FUNCTIONS))
+                )
+            if node.keywords:
+                self.fail(
+                    f"keyword arguments are not allowed in '{self.seg(node)}' "
+                    f"(in {self.text!r}); pass arguments by position"
+                )
+            if any(isinstance(a, ast.Starred) for a in node.args):
+                self.fail(f"starred arguments are not allowed in '{self.seg(node)}' (in {self.text!r})")
+            impl, lo, hi = FUNCTIONS[fname]
+            nargs = len(node.args)
+            if nargs < lo or (hi is not None and nargs > hi):
+                self.fail(
+                    f"function '{fname}' takes {_arity_text(lo, hi)}, got {nargs} "
+                    f"in '{self.seg(node)}' (in {self.text!r})"
+                )
+            return self.combine(impl, node.args)
+
+        what = {
+            ast.Attribute: "attribute access",
+            ast.Subscript: "subscripts",
+            ast.Lambda: "lambda",
+            ast.IfExp: "conditional expressions",
+            ast.Compare: "comparisons",
+            ast.BoolOp: "boolean operators",
+            ast.Tuple: "tuples",
+            ast.List: "lists",
+            ast.Dict: "dicts",
+            ast.Set: "sets",
+            ast.JoinedStr: "strings",
+            ast.NamedExpr: "assignments",
+        }.get(type(node), type(node).__name__)
+        self.fail(f"{what} not allowed: '{self.seg(node)}' in {self.text!r}; {_ALLOWED_HELP}")
+
+    def combine(self, fn, children):
+        parts = [self.visit(c) for c in children]
+        if all(c is not None for _, c in parts):
+            with np.errstate(all="ignore"):
+                val = fn(*[c for _, c in parts])
+            return None, float(val)
+        closures = [
+            (f if f is not None else (lambda env, c=c: c)) for f, c in parts
+        ]
+        if len(closures) == 1:
+            (a,) = closures
+            return (lambda env: fn(a(env))), None
+        if len(closures) == 2:
+            a, b = closures
+            return (lambda env: fn(a(env), b(env))), None
+        if len(closures) == 3:
+            a, b, c = closures
+            return (lambda env: fn(a(env), b(env), c(env))), None
+        return (lambda env: fn(*[g(env) for g in closures])), None
+
+
+def compile_expr(text, names: Iterable[str] = (), key: str = "", source: Optional[str] = None) -> Expr:
+    """Compile an expression.
+
+    Parameters
+    ----------
+    text : str, int or float
+        The expression text; a number (e.g. a YAML number) is a constant.
+    names : collection of str
+        Declared names the expression may use.
+    key : str
+        Key path for error messages (e.g. ``"dynamics.x1"``).
+    source : str, optional
+        Spec file name for error messages.
+
+    Raises
+    ------
+    ExpressionError
+        On a syntax error or any construct outside the whitelist.
+    """
+    names = frozenset(names)
+    if isinstance(text, bool):
+        raise ExpressionError(
+            key, f"expected a number or an expression, got the boolean {text!r}", source
+        )
+    if isinstance(text, (int, float, np.integer, np.floating)):
+        try:
+            c = float(text)
+        except OverflowError:
+            raise ExpressionError(key, f"number {_short(text)} is too large", source) from None
+        return Expr(repr(text), frozenset(), None, c)
+    if not isinstance(text, str):
+        raise ExpressionError(
+            key, f"expected a number or an expression string, got {_short(text)}", source
+        )
+    if len(text) > _MAX_TEXT:
+        raise ExpressionError(key, f"expression is too long ({len(text)} characters)", source)
+    clean = text.replace("\r", " ").replace("\n", " ").replace("\t", " ").strip()
+    if not clean:
+        raise ExpressionError(key, "empty expression; expected a number or an expression", source)
+    try:
+        tree = ast.parse(clean, mode="eval")
+    except SyntaxError as exc:
+        where = f" at column {exc.offset}" if exc.offset else ""
+        raise ExpressionError(
+            key, f"cannot parse expression {text!r}{where}: {exc.msg}", source
+        ) from None
+    except (RecursionError, MemoryError, ValueError):
+        raise ExpressionError(key, f"cannot parse expression {_short(text)}", source) from None
+    comp = _Compiler(clean, names, key, source)
+    try:
+        fn, const = comp.visit(tree.body)
+    except RecursionError:
+        raise ExpressionError(key, f"expression is nested too deeply: {_short(text)}", source) from None
+    return Expr(text, frozenset(comp.used), fn, const)
+
+
+def eval_constant(value, key: str = "", source: Optional[str] = None) -> float:
+    """Read a numeric spec field: a YAML number or a constant expression string.
+
+    ``"2*pi"``, ``"-7*pi/16"``, ``"1e-3"`` (which PyYAML reads as a string) and
+    ``"inf"`` are accepted; booleans are not.  The result may be ``+-inf`` (the
+    caller checks finiteness where required) but never ``nan``.
+    """
+    if value is None:
+        raise ExpressionError(key, "expected a number, got nothing (null)", source)
+    if isinstance(value, bool):
+        raise ExpressionError(key, f"expected a number, got the boolean {value!r}", source)
+    if not isinstance(value, (int, float, str, np.integer, np.floating)):
+        raise ExpressionError(
+            key, f"expected a number or a constant expression, got {_short(value)}", source
+        )
+    ex = compile_expr(value, (), key, source)
+    v = ex.constant_value()
+    if math.isnan(v):
+        raise ExpressionError(key, f"{_short(value)} evaluates to nan; expected a number", source)
+    return v

@@ -1,0 +1,174 @@
+"""Uniform grids over a box of the state space.
+
+Cells are half-open boxes ``[lower + j*width, lower + (j+1)*width)``; for the
+set conventions they are read as *closed* boxes (a box that only touches a
+cell meets it).  A flat cell index is the row-major (C order, last dimension
+fastest) combination of the per-dimension indices.  Periodic dimensions wrap:
+their index arithmetic is modulo the count.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+#: Snap tolerance, in cells: a box face within this distance of a grid face is
+#: taken to lie on it.  It only guards against rounding of decimal input
+#: (``0.1 * 3 != 0.3``); every snap is made in the conservative direction.
+SNAP = 1e-9
+
+
+@dataclass(frozen=True)
+class Grid:
+    """A uniform grid.
+
+    Attributes
+    ----------
+    lower, upper : ndarray (d,), float64
+    counts : ndarray (d,), int64
+    periodic : ndarray (d,), bool
+    names : tuple of str
+    """
+
+    lower: np.ndarray
+    upper: np.ndarray
+    counts: np.ndarray
+    periodic: np.ndarray
+    names: tuple
+
+    @classmethod
+    def from_states(cls, states):
+        """Build the grid of a spec's ``states`` (a sequence of StateDim)."""
+        return cls(
+            lower=np.array([s.lower for s in states], dtype=np.float64),
+            upper=np.array([s.upper for s in states], dtype=np.float64),
+            counts=np.array([s.count for s in states], dtype=np.int64),
+            periodic=np.array([bool(s.periodic) for s in states], dtype=bool),
+            names=tuple(s.name for s in states),
+        )
+
+    @property
+    def ndim(self) -> int:
+        return len(self.counts)
+
+    @property
+    def width(self) -> np.ndarray:
+        return (self.upper - self.lower) / self.counts
+
+    @property
+    def size(self) -> int:
+        return int(np.prod(self.counts))
+
+    @property
+    def strides(self) -> np.ndarray:
+        """Row-major strides of the flat index, int64 (d,)."""
+        s = np.ones(self.ndim, dtype=np.int64)
+        for i in range(self.ndim - 2, -1, -1):
+            s[i] = s[i + 1] * self.counts[i + 1]
+        return s
+
+    def unravel(self, flat):
+        """Per-dimension indices of flat cell indices: (d, M) int64."""
+        return np.array(np.unravel_index(np.asarray(flat, dtype=np.int64), tuple(self.counts)))
+
+    def centers(self, flat):
+        """Centres of cells ``flat``: (d, M) float64."""
+        idx = self.unravel(flat)
+        return self.lower[:, None] + (idx + 0.5) * self.width[:, None]
+
+    def locate(self, points):
+        """Flat index of the cell containing each point, or -1 outside.
+
+        Parameters
+        ----------
+        points : array_like (M, d)
+
+        Returns
+        -------
+        ndarray (M,), int64
+        """
+        p = np.atleast_2d(np.asarray(points, dtype=np.float64))
+        w = self.width
+        rel = (p - self.lower) / w
+        per = self.periodic
+        if per.any():
+            rel[:, per] = np.mod(rel[:, per], self.counts[per])
+        idx = np.floor(rel).astype(np.int64)
+        # the closed upper face of a non-periodic domain belongs to the last cell
+        on_top = (~per) & (p == self.upper)
+        idx = np.where(on_top, self.counts - 1, idx)
+        ok = np.all((idx >= 0) & (idx < self.counts) & np.isfinite(p), axis=1)
+        flat = np.where(ok, (np.clip(idx, 0, self.counts - 1) * self.strides).sum(axis=1), -1)
+        return flat
+
+    # ------------------------------------------------------------------ sets
+    def _interval_cells(self, i, lo, hi, inner):
+        """Indices along dimension ``i`` of cells inside (inner) or meeting
+        (outer) the closed interval [lo, hi]; int64 array, sorted, unique."""
+        n = int(self.counts[i])
+        if not (np.isfinite(lo) or np.isfinite(hi)) or (hi - lo) == np.inf:
+            return np.arange(n)
+        w = self.width[i]
+        a = (lo - self.lower[i]) / w
+        b = (hi - self.lower[i]) / w
+        if self.periodic[i]:
+            if not (np.isfinite(a) and np.isfinite(b)):
+                return np.arange(n)
+            if inner:
+                j0, j1 = int(np.ceil(a - SNAP)), int(np.floor(b + SNAP)) - 1
+            else:
+                j0, j1 = int(np.ceil(a + SNAP)) - 1, int(np.floor(b - SNAP))
+            if j1 < j0:
+                return np.zeros(0, dtype=np.int64)
+            if j1 - j0 + 1 >= n:
+                return np.arange(n)
+            return np.unique(np.mod(np.arange(j0, j1 + 1), n))
+        if inner:
+            j0 = -np.inf if a == -np.inf else np.ceil(a - SNAP)
+            j1 = np.inf if b == np.inf else np.floor(b + SNAP) - 1
+        else:
+            j0 = -np.inf if a == -np.inf else np.ceil(a + SNAP) - 1
+            j1 = np.inf if b == np.inf else np.floor(b - SNAP)
+        j0 = int(max(j0, 0))
+        j1 = int(min(j1, n - 1))
+        return np.arange(j0, j1 + 1) if j1 >= j0 else np.zeros(0, dtype=np.int64)
+
+    def box_mask(self, box, inner):
+        """Cells of a :class:`~symctl.spec.Box`.
+
+        Parameters
+        ----------
+        box : Box or sequence of (lo, hi)
+        inner : bool
+            ``True``: cells contained in the box (inner approximation, for
+            targets).  ``False``: cells meeting the closed box, touching
+            included (outer approximation, for obstacles).
+
+        Returns
+        -------
+        ndarray (N,), bool
+        """
+        bounds = box.bounds if hasattr(box, "bounds") else box
+        per_dim = [self._interval_cells(i, lo, hi, inner) for i, (lo, hi) in enumerate(bounds)]
+        mask = np.zeros(tuple(self.counts), dtype=bool)
+        if all(len(ix) for ix in per_dim):
+            mask[np.ix_(*per_dim)] = True
+        return mask.reshape(-1)
+
+    def union_mask(self, boxes, inner):
+        """Union of :meth:`box_mask` over ``boxes``: (N,) bool."""
+        mask = np.zeros(self.size, dtype=bool)
+        for b in boxes:
+            mask |= self.box_mask(b, inner)
+        return mask
+
+    def box_inside_domain(self, box):
+        """Whether a box meets the domain at all (periodic dims always do)."""
+        bounds = box.bounds if hasattr(box, "bounds") else box
+        for i, (lo, hi) in enumerate(bounds):
+            if self.periodic[i]:
+                continue
+            if hi < self.lower[i] or lo > self.upper[i]:
+                return False
+        return True
