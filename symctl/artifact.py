@@ -10,10 +10,16 @@ foreign, damaged or newer-version file.
 
 from __future__ import annotations
 
+import contextlib
 import datetime as _dt
+import errno
+import fcntl
+import glob
 import hashlib
 import json
 import os
+import stat
+import time
 from dataclasses import dataclass, field
 from typing import Optional
 
@@ -99,7 +105,7 @@ def _ds(group, name, data):
     data = np.asarray(data)
     kw = {}
     if data.size >= _COMPRESS_MIN and data.ndim >= 1:
-        kw = dict(compression="gzip", compression_opts=4, shuffle=True, fletcher32=True,
+        kw = dict(compression="gzip", compression_opts=1, shuffle=True, fletcher32=True,
                   chunks=True)
     group.create_dataset(name, data=data, **kw)
 
@@ -157,6 +163,25 @@ def _write(f, a: Artifact):
     h.attrs["insertions"] = json.dumps(a.history)
 
 
+def _remove_stale_temps(path):
+    """Remove temp files of writers that were killed (their PID is gone)."""
+    d = os.path.dirname(os.path.abspath(path))
+    for tmp in glob.glob(os.path.join(glob.escape(d), f".{glob.escape(os.path.basename(path))}.tmp-*")):
+        try:
+            pid = int(tmp.rsplit("-", 1)[1])
+        except ValueError:
+            continue
+        if pid == os.getpid():
+            continue
+        try:
+            os.kill(pid, 0)
+        except ProcessLookupError:
+            with contextlib.suppress(OSError):
+                os.unlink(tmp)
+        except PermissionError:
+            pass
+
+
 def save(path, a: Artifact):
     """Write ``a`` to ``path`` atomically (temp file beside it, fsync, rename).
 
@@ -168,6 +193,7 @@ def save(path, a: Artifact):
     path = os.fspath(path)
     d = os.path.dirname(os.path.abspath(path))
     tmp = os.path.join(d, f".{os.path.basename(path)}.tmp-{os.getpid()}")
+    _remove_stale_temps(path)
     try:
         with h5py.File(tmp, "w") as f:
             _write(f, a)
@@ -297,3 +323,54 @@ def load(path) -> Artifact:
         if "signature" in msg or "file signature" in msg or "not an HDF5" in msg.lower():
             raise ArtifactError(f"{path}: not an HDF5 file, expected a symctl controller") from None
         raise ArtifactError(f"{path}: damaged controller file ({msg.splitlines()[0]})") from None
+
+
+@contextlib.contextmanager
+def locked(path, timeout=30.0):
+    """Hold the exclusive writer lock of a controller file.
+
+    The lock is an ``flock`` on ``.NAME.lock`` beside the file (the file
+    itself is replaced by every write, so it cannot carry the lock).  A second
+    writer waits up to ``timeout`` seconds, then fails with
+    :class:`~symctl.errors.ArtifactError`.
+    """
+    path = os.fspath(path)
+    d = os.path.dirname(os.path.abspath(path))
+    lock = os.path.join(d, f".{os.path.basename(path)}.lock")
+    try:
+        fd = os.open(lock, os.O_RDWR | os.O_CREAT, 0o644)
+    except OSError as e:
+        raise ArtifactError(f"{path}: cannot create the lock file {lock}: "
+                            f"{e.strerror or e}") from None
+    try:
+        deadline = time.monotonic() + timeout
+        while True:
+            try:
+                fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+                break
+            except OSError as e:
+                if e.errno not in (errno.EAGAIN, errno.EACCES):
+                    raise
+                if time.monotonic() >= deadline:
+                    raise ArtifactError(f"{path}: another symctl process is writing this file "
+                                        f"(lock {lock} held for {timeout:g} s); try again") from None
+                time.sleep(0.02)
+        yield
+    finally:
+        os.close(fd)
+
+
+def check_writable(path):
+    """Raise ArtifactError when ``path`` (an existing controller) cannot be
+    patched in place: read-only file or directory."""
+    path = os.fspath(path)
+    if not os.path.exists(path):
+        raise ArtifactError(f"{path}: no such file")
+    mode = os.stat(path).st_mode
+    if not os.access(path, os.W_OK) or not mode & (stat.S_IWUSR | stat.S_IWGRP | stat.S_IWOTH):
+        raise ArtifactError(f"{path}: file is read-only; cannot patch it in place "
+                            "(copy it or change its permissions)")
+    d = os.path.dirname(os.path.abspath(path))
+    if not os.access(d, os.W_OK):
+        raise ArtifactError(f"{path}: directory {d} is read-only; the patched file is written "
+                            "beside it and renamed over it")

@@ -4,8 +4,7 @@ Conventions shared by every kernel
 ----------------------------------
 * A grid has ``d`` dimensions with ``counts`` (d,) int64, ``periodic`` (d,)
   uint8 and row-major ``strides`` (d,) int64.
-* A pair ``(x, u)`` has the flat id ``p = x * nu + u`` in explicit systems;
-  box kernels lay per-pair arrays out input-major, ``p = u * N + x``.
+* A pair ``(x, u)`` has the flat id ``p = x * nu + u``.
 * Box transitions are factored (see :mod:`symctl.abstraction`): ``cls_of``
   (N,) int32 maps a cell to its class; ``off_lo``/``ext`` (n_class, nu, d)
   int32 give the successor box relative to the cell; ``valid`` (n_class, nu)
@@ -27,10 +26,11 @@ INF = np.inf
 
 
 @njit(cache=True, nogil=True)
-def decode(x, counts, strides, out):
-    """Per-dimension indices of flat cell ``x`` into ``out`` (d,) int64."""
-    for i in range(counts.shape[0]):
-        out[i] = (x // strides[i]) % counts[i]
+def decode(x, cellco, out):
+    """Per-dimension indices of flat cell ``x`` into ``out`` (d,) int64, read
+    from the precomputed ``cellco`` (N, d) int32 (integer division is slow)."""
+    for i in range(cellco.shape[1]):
+        out[i] = cellco[x, i]
 
 
 @njit(cache=True, nogil=True)
@@ -185,6 +185,82 @@ def build_inverse(counts, periodic, dep, cls_coords, off_lo, ext, valid):
     return inv_ptr, inv_k
 
 
+@njit(cache=True)
+def build_inverse_deltas(counts, periodic, strides, dep_mask, cls_coords, off_lo, ext, inv_ptr,
+                         inv_k):
+    """Flat offsets ``x - y`` of the predecessors listed by each inverse entry.
+
+    For entry ``e`` (class ``q``, input ``u``, class ``k``), the cells ``x``
+    of class ``k`` whose box under ``u`` contains a cell ``y`` of class ``q``
+    are ``y + delta[dptr[e]:dptr[e+1]]`` whenever ``y``'s indices lie in
+    ``[ylo[e], yhi[e]]`` (no clipping at the border, no wrap); other cells
+    take the general path (:func:`pred_box`).
+
+    Returns ``dptr`` (n_entries + 1,) int64, ``delta`` int64, ``ylo``/``yhi``
+    (n_entries, d) int64.
+    """
+    n_class, nu, d = ext.shape
+    ne = inv_k.shape[0]
+    dptr = np.zeros(ne + 1, dtype=np.int64)
+    ylo = np.zeros((ne, d), dtype=np.int64)
+    yhi = np.zeros((ne, d), dtype=np.int64)
+    qs = np.empty(ne, dtype=np.int64)
+    us = np.empty(ne, dtype=np.int64)
+    for q in range(n_class):
+        for u in range(nu):
+            for e in range(inv_ptr[q * nu + u], inv_ptr[q * nu + u + 1]):
+                qs[e] = q
+                us[e] = u
+    for e in range(ne):
+        k = inv_k[e]
+        u = us[e]
+        v = 1
+        for i in range(d):
+            if dep_mask[i]:
+                ylo[e, i] = 0
+                yhi[e, i] = counts[i] - 1
+            else:
+                lo = ext[k, u, i]
+                # y_i - off_hi >= 0 and y_i - off_lo <= n - 1
+                ylo[e, i] = off_lo[k, u, i] + ext[k, u, i] - 1
+                yhi[e, i] = counts[i] - 1 + off_lo[k, u, i]
+                if ext[k, u, i] >= counts[i]:
+                    ylo[e, i] = 1
+                    yhi[e, i] = 0  # never: always the general path
+                v *= lo
+        dptr[e + 1] = dptr[e] + v
+    delta = np.empty(dptr[ne], dtype=np.int64)
+    lo = np.empty(d, dtype=np.int64)
+    ex = np.empty(d, dtype=np.int64)
+    idx = np.zeros(d, dtype=np.int64)
+    for e in range(ne):
+        k = inv_k[e]
+        u = us[e]
+        q = qs[e]
+        n = dptr[e + 1] - dptr[e]
+        for i in range(d):
+            if dep_mask[i]:
+                lo[i] = cls_coords[k, i] - cls_coords[q, i]
+                ex[i] = 1
+            else:
+                lo[i] = -(off_lo[k, u, i] + ext[k, u, i] - 1)
+                ex[i] = ext[k, u, i]
+            idx[i] = 0
+        for t in range(n):
+            f = 0
+            for i in range(d):
+                f += (lo[i] + idx[i]) * strides[i]
+            delta[dptr[e] + t] = f
+            i = d - 1
+            while i >= 0:
+                idx[i] += 1
+                if idx[i] < ex[i]:
+                    break
+                idx[i] = 0
+                i -= 1
+    return dptr, delta, ylo, yhi
+
+
 # ---------------------------------------------------------------- heap
 @njit(cache=True, nogil=True)
 def heap_push(hv, hx, n, v, x):
@@ -229,7 +305,22 @@ def heap_pop(hv, hx, n):
     return v, x, n
 
 
-# ---------------------------------------------------------------- solver
+# ---------------------------------------------------------------- systems
+# A *system* is a tuple of flat arrays that the generic kernels below read
+# through succ_cells / pred_cells / pair_cost; ``kind`` selects the layout:
+#
+#   (kind, nu, N,
+#    counts, periodic, strides, cls_of, cls_coords, dep_mask, off_lo, ext, valid,
+#    inv_ptr, inv_k, dptr, delta, ylo, yhi, ccls_of, cost2d,          # BOX
+#    succ_ptr, succ, pred_ptr, pred_x, cost1d,                          # CSR
+#    maxsucc, maxpred, cellco)
+#
+# Unused arrays of the other kind are empty.  The Python side builds them in
+# :mod:`symctl.solver` (``BoxArrays.system()`` and ``CsrArrays.system()``).
+BOX = 0
+CSR = 1
+
+
 @njit(cache=True, nogil=True)
 def pred_box(yj, u, k, counts, periodic, dep_mask, cls_coords, off_lo, ext, lo, ex):
     """Cells ``x`` of class ``k`` whose box under ``u`` contains the cell with
@@ -260,234 +351,421 @@ def pred_box(yj, u, k, counts, periodic, dep_mask, cls_coords, off_lo, ext, lo, 
     return True
 
 
-@njit(cache=True)
-def box_pair_counters(counts, periodic, strides, cls_of, cls_coords, dep_mask, off_lo, ext,
-                      valid, inv_ptr, inv_k, final, solve, by_inverse):
-    """Per pair, the number of successors that are not final yet.
+# The system's arrays, unpacked once per kernel and passed on explicitly (taking
+# arrays out of a tuple inside a hot loop costs reference counting).
+UNPACK = ("kind, nu, N, counts, periodic, strides, cls_of, cls_coords, dep_mask, off_lo, ext, "
+          "valid, inv_ptr, inv_k, dptr, delta, ylo, yhi, ccls_of, cost2d, succ_ptr, succ, "
+          "pred_ptr, pred_x, cost1d, maxsucc, maxpred, cellco")
 
-    Pairs are laid out input-major: ``p = u * N + x``.  ``-1`` marks a pair
-    that is not solved (its cell is not in ``solve``, its box leaves the
-    domain, or its successor is not finite).  With ``by_inverse`` the count
-    starts at the box volume and the final cells' predecessors are
-    subtracted (fast when few cells are final); otherwise every box is
-    scanned.  Returns ``counter`` (nu * N,) int32.
-    """
-    N = cls_of.shape[0]
-    nu = off_lo.shape[1]
-    d = counts.shape[0]
-    counter = np.full(N * nu, -1, dtype=np.int32)
-    buf = np.empty(max_box_volume(ext), dtype=np.int64)
-    j = np.empty(d, dtype=np.int64)
-    lo = np.empty(d, dtype=np.int64)
-    ex = np.empty(d, dtype=np.int64)
-    for x in range(N):
-        if not solve[x]:
-            continue
-        decode(x, counts, strides, j)
+
+@njit(cache=True, nogil=True)
+def workspace(S):
+    """Scratch buffers for succ_cells / pred_cells: (out, j, lo, ex, scratch)."""
+    d = max(S[3].shape[0], 1)
+    n = max(S[25], S[26], 1)
+    return (np.empty(n, dtype=np.int64), np.empty(d, dtype=np.int64),
+            np.empty(d, dtype=np.int64), np.empty(d, dtype=np.int64),
+            np.zeros(d, dtype=np.int64))
+
+
+@njit(cache=True, nogil=True)
+def succ_count(kind, nu, counts, periodic, cellco, cls_of, off_lo, ext, valid, succ_ptr, x, u, j):
+    """Number of successors of pair (x, u), or -1 when the pair fails
+    (its box leaves the domain, its successor is not finite, or the input is
+    not available)."""
+    if kind == BOX:
         k = cls_of[x]
-        for u in range(nu):
-            if not valid[k, u]:
-                continue
-            if box_fails(j, off_lo[k, u], ext[k, u], counts, periodic):
-                continue
-            if by_inverse:
-                v = 1
-                for i in range(d):
-                    v *= ext[k, u, i]
-                counter[u * N + x] = v
+        if not valid[k, u]:
+            return -1
+        decode(x, cellco, j)
+        if box_fails(j, off_lo[k, u], ext[k, u], counts, periodic):
+            return -1
+        v = 1
+        for i in range(counts.shape[0]):
+            v *= ext[k, u, i]
+        return v
+    p = x * nu + u
+    m = succ_ptr[p + 1] - succ_ptr[p]
+    return m if m > 0 else -1
+
+
+@njit(cache=True, nogil=True)
+def succ_cells(kind, nu, counts, periodic, strides, cls_of, off_lo, ext, valid, succ_ptr, succ,
+               cellco, x, u, out, j, lo, ex, sc):
+    """Successors of pair (x, u) written into ``out``; returns their number,
+    or -1 when the pair fails."""
+    if kind == BOX:
+        k = cls_of[x]
+        if not valid[k, u]:
+            return -1
+        decode(x, cellco, j)
+        if box_fails(j, off_lo[k, u], ext[k, u], counts, periodic):
+            return -1
+        for i in range(counts.shape[0]):
+            lo[i] = j[i] + off_lo[k, u, i]
+            ex[i] = ext[k, u, i]
+        return box_cells_s(lo, ex, counts, periodic, strides, out, sc)
+    p = x * nu + u
+    a, b = succ_ptr[p], succ_ptr[p + 1]
+    if b == a:
+        return -1
+    for t in range(b - a):
+        out[t] = succ[a + t]
+    return b - a
+
+
+@njit(cache=True, nogil=True)
+def pred_cells(kind, nu, counts, periodic, strides, cls_of, cls_coords, dep_mask, off_lo, ext,
+               inv_ptr, inv_k, dptr, delta, ylo, yhi, pred_ptr, pred_x, cellco, y, u, out, j, lo,
+               ex, sc):
+    """Cells ``x`` with ``y`` in the successor set of (x, u), written into
+    ``out``; returns their number.  Pairs that fail may be listed: callers
+    check the pair."""
+    if kind == BOX:
+        d = counts.shape[0]
+        decode(y, cellco, j)
+        q = cls_of[y]
+        t = 0
+        for e in range(inv_ptr[q * nu + u], inv_ptr[q * nu + u + 1]):
+            fast = True
+            for i in range(d):
+                if j[i] < ylo[e, i] or j[i] > yhi[e, i]:
+                    fast = False
+                    break
+            if fast:
+                o = dptr[e]
+                for a in range(dptr[e + 1] - o):
+                    out[t] = y + delta[o + a]
+                    t += 1
             else:
-                for i in range(d):
-                    lo[i] = j[i] + off_lo[k, u, i]
-                    ex[i] = ext[k, u, i]
-                m = box_cells(lo, ex, counts, periodic, strides, buf)
-                c = 0
-                for t in range(m):
-                    if not final[buf[t]]:
-                        c += 1
-                counter[u * N + x] = c
-    if by_inverse:
-        for y in range(N):
-            if not final[y]:
-                continue
-            decode(y, counts, strides, j)
-            q = cls_of[y]
-            for u in range(nu):
-                for e in range(inv_ptr[q * nu + u], inv_ptr[q * nu + u + 1]):
-                    if not pred_box(j, u, inv_k[e], counts, periodic, dep_mask, cls_coords,
-                                    off_lo, ext, lo, ex):
-                        continue
-                    m = box_cells(lo, ex, counts, periodic, strides, buf)
-                    for t in range(m):
-                        p = u * N + buf[t]
-                        if counter[p] > 0:
-                            counter[p] -= 1
-    return counter
+                if not pred_box(j, u, inv_k[e], counts, periodic, dep_mask, cls_coords, off_lo,
+                                ext, lo, ex):
+                    continue
+                t += box_cells_s(lo, ex, counts, periodic, strides, out[t:], sc)
+        return t
+    p = y * nu + u
+    a, b = pred_ptr[p], pred_ptr[p + 1]
+    for t in range(b - a):
+        out[t] = pred_x[a + t]
+    return b - a
 
 
+@njit(cache=True, nogil=True)
+def pair_cost(kind, nu, ccls_of, cost2d, cost1d, x, u):
+    if kind == BOX:
+        return cost2d[ccls_of[x], u]
+    return cost1d[x * nu + u]
+
+
+# ---------------------------------------------------------------- solver
 @njit(cache=True)
-def box_pair_max(x, u, counts, periodic, strides, cls_of, off_lo, ext, V, j, lo, ex, buf):
-    """max of ``V`` over the successor box of pair (x, u)."""
-    d = counts.shape[0]
-    decode(x, counts, strides, j)
-    k = cls_of[x]
-    for i in range(d):
-        lo[i] = j[i] + off_lo[k, u, i]
-        ex[i] = ext[k, u, i]
-    m = box_cells(lo, ex, counts, periodic, strides, buf)
-    best = -INF
-    for t in range(m):
-        v = V[buf[t]]
-        if v > best:
-            best = v
-    return best
+def dijkstra(S, cells, final, final_list, V, inp, scan, fixed):
+    """Worst-case shortest paths (Gallo's hypergraph Dijkstra, as in SCOTS)
+    on the cells ``cells``, given the values of the ``final`` cells:
 
+        V(x) = min_u [ g(x, u) + max_{y in F(x, u)} V(y) ]   for x in cells
 
-@njit(cache=True)
-def dijkstra_box(counts, periodic, strides, cls_of, cls_coords, dep_mask, off_lo, ext,
-                 inv_ptr, inv_k, ccls_of, cost, counter, V, inp, final, scan):
-    """Worst-case shortest paths on a factored box abstraction (Gallo's
-    hypergraph Dijkstra, as in SCOTS).
-
-    Computes, for every cell with a solved pair, ``V(x) = min_u [g(x, u) +
-    max_{y in F(x, u)} V(y)]`` given the values of the ``final`` cells, and
-    the minimizing input (smallest index on ties at the moment of update).
+    with the minimizing input in ``inp`` (the first pair to finish with the
+    least value).  Each cell is finalized once, in order of value; a pair is
+    evaluated when its last non-final successor is finalized.  A cell whose
+    tentative value cannot improve any more (``V[x] <= v + min_u g(x, u)``
+    with ``v`` the value being finalized) is skipped.
 
     Parameters
     ----------
-    counter : (nu * N,) int32, from :func:`box_pair_counters`; consumed.
-    V : (N,) float64, in/out: final values on ``final`` cells, ``inf`` elsewhere.
-    inp : (N,) int32, out: chosen input (unchanged where no pair finishes).
-    final : (N,) uint8, in/out.
+    S : system tuple
+    cells : (M,) int64
+        Cells to solve; not final, ``V = inf`` on entry.
+    final : (N,) uint8, in/out
+    final_list : (F,) int64
+        When given (F > 0), the final cells whose predecessors' counters
+        start at the box volume minus these (fast when few cells are final,
+        as in a full synthesis); when empty, every box is scanned.
+    V : (N,) float64, in/out
+    inp : (N,) int32, in/out
     scan : bool
-        Recompute the pair's max over its whole box when it finishes
-        (needed when final cells have values above the popped value, as in
-        a local repair); ``False`` uses the last finalized successor's value.
+        Take the max over the whole successor set when a pair finishes
+        (needed when final cells may exceed the popped value, as in a local
+        repair); otherwise the last finalized successor's value.
+    fixed : (N,) int32 or (0,)
+        When given, only the pair (x, fixed[x]) of each cell is used: the
+        closed-loop cost of a fixed controller (policy evaluation).
 
     Returns
     -------
     int : number of cells finalized.
     """
-    N = cls_of.shape[0]
-    nu = off_lo.shape[1]
-    d = counts.shape[0]
-    buf = np.empty(max_box_volume(ext), dtype=np.int64)
-    j = np.empty(d, dtype=np.int64)
-    lo = np.empty(d, dtype=np.int64)
-    ex = np.empty(d, dtype=np.int64)
-    yj = np.empty(d, dtype=np.int64)
-    lo2 = np.empty(d, dtype=np.int64)
-    ex2 = np.empty(d, dtype=np.int64)
-    buf2 = np.empty(buf.shape[0], dtype=np.int64)
-    scratch = np.zeros(d, dtype=np.int64)
+    (kind, nu, N, counts, periodic, strides, cls_of, cls_coords, dep_mask, off_lo, ext,
+     valid, inv_ptr, inv_k, dptr, delta, ylo, yhi, ccls_of, cost2d, succ_ptr, succ, pred_ptr,
+     pred_x, cost1d, maxsucc, maxpred, cellco) = S
+    M = cells.shape[0]
+    buf, j, lo, ex, sc = workspace(S)
+    buf2, j2, lo2, ex2, sc2 = workspace(S)
+    use_fixed = fixed.shape[0] > 0
+    # per-pair arrays are indexed by the cell itself when the region is a large
+    # part of the grid (dense), else by the cell's position in ``cells``
+    dense = M > N // 8
+    if dense:
+        ridx = np.empty(0, dtype=np.int64)
+        counter = np.full(N * nu, -1, dtype=np.int32)
+        gmin = np.full(N, INF)
+    else:
+        ridx = np.full(N, -1, dtype=np.int64)
+        for i in range(M):
+            ridx[cells[i]] = i
+        counter = np.full(M * nu, -1, dtype=np.int32)
+        gmin = np.full(M, INF)
+    by_inverse = final_list.shape[0] > 0
+    for i in range(M):
+        x = cells[i]
+        r = x if dense else i
+        k = 0
+        for u in range(nu):
+            if use_fixed and fixed[x] != u:
+                continue
+            if by_inverse:
+                if kind == BOX:
+                    if u == 0 or use_fixed:
+                        decode(x, cellco, j)
+                        k = cls_of[x]
+                    if not valid[k, u] or box_fails(j, off_lo[k, u], ext[k, u], counts,
+                                                    periodic):
+                        continue
+                    m = 1
+                    for a in range(counts.shape[0]):
+                        m *= ext[k, u, a]
+                else:
+                    m = succ_count(kind, nu, counts, periodic, cellco, cls_of, off_lo, ext,
+                                   valid, succ_ptr, x, u, j)
+                    if m < 0:
+                        continue
+                counter[r * nu + u] = m
+            else:
+                m = succ_cells(kind, nu, counts, periodic, strides, cls_of, off_lo, ext, valid, succ_ptr, succ, cellco, x, u, buf, j, lo, ex, sc)
+                if m < 0:
+                    continue
+                c = 0
+                for t in range(m):
+                    if not final[buf[t]]:
+                        c += 1
+                counter[r * nu + u] = c
+            g = pair_cost(kind, nu, ccls_of, cost2d, cost1d, x, u)
+            if g < gmin[r]:
+                gmin[r] = g
+    if by_inverse:
+        for f in range(final_list.shape[0]):
+            y = final_list[f]
+            for u in range(nu):
+                m = pred_cells(kind, nu, counts, periodic, strides, cls_of, cls_coords, dep_mask, off_lo, ext, inv_ptr, inv_k, dptr, delta, ylo, yhi, pred_ptr, pred_x, cellco, y, u, buf, j, lo, ex, sc)
+                for t in range(m):
+                    r = buf[t] if dense else ridx[buf[t]]
+                    if r >= 0 and counter[r * nu + u] > 0:
+                        counter[r * nu + u] -= 1
     hv = np.empty(1024, dtype=np.float64)
     hx = np.empty(1024, dtype=np.int64)
     n = 0
-    # pairs whose successors are all final already
-    for p in range(N * nu):
-        if counter[p] == 0:
-            u = p // N
-            x = p - u * N
-            if final[x]:
+    for i in range(M):
+        x = cells[i]
+        r = x if dense else i
+        for u in range(nu):
+            if counter[r * nu + u] != 0:
                 continue
-            cand = cost[ccls_of[x], u] + box_pair_max(x, u, counts, periodic, strides, cls_of,
-                                                      off_lo, ext, V, j, lo, ex, buf)
+            m = succ_cells(kind, nu, counts, periodic, strides, cls_of, off_lo, ext, valid, succ_ptr, succ, cellco, x, u, buf2, j2, lo2, ex2, sc2)
+            mx = -INF
+            for t in range(m):
+                if V[buf2[t]] > mx:
+                    mx = V[buf2[t]]
+            cand = pair_cost(kind, nu, ccls_of, cost2d, cost1d, x, u) + mx
             if cand < V[x] or (cand == V[x] and u < inp[x]):
                 V[x] = cand
                 inp[x] = u
                 hv, hx, n = heap_push(hv, hx, n, cand, x)
     done = 0
+    d = counts.shape[0]
     while n > 0:
         v, y, n = heap_pop(hv, hx, n)
         if final[y] or v > V[y]:
             continue
         final[y] = 1
         done += 1
-        decode(y, counts, strides, yj)
-        q = cls_of[y]
+        if kind == BOX:
+            decode(y, cellco, j)
+            q = cls_of[y]
         for u in range(nu):
-            base = u * N
-            for e in range(inv_ptr[q * nu + u], inv_ptr[q * nu + u + 1]):
-                k = inv_k[e]
-                if not pred_box(yj, u, k, counts, periodic, dep_mask, cls_coords, off_lo, ext,
-                                lo, ex):
-                    continue
-                m = box_cells_s(lo, ex, counts, periodic, strides, buf, scratch)
-                for t in range(m):
-                    x = buf[t]
-                    c = counter[base + x]
-                    if c <= 0:
+            if kind == BOX:
+                # pred_cells, inlined by hand: this is the hottest loop of symctl
+                m = 0
+                for e in range(inv_ptr[q * nu + u], inv_ptr[q * nu + u + 1]):
+                    fast = True
+                    for i in range(d):
+                        if j[i] < ylo[e, i] or j[i] > yhi[e, i]:
+                            fast = False
+                            break
+                    if fast:
+                        o = dptr[e]
+                        for a in range(dptr[e + 1] - o):
+                            buf[m] = y + delta[o + a]
+                            m += 1
+                    elif pred_box(j, u, inv_k[e], counts, periodic, dep_mask, cls_coords,
+                                  off_lo, ext, lo, ex):
+                        m += box_cells_s(lo, ex, counts, periodic, strides, buf[m:], sc)
+            else:
+                m = pred_cells(kind, nu, counts, periodic, strides, cls_of, cls_coords, dep_mask, off_lo, ext, inv_ptr, inv_k, dptr, delta, ylo, yhi, pred_ptr, pred_x, cellco, y, u, buf, j, lo, ex, sc)
+            for t in range(m):
+                x = buf[t]
+                if dense:
+                    r = x
+                else:
+                    r = ridx[x]
+                    if r < 0:
                         continue
-                    c -= 1
-                    counter[base + x] = c
-                    if c == 0 and not final[x]:
-                        if scan:
-                            mx = box_pair_max(x, u, counts, periodic, strides, cls_of,
-                                              off_lo, ext, V, j, lo2, ex2, buf2)
-                        else:
-                            mx = v
-                        cand = cost[ccls_of[x], u] + mx
-                        if cand < V[x] or (cand == V[x] and u < inp[x]):
-                            V[x] = cand
-                            inp[x] = u
-                            hv, hx, n = heap_push(hv, hx, n, cand, x)
+                if V[x] <= v + gmin[r]:
+                    continue
+                c = counter[r * nu + u]
+                if c <= 0:
+                    continue
+                c -= 1
+                counter[r * nu + u] = c
+                if c == 0 and not final[x]:
+                    if scan:
+                        m2 = succ_cells(kind, nu, counts, periodic, strides, cls_of, off_lo, ext, valid, succ_ptr, succ, cellco, x, u, buf2, j2, lo2, ex2, sc2)
+                        mx = -INF
+                        for a in range(m2):
+                            if V[buf2[a]] > mx:
+                                mx = V[buf2[a]]
+                    else:
+                        mx = v
+                    cand = pair_cost(kind, nu, ccls_of, cost2d, cost1d, x, u) + mx
+                    if cand < V[x] or (cand == V[x] and u < inp[x]):
+                        V[x] = cand
+                        inp[x] = u
+                        hv, hx, n = heap_push(hv, hx, n, cand, x)
     return done
+
+
+# ---------------------------------------------------------------- insertion
+@njit(cache=True, nogil=True)
+def _grow(a, n):
+    if n < a.shape[0]:
+        return a
+    b = np.empty(2 * a.shape[0] + 16, dtype=a.dtype)
+    b[:n] = a[:n]
+    return b
 
 
 @njit(cache=True)
-def dijkstra_csr(nu, succ_ptr, succ, pred_ptr, pred_pair, cost, counter, V, inp, final, scan):
-    """The same worst-case Dijkstra on an explicit transition system.
+def backward_closure(S, seeds, inp, mark):
+    """Cells whose closed loop under ``inp`` can reach ``seeds``:
 
-    ``succ_ptr``/``succ``: successors per pair; ``pred_ptr``/``pred_pair``:
-    per cell, the pairs that have it as a successor (CSR); ``counter`` (n_pairs,)
-    int32 counts non-final successors (-1: not solved); other arguments as in
-    :func:`dijkstra_box`.
+        A = mu A'. seeds  u  { x : inp[x] = u >= 0, F(x, u) meets A' }
+
+    ``mark`` (N,) uint8 is set on A (and must be 0 on entry outside the
+    seeds); returns the cells of A, seeds first, int64.
     """
-    npairs = counter.shape[0]
-    hv = np.empty(1024, dtype=np.float64)
-    hx = np.empty(1024, dtype=np.int64)
+    (kind, nu, N, counts, periodic, strides, cls_of, cls_coords, dep_mask, off_lo, ext,
+     valid, inv_ptr, inv_k, dptr, delta, ylo, yhi, ccls_of, cost2d, succ_ptr, succ, pred_ptr,
+     pred_x, cost1d, maxsucc, maxpred, cellco) = S
+    buf, j, lo, ex, sc = workspace(S)
+    q = np.empty(max(16, 4 * seeds.shape[0]), dtype=np.int64)
     n = 0
-    for p in range(npairs):
-        if counter[p] == 0:
-            x = p // nu
-            u = p - x * nu
-            if final[x]:
-                continue
-            mx = -INF
-            for t in range(succ_ptr[p], succ_ptr[p + 1]):
-                if V[succ[t]] > mx:
-                    mx = V[succ[t]]
-            cand = cost[p] + mx
-            if cand < V[x] or (cand == V[x] and u < inp[x]):
-                V[x] = cand
-                inp[x] = u
-                hv, hx, n = heap_push(hv, hx, n, cand, x)
-    done = 0
-    while n > 0:
-        v, y, n = heap_pop(hv, hx, n)
-        if final[y] or v > V[y]:
-            continue
-        final[y] = 1
-        done += 1
-        for e in range(pred_ptr[y], pred_ptr[y + 1]):
-            p = pred_pair[e]
-            c = counter[p]
-            if c <= 0:
-                continue
-            c -= 1
-            counter[p] = c
-            x = p // nu
-            u = p - x * nu
-            if c == 0 and not final[x]:
-                if scan:
-                    mx = -INF
-                    for t in range(succ_ptr[p], succ_ptr[p + 1]):
-                        if V[succ[t]] > mx:
-                            mx = V[succ[t]]
-                else:
-                    mx = v
-                cand = cost[p] + mx
-                if cand < V[x] or (cand == V[x] and u < inp[x]):
-                    V[x] = cand
-                    inp[x] = u
-                    hv, hx, n = heap_push(hv, hx, n, cand, x)
-    return done
+    for s in seeds:
+        if not mark[s]:
+            mark[s] = 1
+            q = _grow(q, n)
+            q[n] = s
+            n += 1
+    h = 0
+    while h < n:
+        y = q[h]
+        h += 1
+        for u in range(nu):
+            m = pred_cells(kind, nu, counts, periodic, strides, cls_of, cls_coords, dep_mask, off_lo, ext, inv_ptr, inv_k, dptr, delta, ylo, yhi, pred_ptr, pred_x, cellco, y, u, buf, j, lo, ex, sc)
+            for t in range(m):
+                x = buf[t]
+                if mark[x] or inp[x] != u:
+                    continue
+                mark[x] = 1
+                q = _grow(q, n)
+                q[n] = x
+                n += 1
+    return q[:n].copy()
+
+
+@njit(cache=True)
+def stopgap(S, new, inp, forbidden):
+    """Algorithm 1 of the paper (restated in ``algorithm-1.md``).
+
+    ``new`` (H,) int64 are the newly forbidden cells; ``inp`` (N,) int32 and
+    ``forbidden`` (N,) uint8 are updated in place.  A cell ``z`` is valid
+    when ``forbidden[z] == 0`` and ``inp[z] != -1`` (a target, -2, or a
+    cell with a symbol).  Wave by wave, every cell ``y`` whose *current*
+    input ``u = inp[y]`` has a successor in the last wave's forbidden cells
+    takes the first other input whose successors are all valid, or else
+    loses its symbol and is forbidden in the next wave.
+
+    The cells that keep a symbol (with the targets outside ``new``) form the
+    largest set S in the old winning domain minus ``new`` in which every
+    non-target cell has an input with all successors in S; ``inp`` then
+    steers every such cell into valid cells only (Theorem III.1).
+
+    Returns the number of waves.
+    """
+    (kind, nu, N, counts, periodic, strides, cls_of, cls_coords, dep_mask, off_lo, ext,
+     valid, inv_ptr, inv_k, dptr, delta, ylo, yhi, ccls_of, cost2d, succ_ptr, succ, pred_ptr,
+     pred_x, cost1d, maxsucc, maxpred, cellco) = S
+    buf, j, lo, ex, sc = workspace(S)
+    out2, j2, lo2, ex2, sc2 = workspace(S)
+    # dead[y, u] (bit u of word y*nw + u//64): the pair (y, u) is known to
+    # reach a forbidden cell.  Forbidden cells only grow, so a dead pair stays
+    # dead and is never scanned again: each pair is scanned at most twice.
+    nw = (nu + 63) // 64
+    dead = np.zeros(N * nw, dtype=np.uint64)
+    F = new.copy()
+    nF = F.shape[0]
+    for t in range(nF):
+        z = F[t]
+        forbidden[z] = 1
+        inp[z] = -1
+    Fn = np.empty(16, dtype=np.int64)
+    waves = 0
+    while nF > 0:
+        waves += 1
+        nn = 0
+        for a in range(nF):
+            z = F[a]
+            for u in range(nu):
+                m = pred_cells(kind, nu, counts, periodic, strides, cls_of, cls_coords, dep_mask, off_lo, ext, inv_ptr, inv_k, dptr, delta, ylo, yhi, pred_ptr, pred_x, cellco, z, u, buf, j, lo, ex, sc)
+                for t in range(m):
+                    y = buf[t]
+                    if inp[y] != u or forbidden[y]:
+                        continue
+                    dead[y * nw + u // 64] |= np.uint64(1) << np.uint64(u % 64)
+                    # TRYFINDALTERNATIVE(y): the first other input whose
+                    # successors are all valid
+                    found = False
+                    for u2 in range(nu):
+                        if u2 == u:
+                            continue
+                        if dead[y * nw + u2 // 64] & (np.uint64(1) << np.uint64(u2 % 64)):
+                            continue
+                        m2 = succ_cells(kind, nu, counts, periodic, strides, cls_of, off_lo, ext, valid, succ_ptr, succ, cellco, y, u2, out2, j2, lo2, ex2, sc2)
+                        ok = m2 >= 0
+                        for b in range(max(m2, 0)):
+                            w = out2[b]
+                            if forbidden[w] or inp[w] == -1:
+                                ok = False
+                                break
+                        if ok:
+                            inp[y] = u2
+                            found = True
+                            break
+                        dead[y * nw + u2 // 64] |= np.uint64(1) << np.uint64(u2 % 64)
+                    if not found:
+                        inp[y] = -1
+                        forbidden[y] = 1
+                        Fn = _grow(Fn, nn)
+                        Fn[nn] = y
+                        nn += 1
+        F = Fn[:nn].copy()
+        nF = nn
+    return waves

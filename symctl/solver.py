@@ -53,7 +53,17 @@ class Controller:
         return Controller(self.value.copy(), self.input.copy())
 
 
-# ------------------------------------------------------------------ boxes
+# ------------------------------------------------------------------ systems
+_I64 = np.zeros(0, dtype=np.int64)
+_I32 = np.zeros(0, dtype=np.int32)
+_U8 = np.zeros(0, dtype=np.uint8)
+_F64 = np.zeros(0, dtype=np.float64)
+
+
+def _empty(ndim, dtype):
+    return np.zeros((0,) * ndim, dtype=dtype)
+
+
 @dataclass
 class BoxArrays:
     """Flat arrays of a :class:`~symctl.abstraction.BoxAbstraction` ready for
@@ -70,7 +80,8 @@ class BoxArrays:
     valid: np.ndarray
     ccls_of: np.ndarray
     cost: np.ndarray
-    _inverse: tuple = None
+    cellco: np.ndarray
+    _system: tuple = None
 
     @classmethod
     def from_abstraction(cls, ab):
@@ -87,35 +98,91 @@ class BoxArrays:
                    dep_mask=dep_mask, off_lo=np.ascontiguousarray(ab.off_lo, dtype=np.int32),
                    ext=np.ascontiguousarray(ab.ext, dtype=np.int32),
                    valid=np.ascontiguousarray(ab.valid, dtype=np.uint8),
-                   ccls_of=ccls_of, cost=np.ascontiguousarray(ab.cost, dtype=np.float64))
+                   ccls_of=ccls_of, cost=np.ascontiguousarray(ab.cost, dtype=np.float64),
+                   cellco=np.ascontiguousarray(idx.T, dtype=np.int32))
 
     @property
-    def inverse(self):
-        """Factored predecessors ``(inv_ptr, inv_k)``, built on first use."""
-        if self._inverse is None:
+    def n_cells(self):
+        return int(self.cls_of.shape[0])
+
+    def system(self):
+        """The kernels' system tuple (see :mod:`symctl.kernels`), built once:
+        it includes the factored predecessors."""
+        if self._system is None:
             dep = np.flatnonzero(self.dep_mask).astype(np.int64)
-            self._inverse = K.build_inverse(self.counts, self.periodic, dep, self.cls_coords,
-                                            self.off_lo, self.ext, self.valid)
-        return self._inverse
+            inv_ptr, inv_k = K.build_inverse(self.counts, self.periodic, dep, self.cls_coords,
+                                             self.off_lo, self.ext, self.valid)
+            dptr, delta, ylo, yhi = K.build_inverse_deltas(
+                self.counts, self.periodic, self.strides, self.dep_mask, self.cls_coords,
+                self.off_lo, self.ext, inv_ptr, inv_k)
+            nu = self.off_lo.shape[1]
+            per_entry = np.diff(dptr)
+            per_qu = np.add.reduceat(per_entry, inv_ptr[:-1]) if per_entry.size else per_entry
+            per_qu = np.where(np.diff(inv_ptr) > 0, per_qu, 0) if per_qu.size else per_qu
+            maxpred = int(per_qu.max()) if per_qu.size else 1
+            maxsucc = int(K.max_box_volume(self.ext))
+            self._system = (K.BOX, nu, self.n_cells, self.counts, self.periodic, self.strides,
+                            self.cls_of, self.cls_coords, self.dep_mask, self.off_lo, self.ext,
+                            self.valid, inv_ptr, inv_k, dptr, delta, ylo, yhi, self.ccls_of,
+                            self.cost, _I64, _I64, _I64, _I64, _F64, maxsucc, maxpred,
+                            self.cellco)
+        return self._system
 
 
-def _solve_box_region(arr, final, solve, V, inp, scan):
-    inv_ptr, inv_k = arr.inverse
-    by_inverse = int(final.sum()) <= int(solve.sum())
-    counter = K.box_pair_counters(arr.counts, arr.periodic, arr.strides, arr.cls_of,
-                                  arr.cls_coords, arr.dep_mask, arr.off_lo, arr.ext, arr.valid,
-                                  inv_ptr, inv_k, final, solve, by_inverse)
-    return K.dijkstra_box(arr.counts, arr.periodic, arr.strides, arr.cls_of, arr.cls_coords,
-                          arr.dep_mask, arr.off_lo, arr.ext, inv_ptr, inv_k, arr.ccls_of,
-                          arr.cost, counter, V, inp, final, scan)
+@dataclass
+class CsrArrays:
+    """An explicit transition system: successors per pair ``p = x * nu + u``
+    (CSR; an empty list means the input is not available) and costs."""
+
+    n_states: int
+    n_inputs: int
+    succ_ptr: np.ndarray
+    succ: np.ndarray
+    cost: np.ndarray
+    _system: tuple = None
+
+    def __post_init__(self):
+        self.succ_ptr = np.asarray(self.succ_ptr, dtype=np.int64)
+        self.succ = np.asarray(self.succ, dtype=np.int64)
+        self.cost = np.asarray(self.cost, dtype=np.float64)
+
+    @property
+    def n_cells(self):
+        return self.n_states
+
+    @classmethod
+    def from_spec(cls, spec):
+        return cls(spec.n_states, spec.n_inputs, spec.succ_ptr, spec.succ, spec.cost)
+
+    def system(self):
+        """The kernels' system tuple, with predecessor lists per (cell, input)."""
+        if self._system is None:
+            nu, n = self.n_inputs, self.n_states
+            npairs = n * nu
+            lens = np.diff(self.succ_ptr)
+            pair_of = np.repeat(np.arange(npairs, dtype=np.int64), lens)
+            x_of, u_of = pair_of // nu, pair_of % nu
+            key = self.succ * nu + u_of  # (successor, input)
+            order = np.argsort(key, kind="stable")
+            pred_x = x_of[order]
+            pred_ptr = np.zeros(npairs + 1, dtype=np.int64)
+            np.cumsum(np.bincount(key, minlength=npairs), out=pred_ptr[1:])
+            maxsucc = int(lens.max()) if lens.size else 1
+            maxpred = int(np.diff(pred_ptr).max()) if npairs else 1
+            self._system = (K.CSR, nu, n, _I64, _U8, _I64, _I32, _empty(2, np.int64), _U8,
+                            _empty(3, np.int32), _empty(3, np.int32), _empty(2, np.uint8),
+                            _I64, _I32, _I64, _I64, _empty(2, np.int64), _empty(2, np.int64),
+                            _I32, _empty(2, np.float64), self.succ_ptr, self.succ, pred_ptr,
+                            pred_x, self.cost, maxsucc, maxpred, _empty(2, np.int32))
+        return self._system
 
 
-def solve_boxes(arr, target, obstacle):
-    """Optimal reach-avoid controller on a box abstraction.
+def solve(arr, target, obstacle):
+    """Optimal reach-avoid controller.
 
     Parameters
     ----------
-    arr : BoxArrays
+    arr : BoxArrays or CsrArrays
     target, obstacle : ndarray (N,), bool
         Target cells (inner approximation) and obstacle cells (outer
         approximation); an obstacle cell is never a target.
@@ -124,75 +191,22 @@ def solve_boxes(arr, target, obstacle):
     -------
     Controller
     """
-    tgt = target & ~obstacle
-    V = np.full(tgt.shape[0], np.inf)
+    tgt = np.asarray(target, bool) & ~np.asarray(obstacle, bool)
+    N = tgt.shape[0]
+    V = np.full(N, np.inf)
     V[tgt] = 0.0
-    inp = np.full(tgt.shape[0], NO_INPUT, dtype=np.int32)
+    inp = np.full(N, NO_INPUT, dtype=np.int32)
     final = tgt.astype(np.uint8)
-    solve = (~tgt & ~obstacle).astype(np.uint8)
-    _solve_box_region(arr, final, solve, V, inp, scan=False)
+    cells = np.flatnonzero(~tgt & ~obstacle).astype(np.int64)
+    final_list = np.flatnonzero(tgt).astype(np.int64)
+    if final_list.size == 0 or final_list.size > cells.size:
+        final_list = _I64
+    K.dijkstra(arr.system(), cells, final, final_list, V, inp, False, _I32)
     inp[tgt] = TARGET
     inp[~np.isfinite(V)] = NO_INPUT
     return Controller(V, inp)
 
 
-# ------------------------------------------------------------------ explicit
-@dataclass
-class CsrArrays:
-    """An explicit transition system: successors per pair (CSR) and the
-    derived predecessor lists."""
-
-    n_states: int
-    n_inputs: int
-    succ_ptr: np.ndarray
-    succ: np.ndarray
-    cost: np.ndarray
-    pred_ptr: np.ndarray = None
-    pred_pair: np.ndarray = None
-
-    def __post_init__(self):
-        self.succ_ptr = np.asarray(self.succ_ptr, dtype=np.int64)
-        self.succ = np.asarray(self.succ, dtype=np.int64)
-        self.cost = np.asarray(self.cost, dtype=np.float64)
-        if self.pred_ptr is None:
-            npairs = self.n_states * self.n_inputs
-            pair_of = np.repeat(np.arange(npairs, dtype=np.int64), np.diff(self.succ_ptr))
-            order = np.argsort(self.succ, kind="stable")
-            self.pred_pair = pair_of[order]
-            self.pred_ptr = np.zeros(self.n_states + 1, dtype=np.int64)
-            np.cumsum(np.bincount(self.succ, minlength=self.n_states), out=self.pred_ptr[1:])
-
-    @classmethod
-    def from_spec(cls, spec):
-        return cls(spec.n_states, spec.n_inputs, spec.succ_ptr, spec.succ, spec.cost)
-
-
-def csr_pair_counters(arr, final, solve):
-    """Per pair, the number of non-final successors; -1 for unsolved or
-    unavailable (empty) pairs.  (N * nu,) int32."""
-    nu = arr.n_inputs
-    npairs = arr.n_states * nu
-    pair_of = np.repeat(np.arange(npairs), np.diff(arr.succ_ptr))
-    nonfinal = ~final.astype(bool)[arr.succ]
-    counter = np.bincount(pair_of[nonfinal], minlength=npairs).astype(np.int32)
-    active = np.repeat(solve.astype(bool), nu) & (np.diff(arr.succ_ptr) > 0)
-    counter[~active] = -1
-    return counter
-
-
-def solve_finite(arr, target, obstacle):
-    """Optimal reach-avoid controller of an explicit system (see
-    :func:`solve_boxes`)."""
-    tgt = target & ~obstacle
-    n = arr.n_states
-    V = np.full(n, np.inf)
-    V[tgt] = 0.0
-    inp = np.full(n, NO_INPUT, dtype=np.int32)
-    final = tgt.astype(np.uint8)
-    solve = (~tgt & ~obstacle).astype(np.uint8)
-    counter = csr_pair_counters(arr, final, solve)
-    K.dijkstra_csr(arr.n_inputs, arr.succ_ptr, arr.succ, arr.pred_ptr, arr.pred_pair,
-                   arr.cost, counter, V, inp, final, False)
-    inp[tgt] = TARGET
-    inp[~np.isfinite(V)] = NO_INPUT
-    return Controller(V, inp)
+# kept for readability at call sites
+solve_boxes = solve
+solve_finite = solve

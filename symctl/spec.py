@@ -911,3 +911,18 @@ def _load_finite(ctx, data, text):
         obstacles=obstacles,
         description=desc,
     )
+
+
+def parse_boxes(raw, state_names, key="boxes", source=None):
+    """Boxes written as in a spec (a list of mappings ``state -> [lo, hi]``
+    or ``'R'``, or a single mapping), e.g. from a YAML file of obstacles.
+
+    Returns
+    -------
+    tuple of Box
+
+    Raises
+    ------
+    SpecError
+    """
+    return _boxes(_Ctx(source), raw, key, list(state_names), required=True)

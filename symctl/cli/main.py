@@ -75,7 +75,7 @@ def cli():
 
 
 def main():
-    from . import info, synthesize  # noqa: F401  (registers the subcommands)
+    from . import info, insert, synthesize, verify  # noqa: F401  (registers the subcommands)
 
     cli(prog_name="symctl")
 

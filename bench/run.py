@@ -1,0 +1,447 @@
+#!/usr/bin/env python3
+"""symctl benchmarks: problem size, time per phase and peak memory.
+
+``make bench`` runs this script.  Each benchmark runs the real ``symctl``
+console script as a child process (so that start-up, imports, the numba cache
+and the file write are all counted, as a user would see them), measures the
+wall time of the whole process and the child's peak resident set size
+(``os.wait4``), prints a table and writes every number to
+``artifacts/bench.json``.  See ``bench/README.md``.
+
+Benchmarks are plain functions in :data:`BENCHMARKS`; each takes the
+:class:`Context` and returns a :class:`Section` (a table plus goal checks).
+Later benchmarks (obstacle insertion, closed-loop simulation, ...) are added by
+writing one more function and decorating it with :func:`benchmark`.
+"""
+
+from __future__ import annotations
+
+import argparse
+import datetime as _dt
+import glob
+import json
+import os
+import platform
+import shutil
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from dataclasses import asdict, dataclass, field
+from typing import Callable, Optional
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+ARTIFACTS = os.path.join(ROOT, "artifacts")
+
+
+# --------------------------------------------------------------------------- specs
+
+@dataclass
+class BenchSpec:
+    """One spec to synthesize.
+
+    ``heavy`` specs (minutes) run only with ``--full`` or ``SYMCTL_BENCH_FULL=1``
+    and are measured once instead of ``--repeat`` times.
+    """
+
+    path: str
+    heavy: bool = False
+
+    @property
+    def name(self) -> str:
+        return os.path.splitext(os.path.basename(self.path))[0]
+
+
+#: Specs besides everything under specs/bench/ (added only when the file exists).
+EXTRA_SPECS = [
+    BenchSpec("specs/tiny/vehicle-reduced.yaml"),
+    BenchSpec("specs/vehicle.yaml", heavy=True),
+]
+
+
+def bench_specs(full: bool):
+    specs = [BenchSpec(os.path.relpath(p, ROOT))
+             for p in sorted(glob.glob(os.path.join(ROOT, "specs", "bench", "*.yaml")))]
+    have = {s.path for s in specs}
+    for s in EXTRA_SPECS:
+        if s.path not in have and os.path.isfile(os.path.join(ROOT, s.path)) and (full or not s.heavy):
+            specs.append(s)
+    return specs
+
+
+# --------------------------------------------------------------------------- anchors and goals
+
+@dataclass
+class Goal:
+    """A target for one measured quantity: ``measured OP limit``."""
+
+    what: str          # human name
+    metric: str        # key of the measured record
+    op: str            # "<=" or "<"
+    limit: float
+    unit: str
+
+    def check(self, rec):
+        v = rec.get(self.metric)
+        if v is None:
+            return None
+        return v <= self.limit if self.op == "<=" else v < self.limit
+
+
+#: Reference numbers per spec name (the spec file's stem).  SCOTS v0.2 on this
+#: machine, vehicle maze example: abstraction 2.45 s, synthesis 0.15 s, whole
+#: process 2.6 s, peak RSS about 250 MB.
+ANCHORS = {
+    "vehicle3d": {
+        "reference": "SCOTS v0.2 (this machine)",
+        "values": {"abstraction_s": 2.45, "solve_s": 0.15, "wall_s": 2.6, "peak_rss_mb": 250.0},
+        "goals": [
+            Goal("abstraction + solve", "compute_s", "<=", 1.3, "s"),
+            Goal("whole process", "wall_s", "<", 2.6, "s"),
+            Goal("peak RSS", "peak_rss_mb", "<=", 250.0, "MB"),
+        ],
+    },
+}
+
+
+# --------------------------------------------------------------------------- running a child
+
+def symctl_exe():
+    """The ``symctl`` console script of the interpreter running this script."""
+    exe = os.path.join(os.path.dirname(sys.executable), "symctl")
+    if os.access(exe, os.X_OK):
+        return exe
+    found = shutil.which("symctl")
+    if found:
+        return found
+    sys.exit("bench: the symctl console script was not found (run `make install`)")
+
+
+@dataclass
+class ChildResult:
+    returncode: int
+    stdout: str
+    stderr: str
+    wall_s: float
+    peak_rss_mb: Optional[float]
+
+
+def run_child(argv, cwd=ROOT) -> ChildResult:
+    """Run ``argv``; wall time of the whole process and its peak RSS.
+
+    The peak RSS comes from ``os.wait4`` (the rusage of exactly this child,
+    unlike the cumulative ``RUSAGE_CHILDREN``).
+    """
+    with tempfile.TemporaryFile(mode="w+") as err:
+        t0 = time.perf_counter()
+        p = subprocess.Popen(argv, cwd=cwd, stdout=subprocess.PIPE, stderr=err, text=True)
+        out = p.stdout.read()
+        p.stdout.close()
+        if hasattr(os, "wait4"):
+            _, status, ru = os.wait4(p.pid, 0)
+            wall = time.perf_counter() - t0
+            p.returncode = os.waitstatus_to_exitcode(status)
+            # ru_maxrss: KiB on Linux, bytes on macOS
+            kib = ru.ru_maxrss / 1024 if sys.platform == "darwin" else ru.ru_maxrss
+            peak = kib / 1024
+        else:  # pragma: no cover - not POSIX
+            p.wait()
+            wall = time.perf_counter() - t0
+            peak = None
+        err.seek(0)
+        return ChildResult(p.returncode, out, err.read(), wall, peak)
+
+
+# --------------------------------------------------------------------------- benchmark registry
+
+@dataclass
+class Context:
+    full: bool
+    repeat: int
+    warmup: bool
+    symctl: str
+    out_dir: str = ARTIFACTS
+
+
+@dataclass
+class Column:
+    title: str
+    key: str
+    fmt: str = "{}"
+
+    def cell(self, rec):
+        v = rec.get(self.key)
+        if v is None:
+            return "-"
+        try:
+            return self.fmt.format(v)
+        except (ValueError, TypeError):
+            return str(v)
+
+
+@dataclass
+class Check:
+    subject: str
+    goal: str
+    measured: Optional[float]
+    limit: float
+    unit: str
+    reference: Optional[float] = None
+    reference_name: str = ""
+    passed: Optional[bool] = None
+
+
+@dataclass
+class Section:
+    """What a benchmark returns: a table and goal checks."""
+
+    name: str
+    title: str
+    columns: list
+    records: list
+    checks: list = field(default_factory=list)
+    errors: list = field(default_factory=list)
+
+
+#: The benchmarks, in order.  Each is ``fn(ctx) -> Section``.
+BENCHMARKS: list = []
+
+
+def benchmark(name: str):
+    """Register ``fn(ctx) -> Section`` under ``name`` (``--only NAME``)."""
+
+    def deco(fn: Callable):
+        fn.bench_name = name
+        BENCHMARKS.append(fn)
+        return fn
+
+    return deco
+
+
+# --------------------------------------------------------------------------- synthesize
+
+SYNTH_COLUMNS = [
+    Column("spec", "spec"),
+    Column("cells", "cells", "{:,}"),
+    Column("inputs", "inputs", "{:,}"),
+    Column("pairs", "pairs", "{:,}"),
+    Column("transitions", "transitions", "{:,}"),
+    Column("winning", "winning_cells", "{:,}"),
+    Column("abstr s", "abstraction_s", "{:.3f}"),
+    Column("solve s", "solve_s", "{:.3f}"),
+    Column("write s", "write_s", "{:.3f}"),
+    Column("process s", "process_s", "{:.3f}"),
+    Column("wall s", "wall_s", "{:.3f}"),
+    Column("peak MB", "peak_rss_mb", "{:.0f}"),
+]
+
+
+def _median(xs):
+    xs = [x for x in xs if x is not None]
+    return statistics.median(xs) if xs else None
+
+
+@benchmark("synthesize")
+def bench_synthesize(ctx: Context) -> Section:
+    """``symctl synthesize SPEC -o artifacts/bench-NAME.h5 --json --quiet``."""
+    sec = Section("synthesize", "symctl synthesize (median of the measured runs; "
+                  "peak = largest)", SYNTH_COLUMNS, [])
+    for bs in bench_specs(ctx.full):
+        out = os.path.join(ctx.out_dir, f"bench-{bs.name}.h5")
+        argv = [ctx.symctl, "synthesize", bs.path, "-o", out, "--json", "--quiet"]
+        n = 1 if bs.heavy else ctx.repeat
+        print(f"bench: {bs.path}: {'warm-up + ' if ctx.warmup else ''}{n} measured run(s)",
+              file=sys.stderr, flush=True)
+        runs = []
+        failed = None
+        for i in range((1 if ctx.warmup else 0) + n):
+            r = run_child(argv)
+            if r.returncode != 0:
+                failed = r
+                break
+            if ctx.warmup and i == 0:
+                continue
+            runs.append((r, json.loads(r.stdout)))
+        if failed is not None:
+            msg = (failed.stderr.strip().splitlines() or ["(no message)"])[-1]
+            sec.errors.append(f"{bs.path}: exit {failed.returncode}: {msg}")
+            sec.records.append({"spec": bs.name, "path": bs.path, "error": msg})
+            continue
+        first = runs[0][1]
+        secs = [d["seconds"] for _, d in runs]
+        rec = {
+            "spec": bs.name, "path": bs.path, "spec_name": first.get("spec"),
+            "output": os.path.relpath(out, ROOT), "runs": len(runs),
+            **{k: first[k] for k in ("cells", "inputs", "pairs", "transitions", "winning_cells",
+                                     "target_cells", "obstacle_cells") if k in first},
+        }
+        for phase in ("abstraction", "sets", "solve", "total", "write", "process"):
+            rec[f"{phase}_s"] = _median([s.get(phase) for s in secs])
+        rec["compute_s"] = _median([s.get("abstraction", 0) + s.get("sets", 0) + s.get("solve", 0)
+                                    for s in secs])
+        rec["wall_s"] = _median([r.wall_s for r, _ in runs])
+        # every run, for judging the noise (the table shows medians)
+        rec["wall_s_all"] = [round(r.wall_s, 4) for r, _ in runs]
+        rec["compute_s_all"] = [round(s.get("abstraction", 0) + s.get("sets", 0)
+                                      + s.get("solve", 0), 4) for s in secs]
+        peaks = [r.peak_rss_mb for r, _ in runs if r.peak_rss_mb is not None]
+        rec["peak_rss_mb"] = max(peaks) if peaks else None
+        rec["file_bytes"] = os.path.getsize(out) if os.path.exists(out) else None
+        sec.records.append(rec)
+        anchor = ANCHORS.get(bs.name)
+        if anchor:
+            ref = anchor["values"]
+            for g in anchor["goals"]:
+                refv = ref.get(g.metric)
+                if g.metric == "compute_s":
+                    refv = ref.get("abstraction_s", 0) + ref.get("solve_s", 0)
+                sec.checks.append(Check(
+                    subject=bs.name, goal=f"{g.what} {g.op} {g.limit:g} {g.unit}",
+                    measured=rec.get(g.metric), limit=g.limit, unit=g.unit,
+                    reference=refv, reference_name=anchor["reference"], passed=g.check(rec)))
+    return sec
+
+
+# --------------------------------------------------------------------------- output
+
+def render_table(columns, records):
+    """Plain-text table: first column left-aligned, the others right-aligned."""
+    head = [c.title for c in columns]
+    rows = [[c.cell(rec) for c in columns] for rec in records if "error" not in rec]
+    widths = [max(len(r[i]) for r in [head] + rows) for i in range(len(columns))]
+
+    def line(r):
+        return "  ".join([r[0].ljust(widths[0])] + [r[i].rjust(widths[i]) for i in range(1, len(r))])
+
+    lines = [line(head), "  ".join("-" * w for w in widths)]
+    for rec in records:
+        if "error" in rec:
+            lines.append(f"{rec['spec'].ljust(widths[0])}  ERROR: {rec['error']}")
+        else:
+            lines.append(line([c.cell(rec) for c in columns]))
+    return "\n".join(lines)
+
+
+def render_checks(checks):
+    lines = []
+    for c in checks:
+        m = "-" if c.measured is None else f"{c.measured:.3f} {c.unit}"
+        ref = "" if c.reference is None else f"   ({c.reference_name}: {c.reference:g} {c.unit})"
+        verdict = {True: "PASS", False: "FAIL", None: "n/a "}[c.passed]
+        lines.append(f"  {verdict}  {c.subject}: {c.goal}: measured {m}{ref}")
+    return "\n".join(lines)
+
+
+def machine_info():
+    cpu = platform.processor() or ""
+    try:
+        with open("/proc/cpuinfo") as fh:
+            for line in fh:
+                if line.startswith("model name"):
+                    cpu = line.split(":", 1)[1].strip()
+                    break
+    except OSError:
+        pass
+    try:
+        load = [round(x, 2) for x in os.getloadavg()]
+    except (OSError, AttributeError):
+        load = None
+    return {"host": platform.node(), "platform": platform.platform(), "python": platform.python_version(),
+            "cpu": cpu, "cpu_count": os.cpu_count(), "loadavg_at_start": load}
+
+
+def symctl_version(exe):
+    try:
+        r = subprocess.run([exe, "--version"], capture_output=True, text=True, timeout=60)
+        return r.stdout.strip().split()[-1] if r.returncode == 0 and r.stdout.strip() else None
+    except (OSError, subprocess.SubprocessError):
+        return None
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description="symctl benchmarks (see bench/README.md)")
+    ap.add_argument("--full", action="store_true",
+                    help="also run the heavy specs (specs/vehicle.yaml, minutes); "
+                         "same as SYMCTL_BENCH_FULL=1")
+    ap.add_argument("--repeat", type=int, default=3,
+                    help="measured runs per spec after the warm-up (default 3; heavy specs: 1)")
+    ap.add_argument("--no-warmup", action="store_true",
+                    help="skip the warm-up run that fills the numba cache")
+    ap.add_argument("--only", action="append", metavar="NAME",
+                    help="run only this benchmark (repeatable); see --list")
+    ap.add_argument("--list", action="store_true", help="list the benchmarks and exit")
+    ap.add_argument("--json", dest="json_path", default=os.path.join(ARTIFACTS, "bench.json"),
+                    help="where to write the results (default artifacts/bench.json)")
+    ap.add_argument("--check", action="store_true",
+                    help="exit with status 1 when a goal FAILs (default: report only)")
+    args = ap.parse_args(argv)
+    try:
+        sys.stdout.reconfigure(line_buffering=True)  # keep stdout and stderr in order
+    except AttributeError:  # pragma: no cover
+        pass
+
+    if args.list:
+        for fn in BENCHMARKS:
+            print(f"{fn.bench_name:14s} {(fn.__doc__ or '').strip().splitlines()[0]}")
+        return 0
+    if args.repeat < 1:
+        ap.error("--repeat must be >= 1")
+    full = args.full or os.environ.get("SYMCTL_BENCH_FULL", "") not in ("", "0")
+    os.makedirs(ARTIFACTS, exist_ok=True)
+    exe = symctl_exe()
+    ctx = Context(full=full, repeat=args.repeat, warmup=not args.no_warmup, symctl=exe)
+    selected = [fn for fn in BENCHMARKS if not args.only or fn.bench_name in args.only]
+    unknown = set(args.only or ()) - {fn.bench_name for fn in BENCHMARKS}
+    if unknown:
+        ap.error(f"unknown benchmark(s): {', '.join(sorted(unknown))}")
+
+    started = _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds")
+    machine = machine_info()
+    load, ncpu = machine["loadavg_at_start"], machine["cpu_count"] or 1
+    if load and load[0] > 0.5 * ncpu:
+        print(f"bench: warning: load average {load[0]:g} on {ncpu} CPUs; "
+              "timings will be noisy", file=sys.stderr, flush=True)
+    sections = []
+    for fn in selected:
+        sec = fn(ctx)
+        sections.append(sec)
+        print(f"\n== {sec.title}\n")
+        print(render_table(sec.columns, sec.records))
+        if sec.checks:
+            print("\ngoals:")
+            print(render_checks(sec.checks))
+        for e in sec.errors:
+            print(f"\nbench: error: {e}", file=sys.stderr)
+
+    result = {
+        "started": started,
+        "symctl_version": symctl_version(exe),
+        "machine": machine,
+        "full": full,
+        "repeat": args.repeat,
+        "warmup": ctx.warmup,
+        "benchmarks": {
+            sec.name: {"title": sec.title, "records": sec.records,
+                       "checks": [asdict(c) for c in sec.checks], "errors": sec.errors}
+            for sec in sections
+        },
+    }
+    tmp = args.json_path + f".tmp-{os.getpid()}"
+    with open(tmp, "w") as fh:
+        json.dump(result, fh, indent=2)
+        fh.write("\n")
+    os.replace(tmp, args.json_path)
+    print(f"\nwrote {os.path.relpath(args.json_path, os.getcwd())}")
+
+    failed_goals = [c for s in sections for c in s.checks if c.passed is False]
+    errors = [e for s in sections for e in s.errors]
+    if errors:
+        return 1
+    if failed_goals and args.check:
+        return 1
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,72 @@
+# The vehicle on a road of Section IV of the paper (Figs. 4 and 5).
+#
+# State: planar position (x1, x2) [m], heading x3 [rad] (periodic), speed x4 [m/s].
+# Input: acceleration u1 [m/s^2] in [-6, 4], steering angle u2 [rad] in [-0.5, 0.5].
+#
+#   x' = f(x, u) + w,  f = (x4 cos(alpha + x3) beta, x4 sin(alpha + x3) beta, x4 tan(u2), u1),
+#   alpha = atan(tan(u2)/2), beta = 1/cos(alpha),  |w3| <= 0.01, |w4| <= 0.1.
+#
+# Grid (2,073,600 cells).  Every width puts cell faces on the numbers the paper's
+# sets use: x1 faces at 20, 40 (H0, H1) and 55 (target); x2 faces at 4 (lane
+# boundary, target, H0); x4 faces at 12 (H1).  x4 has width 0.5 and not 1:
+# within one step (tau = 0.1) full braking changes the speed by 0.6 m/s, and a
+# speed cell can only be left *for sure* (worst case, disturbance 0.1*0.1
+# included) when tau*|u1| > width + 2*tau*w4 (0.6 > 0.5 + 0.02).  With width 1 no
+# input ever guarantees a lower speed cell, so the controller could never be
+# forced below 12 m/s (the H1 scenario of Fig. 5 would be unsolvable).
+# See docs/specs.md for the problem size, timings and the winning domain.
+symctl: 1
+name: vehicle
+description: >-
+  Paper Sec. IV: 4-D vehicle on a two-lane road [0,60] x [0,8], reach
+  [55,60] x [0,4] with the lane-keeping running cost (tau^2 + u2^2 + distance
+  to the lane centre lines).
+kind: ode
+states:
+  - {name: x1, lower: 0, upper: 60, width: 0.5}            # 120 cells
+  - {name: x2, lower: 0, upper: 8, width: 4/9}             # 18 cells
+  - {name: x3, lower: -pi - pi/24, upper: pi - pi/24, cells: 24, periodic: true}
+  - {name: x4, lower: 0, upper: 18, width: 1/3}            # 54 cells
+inputs:
+  # 5 x 11 = 55 inputs; u1 = 0 and u2 = 0 are included.
+  - {name: u1, values: [-6, -4, -2, 0, 2, 4]}
+  - {name: u2, lower: -0.5, upper: 0.5, points: 9}
+sampling_time: 0.1
+integration: {substeps: 10}
+define:
+  alpha: atan(tan(u2) / 2)
+  beta: 1 / cos(alpha)                      # = sqrt(1 + tan(u2)^2 / 4)
+  # --- running cost: distance to the lane centre lines M (only x2 and x3 enter:
+  # M spans all of x1 and x4).  Angular distance of x3 to the heading interval
+  # of a lane = max(0, |x3 - centre| (mod 2 pi, in [0, pi]) - 7 pi/16).
+  dth_right: max(0, abs(mod(x3 + pi, 2*pi) - pi) - 7*pi/16)   # centre 0
+  dth_left: max(0, abs(mod(x3, 2*pi) - pi) - 7*pi/16)         # centre pi
+  d_right: sqrt((x2 - 2)**2 + dth_right**2)
+  d_left: sqrt((x2 - 6)**2 + dth_left**2)
+dynamics:
+  x1: x4 * cos(alpha + x3) * beta
+  x2: x4 * sin(alpha + x3) * beta
+  x3: x4 * tan(u2)
+  x4: u1
+disturbance: {x3: 0.01, x4: 0.1}
+growth_bound:
+  # L(u) bounds the Jacobian of f over the domain (diagonal entries: sup of
+  # df_i/dx_i; off-diagonal: sup of |df_i/dx_j|).  f reads x3 and x4 only, and
+  # no f_i reads its own x_i, so the diagonal is 0 and only these entries remain:
+  #   df1/dx3 = -x4 sin(alpha + x3) beta   -> |.| <= x4max * beta
+  #   df1/dx4 =  cos(alpha + x3) beta      -> |.| <= beta
+  #   df2/dx3 =  x4 cos(alpha + x3) beta   -> |.| <= x4max * beta
+  #   df2/dx4 =  sin(alpha + x3) beta      -> |.| <= beta
+  #   df3/dx4 =  tan(u2)                   -> |.| =  |tan(u2)|
+  #   f4 = u1 does not depend on x.
+  # x4max: the solutions that start in the domain stay below 18 + tau*(4 + 0.1)
+  # = 18.41 during one sampling period (and those that exceed 18 leave the
+  # domain, i.e. their transition fails anyway); 18.5 is used.
+  # beta = 1/cos(atan(tan(u2)/2)) = sqrt(1 + tan(u2)^2/4) <= 1.07 on [-0.5, 0.5].
+  x1: {x3: 18.5 * beta, x4: beta}
+  x2: {x3: 18.5 * beta, x4: beta}
+  x3: {x4: abs(tan(u2))}
+target:
+  - {x1: [55, 60], x2: [0, 4], x3: R, x4: [0, 18]}
+# g(x, y, u) = tau^2 + u2^2 + min_{m in M} ||x - m||_2   (tau = 0.1)
+cost: 0.1**2 + u2**2 + min(d_right, d_left)

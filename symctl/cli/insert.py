@@ -1,0 +1,77 @@
+"""``symctl insert-obstacle``: patch an operating controller in place."""
+
+from __future__ import annotations
+
+import json
+import time
+
+import click
+
+from .. import artifact
+from ..errors import InputError
+from ..insertion import MODES, history_entry, insert, obstacle_cells
+from .boxes import BOX_HELP, load_box_file, parse_box
+from .main import EXIT_CODES, cli, handle_errors
+
+
+@cli.command("insert-obstacle", epilog=EXIT_CODES)
+@click.argument("controller", type=click.Path(dir_okay=False, path_type=str))
+@click.option("--box", "boxes", multiple=True, metavar="BOX", help=BOX_HELP)
+@click.option("--boxes", "box_file", type=click.Path(dir_okay=False, path_type=str),
+              help="YAML file with a list of boxes (as a spec's `obstacles`).")
+@click.option("--state", "states", multiple=True, metavar="STATE",
+              help="A state of a finite system to forbid (repeatable).")
+@click.option("--mode", type=click.Choice(MODES), default="stopgap", show_default=True,
+              help="stopgap: Alg. 1 of the paper (safety, milliseconds); optimal: exact repair, "
+                   "equal to a full re-synthesis.")
+@click.option("--dry-run", is_flag=True, help="Compute and report, do not write the file.")
+@click.option("--json", "as_json", is_flag=True, help="Print a JSON summary on stdout.")
+@click.option("--lock-timeout", type=float, default=30.0, show_default=True,
+              help="Seconds to wait for another writer of the same file.")
+@handle_errors
+def insert_cmd(controller, boxes, box_file, states, mode, dry_run, as_json, lock_timeout):
+    """Insert a new state obstacle into the controller CONTROLLER and patch
+    the file in place.
+
+    The file is replaced atomically (old or new controller, never a mix, even
+    if the process is killed) under an exclusive lock; every insertion is
+    recorded in it (`symctl info` lists them).
+
+    \b
+    Examples:
+      symctl insert-obstacle artifacts/vehicle.h5 --box 'x1=20:40,x2=0:4'
+      symctl insert-obstacle artifacts/vehicle.h5 --box '20:40,0:8,R,12:18' --mode optimal --json
+      symctl insert-obstacle artifacts/fig3.h5 --state 6
+    """
+    t0 = time.perf_counter()
+    if not dry_run:
+        artifact.check_writable(controller)
+    if not (boxes or box_file or states):
+        raise InputError("no obstacle given: use --box, --boxes FILE or --state")
+    with artifact.locked(controller, timeout=lock_timeout):
+        art = artifact.load(controller)
+        t_load = time.perf_counter()
+        names = list(art.state_names)
+        parsed = [parse_box(b, names) for b in boxes]
+        if box_file:
+            parsed += list(load_box_file(box_file, names))
+        mask = obstacle_cells(art, parsed, states)
+        rep = insert(art, mask, mode)
+        entry = history_entry(rep, parsed, states, names)
+        art.history.append(entry)
+        rep.seconds["load"] = t_load - t0
+        if not dry_run:
+            t_w = time.perf_counter()
+            artifact.save(controller, art)
+            rep.seconds["write"] = time.perf_counter() - t_w
+    rep.seconds["process_total"] = time.perf_counter() - t0
+    d = rep.as_dict()
+    d.update(file=controller, dry_run=dry_run)
+    if as_json:
+        click.echo(json.dumps(d))
+    else:
+        click.echo(f"symctl: {controller}: {mode}: {rep.obstacle_cells} obstacle cells, "
+                   f"{rep.newly_forbidden} newly forbidden, {rep.switched} switched input, "
+                   f"{rep.lost_symbol} lost their symbol"
+                   f"{' (dry run, file unchanged)' if dry_run else ''}; "
+                   f"{1000 * rep.seconds['total']:.1f} ms", err=True)

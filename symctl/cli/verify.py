@@ -1,0 +1,50 @@
+"""``symctl verify``: an independent check of a controller file."""
+
+from __future__ import annotations
+
+import json
+import sys
+
+import click
+
+from .. import artifact
+from ..errors import EXIT_CHECK_FAILED
+from ..verification import verify
+from ._progress import PhaseProgress
+from .main import EXIT_CODES, cli, handle_errors
+
+
+@cli.command("verify", epilog=EXIT_CODES)
+@click.argument("controller", type=click.Path(dir_okay=False, path_type=str))
+@click.option("--json", "as_json", is_flag=True, help="Print the report as JSON.")
+@click.option("-q", "--quiet", is_flag=True, help="No progress bar.")
+@handle_errors
+def verify_cmd(controller, as_json, quiet):
+    """Check CONTROLLER with code independent of the solver: every cell with
+    a symbol steers, under its input, into valid cells only (no obstacle, a
+    target or a cell with a symbol, inside the domain); for a file marked
+    optimal, the stored values also satisfy the Bellman equation.
+
+    Exits with 1 when a violation is found, listing them.
+
+    \b
+    Examples:
+      symctl verify artifacts/vehicle.h5
+      symctl verify artifacts/vehicle.h5 --json | jq .violation_count
+    """
+    art = artifact.load(controller)
+    with PhaseProgress(enabled=not quiet) as bar:
+        rep = verify(art, progress=lambda d, t: bar("verify", d, t))
+    if as_json:
+        click.echo(json.dumps(dict(rep.as_dict(), file=controller)))
+    else:
+        what = "safety and Bellman equation" if rep.optimal_checked else "safety"
+        if rep.ok:
+            click.echo(f"{controller}: OK ({what}; {rep.checked_cells} cells with a symbol, "
+                       f"{rep.checked_pairs} pairs checked)")
+        else:
+            click.echo(f"{controller}: {rep.violation_count} violations ({what})")
+            for v in rep.violations:
+                click.echo(f"  cell {v['cell']} input {v['input']}: {v['kind']}")
+    if not rep.ok:
+        sys.exit(EXIT_CHECK_FAILED)

@@ -1,0 +1,256 @@
+"""Obstacle insertion into an operating controller (Section III of the paper).
+
+Two modes, both local to the neighbourhood of the new obstacle:
+
+``stopgap``
+    Algorithm 1 (restated in ``shared/notes/algorithm-1.md``;
+    :func:`symctl.kernels.stopgap`): every cell whose *current* input may
+    reach a newly forbidden cell takes another input whose successors are all
+    valid, or loses its symbol and is forbidden in turn.  Guarantee: no cell
+    with a symbol can reach a forbidden cell (Theorem III.1).  The cells that
+    keep a symbol are the maximal controlled-invariant subset of the old
+    winning domain minus the obstacle.  Values are then re-evaluated for the
+    patched closed loop on the cells whose loop changed (worst-case cost of
+    the *new* controller; ``inf`` where it may cycle without reaching the
+    target, although it stays safe).
+
+``optimal``
+    The exact repair: with ``A`` the cells whose old closed loop can reach the
+    new obstacle (:func:`symctl.kernels.backward_closure`), the old values are
+    still optimal outside ``A`` (obstacles only grow, so the new optimum is
+    ``>=`` the old values, and outside ``A`` the old controller attains them).
+    Re-solving the min-max problem on ``A`` alone with the values outside as
+    boundary gives exactly the result of a full re-synthesis.
+"""
+
+from __future__ import annotations
+
+import datetime as _dt
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from . import kernels as K
+from .errors import InputError
+from .solver import NO_INPUT, TARGET, BoxArrays, Controller, solve
+
+_I32 = np.zeros(0, dtype=np.int32)
+_I64 = np.zeros(0, dtype=np.int64)
+
+MODES = ("stopgap", "optimal")
+
+
+@dataclass
+class InsertionReport:
+    """What an insertion changed.
+
+    Attributes
+    ----------
+    mode : str
+    obstacle_cells : int
+        Cells of the new obstacle that were not forbidden before.
+    newly_forbidden : int
+        Cells that are forbidden now and were not before: the obstacle's
+        cells plus those declared forbidden by the algorithm (stopgap) or
+        left unsolvable by the repair (optimal).
+    switched : int
+        Cells that keep a symbol but changed their input.
+    lost_symbol : int
+        Cells (targets included) that had a symbol or were targets and have
+        none now.
+    affected : int
+        Cells the algorithm looked at (stopgap: closed-loop region whose
+        values were re-evaluated; optimal: the re-solved region).
+    waves : int
+    full_resolve : bool
+        The optimal mode had to re-solve everything (the file was not
+        optimal any more after a stopgap insertion).
+    seconds : dict
+    """
+
+    mode: str
+    obstacle_cells: int = 0
+    newly_forbidden: int = 0
+    switched: int = 0
+    lost_symbol: int = 0
+    affected: int = 0
+    waves: int = 0
+    full_resolve: bool = False
+    seconds: dict = field(default_factory=dict)
+
+    def as_dict(self):
+        d = dict(self.__dict__)
+        d["seconds"] = {k: round(v, 6) for k, v in self.seconds.items()}
+        return d
+
+
+def system_arrays(art):
+    """Kernel arrays of an artifact (built on first use, cached on it)."""
+    arr = getattr(art, "_arrays", None)
+    if arr is None:
+        arr = BoxArrays.from_abstraction(art.abstraction) if art.kind == "ode" else art.system
+        art._arrays = arr
+    return arr
+
+
+def obstacle_cells(art, boxes=(), states=()):
+    """Cells of a new obstacle: ``boxes`` (outer approximation on the grid)
+    for an ODE artifact, or ``states`` (indices or names) for a finite one.
+
+    Returns
+    -------
+    ndarray (N,), bool
+
+    Raises
+    ------
+    InputError
+        A box of the wrong dimension, an empty box, a box that misses the
+        domain, an unknown state.
+    """
+    N = art.n_cells
+    mask = np.zeros(N, dtype=bool)
+    if art.kind == "ode":
+        if states:
+            raise InputError("--state is for finite systems; this controller is a grid: use --box")
+        g = art.grid
+        for i, b in enumerate(boxes):
+            bounds = b.bounds if hasattr(b, "bounds") else tuple(b)
+            if len(bounds) != g.ndim:
+                raise InputError(f"box {i + 1} has {len(bounds)} dimensions, the grid has "
+                                 f"{g.ndim} ({', '.join(art.state_names)})")
+            for d, (lo, hi) in enumerate(bounds):
+                if not lo <= hi:
+                    raise InputError(f"box {i + 1}: {art.state_names[d]}: lower bound {lo:g} > "
+                                     f"upper bound {hi:g}")
+            if not g.box_inside_domain(bounds):
+                dom = ", ".join(f"{n} [{a:g}, {c:g}]" for n, a, c in
+                                zip(art.state_names, g.lower, g.upper))
+                raise InputError(f"box {i + 1} lies outside the domain ({dom})")
+            mask |= g.box_mask(bounds, inner=False)
+    else:
+        if boxes:
+            raise InputError("--box is for grid controllers; this one is a finite system: "
+                             "use --state")
+        names = list(art.state_names)
+        for s in states:
+            key = str(s)
+            if key in names:
+                mask[names.index(key)] = True
+            elif key.lstrip("-").isdigit() and 0 <= int(key) < N and not any(
+                    n.lstrip("-").isdigit() for n in names):
+                mask[int(key)] = True
+            else:
+                raise InputError(f"unknown state {s!r}; states: {', '.join(names[:20])}"
+                                 + (" ..." if N > 20 else ""))
+    return mask
+
+
+def insert(art, new_mask, mode="stopgap"):
+    """Insert the obstacle ``new_mask`` into the artifact's controller in memory.
+
+    Updates ``art.controller``, ``art.obstacle``, ``art.target``,
+    ``art.optimal`` and ``art.history`` (the caller adds the boxes to the
+    history entry).
+
+    Parameters
+    ----------
+    art : Artifact
+    new_mask : ndarray (N,), bool
+    mode : {"stopgap", "optimal"}
+
+    Returns
+    -------
+    InsertionReport
+    """
+    if mode not in MODES:
+        raise InputError(f"unknown mode {mode!r}; expected one of: {', '.join(MODES)}")
+    t0 = time.perf_counter()
+    arr = system_arrays(art)
+    S = arr.system()
+    t_sys = time.perf_counter()
+    old = art.controller
+    H = np.flatnonzero(new_mask & ~art.obstacle).astype(np.int64)
+    rep = InsertionReport(mode=mode, obstacle_cells=int(H.size))
+    rep.seconds["prepare"] = t_sys - t0
+    inp = old.input.copy()
+    V = old.value.copy()
+    target = art.target & ~new_mask
+    obstacle = art.obstacle | new_mask
+    if mode == "stopgap":
+        forbidden = obstacle.astype(np.uint8)
+        forbidden[H] = 0  # the kernel marks the new cells itself
+        t1 = time.perf_counter()
+        rep.waves = int(K.stopgap(S, H, inp, forbidden))
+        t2 = time.perf_counter()
+        rep.seconds["algorithm1"] = t2 - t1
+        # values: re-evaluate the closed loop where it changed
+        changed = np.flatnonzero(inp != old.input).astype(np.int64)
+        V[changed[inp[changed] == NO_INPUT]] = np.inf
+        seeds = changed[inp[changed] >= 0]
+        mark = np.zeros(V.shape[0], dtype=np.uint8)
+        region = K.backward_closure(S, seeds, inp, mark)
+        region = region[inp[region] >= 0]
+        V[region] = np.inf
+        final = np.ones(V.shape[0], dtype=np.uint8)
+        final[region] = 0
+        fixed = np.where(inp >= 0, inp, 0).astype(np.int32)
+        K.dijkstra(S, region, final, _I64, V, inp, True, fixed)
+        rep.affected = int(region.size)
+        rep.seconds["evaluate"] = time.perf_counter() - t2
+        new_ctrl = Controller(V, inp)
+        optimal = False
+    else:
+        t1 = time.perf_counter()
+        if not art.optimal:
+            new_ctrl = solve(arr, target, obstacle)
+            rep.full_resolve = True
+            rep.affected = int(V.shape[0])
+        else:
+            mark = np.zeros(V.shape[0], dtype=np.uint8)
+            A = K.backward_closure(S, H, old.input, mark)
+            region = A[~obstacle[A]]
+            V[H] = np.inf
+            inp[H] = NO_INPUT
+            V[region] = np.inf
+            inp[region] = NO_INPUT
+            final = np.ones(V.shape[0], dtype=np.uint8)
+            final[region] = 0
+            K.dijkstra(S, region, final, _I64, V, inp, True, _I32)
+            inp[region[~np.isfinite(V[region])]] = NO_INPUT
+            rep.affected = int(region.size)
+            new_ctrl = Controller(V, inp)
+        rep.seconds["repair"] = time.perf_counter() - t1
+        optimal = True
+    t3 = time.perf_counter()
+    o_in, n_in = old.input, new_ctrl.input
+    had = o_in != NO_INPUT
+    has = n_in != NO_INPUT
+    rep.lost_symbol = int((had & ~has).sum())
+    rep.switched = int(((o_in >= 0) & (n_in >= 0) & (o_in != n_in)).sum())
+    lost = had & ~has
+    rep.newly_forbidden = int(H.size + (lost & ~new_mask).sum())
+    rep.seconds["summary"] = time.perf_counter() - t3
+    rep.seconds["total"] = time.perf_counter() - t0
+    art.controller = new_ctrl
+    art.controller.input[target & ~obstacle] = TARGET
+    art.obstacle = obstacle
+    art.target = target
+    art.optimal = optimal
+    return rep
+
+
+def history_entry(rep, boxes=(), states=(), state_names=()):
+    """The record of one insertion that the artifact keeps (JSON-ready)."""
+    def fmt(v):
+        return None if not np.isfinite(v) else float(v)
+
+    entry = {
+        "time": _dt.datetime.now(_dt.timezone.utc).isoformat(),
+        "mode": rep.mode,
+        "boxes": [{n: [fmt(lo), fmt(hi)] for n, (lo, hi) in zip(state_names, b.bounds)
+                   if np.isfinite(lo) or np.isfinite(hi)} for b in boxes],
+        "states": [str(s) for s in states],
+    }
+    entry.update({k: v for k, v in rep.as_dict().items() if k not in ("mode",)})
+    return entry

@@ -1,0 +1,192 @@
+"""An independent check of a controller file (``symctl verify``).
+
+Deliberately simple numpy code that shares nothing with the solver or the
+insertion kernels: it expands successor boxes on its own and checks
+
+* safety: every cell with a symbol has, under its input, a successor set that
+  stays in the domain and consists of valid cells (not an obstacle, and a
+  target or a cell with a symbol);
+* for a file marked optimal, the Bellman equation of the reach-avoid problem:
+  ``V = 0`` on targets, ``V(x) = g(x, mu(x)) + max V(F(x, mu(x)))`` on the
+  other winning cells, ``V(x) <= g(x, u) + max V(F(x, u))`` for every input
+  (so ``mu`` is a minimizer), and every input of a losing cell fails or has a
+  losing successor.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+TOL = 1e-9
+
+
+@dataclass
+class VerifyReport:
+    checked_cells: int = 0
+    checked_pairs: int = 0
+    optimal_checked: bool = False
+    violations: list = field(default_factory=list)
+    violation_count: int = 0
+
+    @property
+    def ok(self):
+        return self.violation_count == 0
+
+    def add(self, kind, cells, inputs, limit=100):
+        cells = np.asarray(cells)
+        self.violation_count += int(cells.size)
+        for c, u in zip(cells[: max(0, limit - len(self.violations))],
+                        np.asarray(inputs)[: max(0, limit - len(self.violations))]):
+            self.violations.append({"kind": kind, "cell": int(c), "input": int(u)})
+
+    def as_dict(self):
+        return {"ok": self.ok, "checked_cells": self.checked_cells,
+                "checked_pairs": self.checked_pairs, "optimal_checked": self.optimal_checked,
+                "violation_count": self.violation_count, "violations": self.violations}
+
+
+def _box_successors(ab, cells, inputs):
+    """Successor sets of pairs (cells[i], inputs[i]) of a box abstraction.
+
+    Returns ``fail`` (M,) bool and a generator of ``(active (M,) bool,
+    succ (M,) int64)``, one per position in the largest box.
+    """
+    g = ab.grid
+    j = np.array(np.unravel_index(cells, tuple(g.counts)))  # (d, M)
+    stride = np.zeros(g.ndim, dtype=np.int64)
+    acc = 1
+    for i in sorted(ab.dep_dims, reverse=True):
+        stride[i] = acc
+        acc *= int(g.counts[i])
+    k = (j * stride[:, None]).sum(axis=0)
+    lo = j + ab.off_lo[k, inputs].T.astype(np.int64)
+    ext = ab.ext[k, inputs].T.astype(np.int64)
+    n = g.counts[:, None]
+    per = g.periodic[:, None]
+    fail = ~ab.valid[k, inputs] | np.any(~per & ((lo < 0) | (lo + ext > n)), axis=0)
+    vol = np.prod(ext, axis=0)
+    top = int(vol.max()) if vol.size else 0
+    gstrides = g.strides[:, None]
+
+    def gen():
+        for t in range(top):
+            active = (t < vol) & ~fail
+            rem = np.full(cells.shape, t, dtype=np.int64)
+            idx = np.zeros_like(lo)
+            for i in range(g.ndim - 1, -1, -1):
+                idx[i] = rem % ext[i]
+                rem //= ext[i]
+            c = lo + idx
+            c = np.where(per, np.mod(c, n), np.clip(c, 0, n - 1))
+            yield active, (c * gstrides).sum(axis=0)
+
+    return fail, gen()
+
+
+def _csr_successors(sys, cells, inputs):
+    p = cells * sys.n_inputs + inputs
+    a, b = sys.succ_ptr[p], sys.succ_ptr[p + 1]
+    fail = b == a
+    top = int((b - a).max()) if p.size else 0
+
+    def gen():
+        for t in range(top):
+            active = (a + t < b)
+            yield active, sys.succ[np.where(active, a + t, 0)]
+
+    return fail, gen()
+
+
+def _pair_cost(art, cells, inputs):
+    if art.kind == "ode":
+        ab = art.abstraction
+        g = ab.grid
+        j = np.array(np.unravel_index(cells, tuple(g.counts)))
+        stride = np.zeros(g.ndim, dtype=np.int64)
+        acc = 1
+        for i in sorted(ab.cost_dims, reverse=True):
+            stride[i] = acc
+            acc *= int(g.counts[i])
+        return ab.cost[(j * stride[:, None]).sum(axis=0), inputs]
+    return art.system.cost[cells * art.system.n_inputs + inputs]
+
+
+def _max_over_successors(art, cells, inputs, values, ok_mask=None):
+    """(fail, max V over successors, all successors satisfy ok_mask)."""
+    succ = _box_successors if art.kind == "ode" else _csr_successors
+    fail, gen = succ(art.abstraction if art.kind == "ode" else art.system, cells, inputs)
+    mx = np.full(cells.shape, -np.inf)
+    allok = np.ones(cells.shape, dtype=bool)
+    for active, s in gen:
+        mx = np.where(active, np.maximum(mx, values[s]), mx)
+        if ok_mask is not None:
+            allok &= ~active | ok_mask[s]
+    return fail, mx, allok
+
+
+def verify(art, chunk=1 << 16, progress=None):
+    """Check a loaded artifact; returns a :class:`VerifyReport`."""
+    rep = VerifyReport()
+    ctrl = art.controller
+    inp, V = ctrl.input, ctrl.value
+    obstacle = art.obstacle
+    target = art.target & ~obstacle
+    valid = ~obstacle & (target | (inp >= 0))
+    nu = art.n_inputs
+    cells = np.flatnonzero(inp >= 0)
+    rep.checked_cells = int(cells.size)
+    bad_sym = np.flatnonzero(((inp >= 0) & obstacle) | ((inp == -2) & ~target))
+    if bad_sym.size:
+        rep.add("symbol on an obstacle or a non-target cell marked target", bad_sym, inp[bad_sym])
+    cand = np.flatnonzero(~target & ~obstacle)
+    total = cells.size + (cand.size * nu if art.optimal else 0)
+    done = 0
+    for s in range(0, cells.size, chunk):
+        c = cells[s:s + chunk]
+        u = inp[c].astype(np.int64)
+        fail, mx, allok = _max_over_successors(art, c, u, V, valid)
+        rep.checked_pairs += int(c.size)
+        if fail.any():
+            rep.add("chosen input leaves the domain or is unavailable", c[fail], u[fail])
+        bad = ~fail & ~allok
+        if bad.any():
+            rep.add("a successor under the chosen input is forbidden or has no symbol",
+                    c[bad], u[bad])
+        if art.optimal:
+            g = _pair_cost(art, c, u)
+            q = g + mx
+            with np.errstate(invalid="ignore"):
+                wrong = ~fail & ~(np.abs(q - V[c]) <= TOL * np.maximum(1.0, np.abs(V[c])))
+            if wrong.any():
+                rep.add("value is not g + max V(successors) under the chosen input",
+                        c[wrong], u[wrong])
+        done += c.size
+        if progress:
+            progress(done, total)
+    if art.optimal:
+        rep.optimal_checked = True
+        win = np.isfinite(V)
+        if (V[target] != 0).any():
+            t = np.flatnonzero(target & (V != 0))
+            rep.add("target cell with a non-zero value", t, np.full(t.size, -2))
+        for s in range(0, cand.size, chunk):
+            c = cand[s:s + chunk]
+            for u in range(nu):
+                uu = np.full(c.size, u, dtype=np.int64)
+                fail, mx, _ = _max_over_successors(art, c, uu, V)
+                q = np.where(fail, np.inf, _pair_cost(art, c, uu) + mx)
+                with np.errstate(invalid="ignore"):
+                    better = np.isfinite(q) & (q < V[c] - TOL * np.maximum(1.0, np.abs(q)))
+                if better.any():
+                    rep.add("an input achieves a lower value than the stored one (not the "
+                            "least fixpoint)", c[better], uu[better])
+                rep.checked_pairs += int(c.size)
+                done += c.size
+            if progress:
+                progress(done, total)
+        lose = np.flatnonzero(~win & (inp >= 0))
+        if lose.size:
+            rep.add("cell with a symbol but infinite value", lose, inp[lose])
+    return rep

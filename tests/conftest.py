@@ -1,0 +1,267 @@
+"""Shared oracles and generators of the symctl test suite.
+
+Everything here is deliberately independent of the code under test: plain
+Python/numpy brute force written from the documented contracts (the module
+docstrings of ``symctl.abstraction``, ``symctl.solver`` and
+``docs/spec-format.md``), not from the implementations.
+
+Test modules import the helpers with ``from conftest import ...`` (pytest puts
+``tests/`` on ``sys.path``; the directory has no ``__init__.py``).
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, settings
+from hypothesis import strategies as st
+
+from symctl.abstraction import BoxAbstraction
+from symctl.grid import Grid
+
+ROOT = Path(__file__).resolve().parent.parent
+TINY = ROOT / "specs" / "tiny"
+
+#: hypothesis settings for tests that call numba kernels: the first call may
+#: compile for seconds, so no deadline.
+PROPERTY = dict(deadline=None, suppress_health_check=[HealthCheck.too_slow])
+
+
+def prop_settings(n, **kw):
+    return settings(max_examples=n, **PROPERTY, **kw)
+
+
+# ---------------------------------------------------------------- grids
+def make_grid(lower, upper, counts, periodic):
+    d = len(counts)
+    return Grid(lower=np.asarray(lower, dtype=np.float64), upper=np.asarray(upper, dtype=np.float64),
+                counts=np.asarray(counts, dtype=np.int64), periodic=np.asarray(periodic, dtype=bool),
+                names=tuple(f"x{i}" for i in range(d)))
+
+
+def subgrid_index(j, counts, dims):
+    """Row-major index of the sub-grid over ``dims`` of per-dimension indices
+    ``j`` (written from the definition, not with symctl's strides)."""
+    k = 0
+    for i in sorted(dims):
+        k = k * int(counts[i]) + int(j[i])
+    return k
+
+
+def flat_index(j, counts):
+    f = 0
+    for i in range(len(counts)):
+        f = f * int(counts[i]) + int(j[i])
+    return f
+
+
+# ---------------------------------------------------------------- boxes
+def brute_successors(ab):
+    """Explicit successor sets of a BoxAbstraction, from the definition in the
+    ``symctl.abstraction`` docstring: the successor box of cell ``j`` under
+    ``u`` is ``[j + off_lo, j + off_lo + ext - 1]`` per dimension (class
+    ``k`` of ``j`` over ``dep_dims``), wrapped in periodic dimensions, failing
+    when it leaves a non-periodic one or when ``valid`` is false.
+
+    Returns a list (per pair ``p = x * nu + u``) of frozensets; an empty set
+    is a failing pair."""
+    g = ab.grid
+    counts = [int(c) for c in g.counts]
+    d = len(counts)
+    nu = ab.n_inputs
+    out = []
+    for x in range(g.size):
+        j = np.unravel_index(x, counts)
+        k = subgrid_index(j, counts, ab.dep_dims)
+        for u in range(nu):
+            if not ab.valid[k, u]:
+                out.append(frozenset())
+                continue
+            ranges, ok = [], True
+            for i in range(d):
+                lo = int(j[i]) + int(ab.off_lo[k, u, i])
+                ex = int(ab.ext[k, u, i])
+                r = list(range(lo, lo + ex))
+                if g.periodic[i]:
+                    r = sorted({c % counts[i] for c in r})
+                elif lo < 0 or lo + ex > counts[i]:
+                    ok = False
+                ranges.append(r)
+            if not ok:
+                out.append(frozenset())
+                continue
+            cells = [()]
+            for r in ranges:
+                cells = [c + (v,) for c in cells for v in r]
+            out.append(frozenset(flat_index(c, counts) for c in cells))
+    return out
+
+
+def brute_costs(ab):
+    g = ab.grid
+    counts = [int(c) for c in g.counts]
+    nu = ab.n_inputs
+    cost = np.empty(g.size * nu)
+    for x in range(g.size):
+        j = np.unravel_index(x, counts)
+        k = subgrid_index(j, counts, ab.cost_dims)
+        cost[x * nu:(x + 1) * nu] = ab.cost[k]
+    return cost
+
+
+def to_csr(lists):
+    ptr = np.zeros(len(lists) + 1, dtype=np.int64)
+    ptr[1:] = np.cumsum([len(s) for s in lists])
+    succ = np.array([y for s in lists for y in sorted(s)], dtype=np.int64)
+    return ptr, succ
+
+
+@st.composite
+def box_abstractions(draw, max_dims=3, max_count=6, max_inputs=3):
+    """Random factored box abstractions: 1-3 dims, counts 2-6, random periodic
+    flags, random ``dep_dims`` and ``cost_dims`` subsets, random offset and
+    extent tables (ext >= 1, capped at the count in periodic dims; offsets
+    beyond the period in periodic dims), random valid flags and costs."""
+    d = draw(st.integers(1, max_dims))
+    counts = [draw(st.integers(2, max_count)) for _ in range(d)]
+    periodic = [draw(st.booleans()) for _ in range(d)]
+    dep = sorted(draw(st.sets(st.integers(0, d - 1))))
+    cdims = sorted(draw(st.sets(st.integers(0, d - 1))))
+    nu = draw(st.integers(1, max_inputs))
+    max_ext = draw(st.sampled_from([1, 1, 2, 2, 3, 4]))
+    p_valid = draw(st.sampled_from([1.0, 0.9, 0.6]))
+    integer_cost = draw(st.booleans())
+    seed = draw(st.integers(0, 2**32 - 1))
+    rng = np.random.default_rng(seed)
+    n_class = int(np.prod([counts[i] for i in dep])) if dep else 1
+    n_cc = int(np.prod([counts[i] for i in cdims])) if cdims else 1
+    off = np.empty((n_class, nu, d), dtype=np.int32)
+    ext = np.empty((n_class, nu, d), dtype=np.int32)
+    for i in range(d):
+        n = counts[i]
+        e = rng.integers(1, max_ext + 1, size=(n_class, nu))
+        if periodic[i]:
+            e = np.minimum(e, n)
+            o = rng.integers(-2 * n, 2 * n + 1, size=(n_class, nu))
+        else:
+            # mostly near the cell (so that many pairs stay inside), sometimes far
+            o = rng.integers(-3, 3, size=(n_class, nu)) - (e - 1) // 2
+            far = rng.random((n_class, nu)) < 0.05
+            o = np.where(far, rng.integers(-n - 2, n + 2, size=(n_class, nu)), o)
+        off[:, :, i] = o
+        ext[:, :, i] = e
+    valid = rng.random((n_class, nu)) < p_valid
+    if integer_cost:
+        cost = rng.integers(1, 6, size=(n_cc, nu)).astype(np.float64)
+    else:
+        cost = rng.uniform(0.05, 3.0, size=(n_cc, nu))
+    grid = make_grid(rng.uniform(-2, 0, d), rng.uniform(1, 3, d), counts, periodic)
+    ab = BoxAbstraction(grid=grid, inputs=np.arange(nu, dtype=np.float64)[:, None],
+                        dep_dims=np.array(dep, dtype=np.int64), off_lo=off, ext=ext,
+                        valid=valid, cost_dims=np.array(cdims, dtype=np.int64), cost=cost,
+                        radius=np.zeros((nu, d)))
+    N = grid.size
+    # targets: random cells plus, often, a slab of the grid (so that whole
+    # successor boxes fit in and the winning sets are not trivial)
+    p_t = draw(st.sampled_from([0.05, 0.2, 0.5]))
+    p_o = draw(st.sampled_from([0.0, 0.05, 0.2]))
+    target = rng.random(N) < p_t
+    if draw(st.booleans()):
+        i = int(rng.integers(d))
+        j = grid.unravel(np.arange(N))[i]
+        cut = int(rng.integers(counts[i]))
+        target |= (j <= cut) if rng.random() < 0.5 else (j >= cut)
+    obstacle = rng.random(N) < p_o
+    return ab, target, obstacle
+
+
+# ---------------------------------------------------------------- solver oracles
+def attractor(n, nu, lists, target, obstacle):
+    """Winning set of the reach-avoid game by the classical attractor
+    iteration: W = T\\H, then add x not in H with an input whose (non-empty)
+    successor set lies in W, until nothing changes."""
+    W = set(np.flatnonzero(np.asarray(target) & ~np.asarray(obstacle)).tolist())
+    changed = True
+    while changed:
+        changed = False
+        for x in range(n):
+            if x in W or obstacle[x]:
+                continue
+            for u in range(nu):
+                s = lists[x * nu + u]
+                if s and all(y in W for y in s):
+                    W.add(x)
+                    changed = True
+                    break
+    win = np.zeros(n, dtype=bool)
+    win[list(W)] = True
+    return win
+
+
+def check_controller(ctrl, nu, lists, cost, target, obstacle, rel=1e-12):
+    """The closed-loop guarantee and the Bellman optimality of a Controller,
+    checked exhaustively on explicit successor sets ``lists`` (per pair)."""
+    V, inp = np.asarray(ctrl.value), np.asarray(ctrl.input)
+    n = V.shape[0]
+    target = np.asarray(target, bool)
+    obstacle = np.asarray(obstacle, bool)
+    tgt = target & ~obstacle
+    win = np.isfinite(V)
+    assert not (win & obstacle).any(), "an obstacle cell is winning"
+    assert np.all(V[tgt] == 0.0) and np.all(inp[tgt] == -2), "target cells must have V=0, input -2"
+    assert np.array_equal(inp >= 0, win & ~tgt), "input >= 0 exactly on winning non-target cells"
+    assert np.all(inp[~win] == -1), "non-winning cells must have input -1"
+    assert np.all(V[win] >= 0)
+    for x in np.flatnonzero(win & ~tgt):
+        u = int(inp[x])
+        assert 0 <= u < nu
+        s = lists[x * nu + u]
+        assert s, f"cell {x}: chosen input {u} is not available"
+        g = cost[x * nu + u]
+        tol = rel * max(1.0, abs(V[x]))
+        for y in s:
+            assert win[y], f"cell {x}, input {u}: successor {y} is not winning"
+            assert V[x] - V[y] >= g - tol, f"cell {x}: V(x) - V({y}) = {V[x] - V[y]} < g = {g}"
+        # Bellman: V(x) is attained by the chosen input and no input does better
+        q = g + max(V[y] for y in s)
+        assert abs(V[x] - q) <= tol, f"cell {x}: V = {V[x]} but g + max V(succ) = {q}"
+        for v in range(nu):
+            s2 = lists[x * nu + v]
+            if s2:
+                q2 = cost[x * nu + v] + max(V[y] for y in s2)
+                assert q2 >= V[x] - tol, f"cell {x}: input {v} gives {q2} < V = {V[x]}"
+    # a losing cell has no input whose successors are all winning
+    for x in np.flatnonzero(~win & ~obstacle):
+        for v in range(nu):
+            s2 = lists[x * nu + v]
+            assert not (s2 and all(win[y] for y in s2)), \
+                f"losing cell {x} has input {v} into the winning set"
+
+
+# ---------------------------------------------------------------- specs
+def tiny_spec_path(name):
+    return TINY / f"{name}.yaml"
+
+
+@pytest.fixture(scope="session")
+def tiny_abstractions():
+    """Session cache: name -> (OdeSpec, BoxAbstraction) of specs/tiny/NAME.yaml."""
+    from symctl.abstraction import build_abstraction
+    from symctl.spec import load_spec
+
+    cache = {}
+
+    def get(name):
+        if name not in cache:
+            spec = load_spec(tiny_spec_path(name))
+            cache[name] = (spec, build_abstraction(spec))
+        return cache[name]
+
+    return get
+
+
+def is_root():
+    return hasattr(os, "geteuid") and os.geteuid() == 0
