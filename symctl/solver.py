@@ -116,9 +116,7 @@ class BoxArrays:
                 self.counts, self.periodic, self.strides, self.dep_mask, self.cls_coords,
                 self.off_lo, self.ext, inv_ptr, inv_k)
             nu = self.off_lo.shape[1]
-            per_entry = np.diff(dptr)
-            per_qu = np.add.reduceat(per_entry, inv_ptr[:-1]) if per_entry.size else per_entry
-            per_qu = np.where(np.diff(inv_ptr) > 0, per_qu, 0) if per_qu.size else per_qu
+            per_qu = dptr[inv_ptr[1:]] - dptr[inv_ptr[:-1]]  # predecessors per (class, input)
             maxpred = int(per_qu.max()) if per_qu.size else 1
             maxsucc = int(K.max_box_volume(self.ext))
             self._system = (K.BOX, nu, self.n_cells, self.counts, self.periodic, self.strides,

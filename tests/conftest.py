@@ -132,12 +132,16 @@ def box_abstractions(draw, max_dims=3, max_count=6, max_inputs=3):
     cdims = sorted(draw(st.sets(st.integers(0, d - 1))))
     nu = draw(st.integers(1, max_inputs))
     max_ext = draw(st.sampled_from([1, 1, 2, 2, 3, 4]))
-    p_valid = draw(st.sampled_from([1.0, 0.9, 0.6]))
+    p_valid = draw(st.sampled_from([1.0, 0.95, 0.7]))
     integer_cost = draw(st.booleans())
     seed = draw(st.integers(0, 2**32 - 1))
     rng = np.random.default_rng(seed)
     n_class = int(np.prod([counts[i] for i in dep])) if dep else 1
     n_cc = int(np.prod([counts[i] for i in cdims])) if cdims else 1
+    # "drift": every input moves by a shift per dimension plus a little noise
+    # per class (like a real abstraction: chains of moves reach a target);
+    # "random": offsets anywhere near the cell
+    drift = draw(st.sampled_from([True, True, False]))
     off = np.empty((n_class, nu, d), dtype=np.int32)
     ext = np.empty((n_class, nu, d), dtype=np.int32)
     for i in range(d):
@@ -145,6 +149,13 @@ def box_abstractions(draw, max_dims=3, max_count=6, max_inputs=3):
         e = rng.integers(1, max_ext + 1, size=(n_class, nu))
         if periodic[i]:
             e = np.minimum(e, n)
+        if drift:
+            shift = rng.integers(-2, 3, size=(1, nu))
+            noise = rng.choice([-1, 0, 0, 0, 1], size=(n_class, nu))
+            o = shift + noise - (e - 1) // 2
+            if periodic[i]:   # the same box, written several periods away
+                o = o + n * rng.integers(-2, 3, size=(n_class, nu))
+        elif periodic[i]:
             o = rng.integers(-2 * n, 2 * n + 1, size=(n_class, nu))
         else:
             # mostly near the cell (so that many pairs stay inside), sometimes far
@@ -169,12 +180,16 @@ def box_abstractions(draw, max_dims=3, max_count=6, max_inputs=3):
     p_t = draw(st.sampled_from([0.05, 0.2, 0.5]))
     p_o = draw(st.sampled_from([0.0, 0.05, 0.2]))
     target = rng.random(N) < p_t
-    if draw(st.booleans()):
+    if draw(st.sampled_from([True, True, False])):
         i = int(rng.integers(d))
         j = grid.unravel(np.arange(N))[i]
         cut = int(rng.integers(counts[i]))
         target |= (j <= cut) if rng.random() < 0.5 else (j >= cut)
+    if not target.any():
+        target[rng.integers(N)] = True
     obstacle = rng.random(N) < p_o
+    if N > 1 and target.all():
+        target[rng.integers(N)] = False
     return ab, target, obstacle
 
 

@@ -110,10 +110,9 @@ def _end(draw, g, i, on_face):
     """A dyadic coordinate, in cells, around (and beyond) the domain."""
     n = int(g.counts[i])
     span = 3 * n if g.periodic[i] else n + 2
-    if on_face:
-        t = draw(st.integers(-span, span))
-    else:
-        t = draw(st.integers(-8 * span, 8 * span)) / 8.0
+    t = draw(st.integers(-span, span))
+    if not on_face:
+        t += draw(st.integers(1, 7)) / 8.0
     return g.lower[i] + t * g.width[i]
 
 
@@ -133,8 +132,7 @@ def grid_and_box(draw, faces_allowed, half_unbounded="periodic"):
         if kind == "all":
             bounds.append((-INF, INF))
             continue
-        face = faces_allowed and draw(st.booleans())
-        a = _end(draw, g, i, face)
+        a = _end(draw, g, i, faces_allowed and draw(st.booleans()))
         b = _end(draw, g, i, faces_allowed and draw(st.booleans()))
         if kind == "below":
             bounds.append((-INF, max(a, b)))
@@ -320,7 +318,8 @@ def test_locate_arbitrary_points_lie_in_their_cell(g, data):
         # stay clear of the faces by a few ulps (rounding of (p - lower) / w)
         rel = (p - g.lower) / w
         frac = rel - np.floor(rel)
-        assume(np.all((frac > 1e-9) & (frac < 1 - 1e-9)))
+        if not np.all((frac > 1e-9) & (frac < 1 - 1e-9)):
+            continue   # on a face: covered exactly by test_locate_equals_brute_force
         assert c >= 0
         j = np.unravel_index(int(c), tuple(g.counts))
         for i in range(d):

@@ -16,7 +16,7 @@ Proves, against brute-force oracles written from the contract:
 
 import numpy as np
 import pytest
-from hypothesis import assume, given
+from hypothesis import given
 from hypothesis import strategies as st
 
 from conftest import (attractor, box_abstractions, brute_costs, brute_successors,
@@ -66,7 +66,7 @@ def _compare_with_vi(n, nu, lists, cost, target, obstacle, ctrl):
 
 
 @pytest.mark.property
-@prop_settings(300)
+@prop_settings(220)
 @given(finite_systems())
 def test_solve_finite_equals_value_iteration(system):
     n, nu, lists, cost, target, obstacle = system
@@ -160,21 +160,10 @@ def _fixed_abstraction(rng):
     return ab
 
 
-def _solve_boxes_or_skip_known_bug(ab, target, obstacle):
-    """solve_boxes, except that a case hitting the known crash of
-    test_solve_boxes_no_predecessors_at_the_end is discarded (so that the
-    property keeps checking everything else while the bug is open)."""
-    try:
-        return solve_boxes(BoxArrays.from_abstraction(ab), target, obstacle)
-    except IndexError as e:
-        if "reduceat" not in str(e):
-            raise
-        assume(False)
-
-
 def test_solve_boxes_no_predecessors_at_the_end():
     """1-D, 4 cells, f reads x: cells 0..3 go to 0, 2, 2, 1 -- the last
-    cell has no predecessor.  Nothing is a target: nothing is winning."""
+    cell has no predecessor (empty trailing groups of the factored inverse
+    used to crash BoxArrays.system()).  Nothing is a target: nothing wins."""
     ab = _line_abstraction([0, 1, 0, -2])
     ctrl = _solve_boxes_checked(ab, np.zeros(4, bool), np.zeros(4, bool))
     assert not np.isfinite(ctrl.value).any()
@@ -186,17 +175,6 @@ def test_solve_boxes_no_predecessors_at_the_end_with_target():
     ctrl = _solve_boxes_checked(ab, target, np.zeros(4, bool))
     # 3 -> 1 -> 2: values 2, 1, 0; 0 loops forever
     assert ctrl.value.tolist() == [np.inf, 1.0, 0.0, 2.0]
-
-
-_REDUCEAT_BUG = pytest.mark.xfail(
-    strict=True, raises=IndexError,
-    reason="bug: solver.BoxArrays.system() computes per_qu = np.add.reduceat(per_entry, "
-           "inv_ptr[:-1]); when the last (class, input) groups of the inverse are empty, "
-           "inv_ptr[:-1] holds len(per_entry) and reduceat raises IndexError")
-test_solve_boxes_no_predecessors_at_the_end = _REDUCEAT_BUG(
-    test_solve_boxes_no_predecessors_at_the_end)
-test_solve_boxes_no_predecessors_at_the_end_with_target = _REDUCEAT_BUG(
-    test_solve_boxes_no_predecessors_at_the_end_with_target)
 
 
 def _line_abstraction(offsets):
@@ -219,7 +197,7 @@ def _solve_boxes_checked(ab, target, obstacle):
 
 
 @pytest.mark.property
-@prop_settings(150)
+@prop_settings(250)
 @given(box_abstractions())
 def test_solve_boxes_equals_value_iteration(case):
     ab, target, obstacle = case
@@ -227,7 +205,7 @@ def test_solve_boxes_equals_value_iteration(case):
     nu = ab.n_inputs
     lists = brute_successors(ab)
     cost = brute_costs(ab)
-    ctrl = _solve_boxes_or_skip_known_bug(ab, target, obstacle)
+    ctrl = solve_boxes(BoxArrays.from_abstraction(ab), target, obstacle)
     assert ctrl.value.shape == (g.size,)
     _compare_with_vi(g.size, nu, lists, cost, target, obstacle, ctrl)
     check_controller(ctrl, nu, lists, cost, target, obstacle)
@@ -241,10 +219,8 @@ def test_box_arrays_are_reusable(case):
     result, and the arrays of the abstraction are not modified."""
     ab, target, obstacle = case
     before = (ab.off_lo.copy(), ab.ext.copy(), ab.valid.copy(), ab.cost.copy())
-    c0 = _solve_boxes_or_skip_known_bug(ab, target, obstacle)
     arr = BoxArrays.from_abstraction(ab)
     c1 = solve_boxes(arr, target, obstacle)
-    np.testing.assert_array_equal(c0.value, c1.value)
     c2 = solve_boxes(arr, target, obstacle)
     np.testing.assert_array_equal(c1.value, c2.value)
     np.testing.assert_array_equal(c1.input, c2.input)

@@ -26,10 +26,11 @@ from .main import EXIT_CODES, cli, handle_errors
                    "equal to a full re-synthesis.")
 @click.option("--dry-run", is_flag=True, help="Compute and report, do not write the file.")
 @click.option("--json", "as_json", is_flag=True, help="Print a JSON summary on stdout.")
+@click.option("-q", "--quiet", is_flag=True, help="No summary line on stderr.")
 @click.option("--lock-timeout", type=float, default=30.0, show_default=True,
               help="Seconds to wait for another writer of the same file.")
 @handle_errors
-def insert_cmd(controller, boxes, box_file, states, mode, dry_run, as_json, lock_timeout):
+def insert_cmd(controller, boxes, box_file, states, mode, dry_run, as_json, quiet, lock_timeout):
     """Insert a new state obstacle into the controller CONTROLLER and patch
     the file in place.
 
@@ -69,7 +70,7 @@ def insert_cmd(controller, boxes, box_file, states, mode, dry_run, as_json, lock
     d.update(file=controller, dry_run=dry_run)
     if as_json:
         click.echo(json.dumps(d))
-    else:
+    elif not quiet:
         click.echo(f"symctl: {controller}: {mode}: {rep.obstacle_cells} obstacle cells, "
                    f"{rep.newly_forbidden} newly forbidden, {rep.switched} switched input, "
                    f"{rep.lost_symbol} lost their symbol"

@@ -55,13 +55,7 @@ def handle_errors(fn):
     return wrapper
 
 
-class _Group(click.Group):
-    def main(self, *args, **kwargs):
-        # click's own usage errors exit with 2 as well
-        return super().main(*args, **kwargs)
-
-
-@click.group(cls=_Group, epilog=EXIT_CODES,
+@click.group(epilog=EXIT_CODES,
              context_settings={"help_option_names": ["-h", "--help"], "max_content_width": 100})
 @click.version_option(__version__, prog_name="symctl")
 def cli():
@@ -77,7 +71,16 @@ def cli():
 def main():
     from . import info, insert, synthesize, verify  # noqa: F401  (registers the subcommands)
 
-    cli(prog_name="symctl")
-
-
-assert EXIT_BAD_INPUT == 2
+    try:
+        rv = cli.main(prog_name="symctl", standalone_mode=False)
+    except click.UsageError as e:
+        where = e.ctx.command_path if e.ctx is not None else "symctl"
+        click.echo(f"symctl: error: {e.format_message()} (see '{where} --help')", err=True)
+        sys.exit(EXIT_BAD_INPUT)
+    except click.ClickException as e:
+        click.echo(f"symctl: error: {e.format_message()}", err=True)
+        sys.exit(e.exit_code)
+    except click.Abort:
+        click.echo("symctl: interrupted", err=True)
+        sys.exit(130)
+    sys.exit(rv if isinstance(rv, int) else 0)

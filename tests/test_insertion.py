@@ -1,0 +1,183 @@
+"""Obstacle insertion (Alg. 1 and the exact repair) against brute-force oracles.
+
+The oracles are written from the math (``shared/notes/algorithm-1.md``), not
+from the kernels: a plain greatest fixpoint for the maximal controlled-
+invariant set, a brute-force min-max value iteration for the re-synthesis.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from conftest import box_abstractions, brute_costs, brute_successors, prop_settings, to_csr
+from hypothesis import given
+from hypothesis import strategies as st
+
+from symctl.artifact import Artifact
+from symctl.insertion import insert
+from symctl.reference import value_iteration
+from symctl.solver import BoxArrays, CsrArrays, solve
+
+
+@st.composite
+def finite_systems(draw, max_states=16, max_inputs=4):
+    n = draw(st.integers(2, max_states))
+    nu = draw(st.integers(1, max_inputs))
+    seed = draw(st.integers(0, 2**32 - 1))
+    rng = np.random.default_rng(seed)
+    lists = []
+    for _ in range(n * nu):
+        k = 0 if rng.random() < 0.1 else int(rng.integers(1, 4))
+        lists.append(frozenset(rng.integers(0, n, k).tolist()))
+    if draw(st.booleans()):
+        cost = rng.integers(1, 4, n * nu).astype(float)
+    else:
+        cost = rng.uniform(0.05, 2.0, n * nu)
+    target = rng.random(n) < draw(st.sampled_from([0.1, 0.25, 0.5]))
+    obstacle = rng.random(n) < draw(st.sampled_from([0.0, 0.1]))
+    H1 = rng.random(n) < draw(st.sampled_from([0.05, 0.2, 0.4]))
+    H2 = rng.random(n) < 0.15
+    return n, nu, lists, cost, target, obstacle, H1, H2
+
+
+def finite_artifact(n, nu, lists, cost, target, obstacle):
+    ptr, succ = to_csr(lists)
+    sysarr = CsrArrays(n, nu, ptr, succ, cost)
+    ctrl = solve(sysarr, target, obstacle)
+    return Artifact(kind="finite", name="random", spec_text="", abstraction=None,
+                    system=sysarr, state_names=tuple(map(str, range(n))),
+                    input_names=tuple(map(str, range(nu))), target=target.copy(),
+                    obstacle=obstacle.copy(), controller=ctrl)
+
+
+def box_artifact(ab, target, obstacle):
+    ctrl = solve(BoxArrays.from_abstraction(ab), target, obstacle)
+    return Artifact(kind="ode", name="random", spec_text="", abstraction=ab, system=None,
+                    state_names=ab.grid.names, input_names=("u",), target=target.copy(),
+                    obstacle=obstacle.copy(), controller=ctrl)
+
+
+def max_controlled_invariant(n, nu, lists, S0, target):
+    """Greatest fixpoint: the largest S in S0 where every non-target cell has
+    an input with a non-empty successor set inside S."""
+    S = S0.copy()
+    while True:
+        keep = S.copy()
+        for x in np.flatnonzero(S & ~target):
+            if not any(lists[x * nu + u] and all(S[y] for y in lists[x * nu + u])
+                       for u in range(nu)):
+                keep[x] = False
+        if np.array_equal(keep, S):
+            return S
+        S = keep
+
+
+def check_stopgap(art0, art, lists, H):
+    """Theorem III.1 and the maximal controlled-invariant set, by brute force."""
+    n, nu = art.n_cells, art.n_inputs
+    inp = art.controller.input
+    forbidden = art0.obstacle | H
+    tgt0 = art0.target & ~art0.obstacle
+    valid = ~forbidden & ((inp >= 0) | (tgt0 & ~H))
+    # (a) Theorem III.1: a cell with a symbol only steers into valid cells
+    for x in np.flatnonzero(inp >= 0):
+        s = lists[x * nu + int(inp[x])]
+        assert s, f"cell {x}: its input is not available"
+        assert all(valid[y] for y in s), f"cell {x} can reach a forbidden or unsolved cell"
+    # (b) the cells that keep a symbol (plus targets) = maximal controlled invariant set
+    W0 = np.isfinite(art0.controller.value)
+    S = max_controlled_invariant(n, nu, lists, W0 & ~forbidden, tgt0 & ~H)
+    keep = (inp >= 0) | (inp == -2)
+    assert np.array_equal(keep, S), (np.flatnonzero(keep ^ S), "differ from the greatest fixpoint")
+    # nothing gained a symbol
+    assert not (keep & ~W0).any()
+
+
+def check_optimal(art, lists, cost, target, obstacle):
+    n, nu = art.n_cells, art.n_inputs
+    ptr, succ = to_csr(lists)
+    V = value_iteration(n, nu, ptr, succ, cost, target, obstacle)
+    Vn = art.controller.value
+    win = np.isfinite(V)
+    assert np.array_equal(win, np.isfinite(Vn)), "winning sets differ from a re-synthesis"
+    assert np.allclose(V[win], Vn[win], rtol=0, atol=1e-9)
+    assert art.optimal
+
+
+def run_all_checks(make, lists, cost, target, obstacle, H1, H2):
+    # stopgap: Theorem III.1 and the maximal controlled-invariant set
+    a0 = make()
+    a = make()
+    insert(a, H1, "stopgap")
+    check_stopgap(a0, a, lists, H1)
+    # (c) optimal repair = full re-synthesis with the enlarged obstacle set
+    b = make()
+    insert(b, H1, "optimal")
+    check_optimal(b, lists, cost, target & ~H1, obstacle | H1)
+    # (d) H1 then H2 equals H1 | H2, in both modes
+    s1, s2 = make(), make()
+    insert(s1, H1, "stopgap")
+    insert(s1, H2, "stopgap")
+    insert(s2, H1 | H2, "stopgap")
+    assert np.array_equal(s1.controller.input != -1, s2.controller.input != -1)
+    check_stopgap(a0, s1, lists, H1 | H2)
+    o1, o2 = make(), make()
+    insert(o1, H1, "optimal")
+    insert(o1, H2, "optimal")
+    insert(o2, H1 | H2, "optimal")
+    assert np.array_equal(o1.controller.value, o2.controller.value)
+    check_optimal(o1, lists, cost, target & ~(H1 | H2), obstacle | H1 | H2)
+    # the optimal mode after a stopgap insertion re-solves and is still exact
+    m = make()
+    insert(m, H1, "stopgap")
+    insert(m, H2, "optimal")
+    check_optimal(m, lists, cost, target & ~(H1 | H2), obstacle | H1 | H2)
+
+
+@pytest.mark.property
+@prop_settings(320)
+@given(finite_systems())
+def test_insertion_on_random_finite_systems(case):
+    n, nu, lists, cost, target, obstacle, H1, H2 = case
+    run_all_checks(lambda: finite_artifact(n, nu, lists, cost, target, obstacle),
+                   lists, cost, target, obstacle, H1, H2)
+
+
+@pytest.mark.property
+@prop_settings(80)
+@given(box_abstractions(max_dims=3, max_count=5), st.integers(0, 2**32 - 1))
+def test_insertion_on_random_box_abstractions(case, seed):
+    ab, target, obstacle = case
+    rng = np.random.default_rng(seed)
+    N = ab.grid.size
+    H1 = rng.random(N) < rng.choice([0.05, 0.2])
+    H2 = rng.random(N) < 0.1
+    lists = brute_successors(ab)
+    cost = brute_costs(ab)
+    run_all_checks(lambda: box_artifact(ab, target, obstacle), lists, cost, target, obstacle,
+                   H1, H2)
+
+
+def test_stopgap_reexamines_cells_that_switched_earlier():
+    """The point algorithm-1.md fixes: lines 6-7 test the *current* input.
+
+    Target 0; 1 -u0-> 0; 2 -u0-> 1, 2 -u1-> 3; 3 -u0-> 4, 3 -u1-> 1; 4 -u0-> 1.
+    The optimal controller steers 2 and 3 through 1.  Forbidding 1 makes 2
+    switch to u1 (into 3) in the first wave, while 3 and 4 lose their
+    symbols; in the second wave 2 must be re-examined under its *new* input
+    (3 is forbidden now) and lose its symbol.  Testing the original input
+    would leave 2 steering into the forbidden 3."""
+    n, nu = 5, 2
+    L = {(1, 0): {0}, (2, 0): {1}, (2, 1): {3}, (3, 0): {4}, (3, 1): {1}, (4, 0): {1}}
+    lists = [frozenset(L.get((x, u), ())) for x in range(n) for u in range(nu)]
+    cost = np.ones(n * nu)
+    target = np.array([1, 0, 0, 0, 0], bool)
+    obstacle = np.zeros(n, bool)
+    art0 = finite_artifact(n, nu, lists, cost, target, obstacle)
+    assert art0.controller.input.tolist() == [-2, 0, 0, 1, 0]
+    art = finite_artifact(n, nu, lists, cost, target, obstacle)
+    H = np.array([0, 1, 0, 0, 0], bool)
+    rep = insert(art, H, "stopgap")
+    assert art.controller.input.tolist() == [-2, -1, -1, -1, -1]
+    assert rep.waves >= 2
+    check_stopgap(art0, art, lists, H)
