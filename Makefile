@@ -35,5 +35,9 @@ lint: $(STAMP)
 	$(PY) -m compileall -q symctl tests bench
 	$(PY) -m pyflakes symctl tests bench 2>/dev/null || true
 
+## figures of the paper (PNG files in artifacts/)
+fig3: $(STAMP)
+	$(PY) scripts/fig3.py -o artifacts/fig3.png
+
 clean:
 	rm -rf $(VENV) build *.egg-info .pytest_cache artifacts/*.h5 artifacts/*.png

@@ -227,6 +227,11 @@ def build_abstraction(spec, progress=None, chunk=1 << 18):
             if progress:
                 progress(done, total)
 
+    if not valid.any():
+        k, u = 0, 0
+        raise SynthesisError(
+            "the dynamics are not finite at any cell and input (e.g. at state "
+            f"{centres[k].tolist()} and input {U[u].tolist()}): check the dynamics expressions")
     cost_dims = np.array(sorted(spec.cost_deps), dtype=np.int64)
     ccoords = subgrid_coords(grid.counts, cost_dims)
     ccent = grid.lower[None, :] + (ccoords + 0.5) * width[None, :]
@@ -240,7 +245,7 @@ def build_abstraction(spec, progress=None, chunk=1 << 18):
     if bad.any():
         c, u = np.argwhere(bad)[0]
         raise SynthesisError(
-            f"cost is {cost[c, u]!r} at state {ccent[c].tolist()} and input {U[u].tolist()}; "
+            f"cost is {float(cost[c, u]):g} at state {ccent[c].tolist()} and input {U[u].tolist()}; "
             "the running cost must be positive and finite everywhere")
     return BoxAbstraction(grid=grid, inputs=U, dep_dims=dep, off_lo=off_lo, ext=ext,
                           valid=valid, cost_dims=cost_dims, cost=cost, radius=radius)

@@ -101,6 +101,14 @@ class Artifact:
         return hashlib.sha256(self.spec_text.encode()).hexdigest()
 
 
+def _json_default(o):
+    if isinstance(o, np.generic):
+        return o.item()
+    if isinstance(o, np.ndarray):
+        return o.tolist()
+    raise TypeError(f"{type(o).__name__} is not JSON serializable")
+
+
 def _ds(group, name, data):
     data = np.asarray(data)
     kw = {}
@@ -160,7 +168,7 @@ def _write(f, a: Artifact):
     _ds(c, "value", a.controller.value)
     _ds(c, "input", a.controller.input.astype(np.int32))
     h = f.create_group("history")
-    h.attrs["insertions"] = json.dumps(a.history)
+    h.attrs["insertions"] = json.dumps(a.history, default=_json_default)
 
 
 def _remove_stale_temps(path):
@@ -180,6 +188,16 @@ def _remove_stale_temps(path):
                 os.unlink(tmp)
         except PermissionError:
             pass
+
+
+def _os_reason(e):
+    """A short reason from an OSError, also from h5py's long messages."""
+    if e.strerror:
+        return e.strerror
+    msg = str(e)
+    if "error message = '" in msg:
+        return msg.split("error message = '", 1)[1].split("'", 1)[0]
+    return msg.splitlines()[0] if msg else type(e).__name__
 
 
 def save(path, a: Artifact):
@@ -212,11 +230,13 @@ def save(path, a: Artifact):
         except OSError:
             pass
     except OSError as e:
-        try:
+        with contextlib.suppress(OSError):
             os.unlink(tmp)
-        except OSError:
-            pass
-        raise ArtifactWriteError(f"cannot write {path}: {e.strerror or e}") from None
+        raise ArtifactWriteError(f"cannot write {path}: {_os_reason(e)}") from None
+    except BaseException:
+        with contextlib.suppress(OSError):
+            os.unlink(tmp)
+        raise
 
 
 _REQUIRED = {

@@ -14,8 +14,9 @@ from dataclasses import dataclass
 import numpy as np
 
 #: Snap tolerance, in cells: a box face within this distance of a grid face is
-#: taken to lie on it.  It only guards against rounding of decimal input
-#: (``0.1 * 3 != 0.3``); every snap is made in the conservative direction.
+#: taken to lie on it.  It only absorbs the rounding of decimal input
+#: (``0.1 * 3 != 0.3``): a target may thus gain a cell that sticks out of it by
+#: at most 1e-9 cell widths; obstacles are snapped outwards.
 SNAP = 1e-9
 
 
@@ -95,41 +96,48 @@ class Grid:
         if per.any():
             rel[:, per] = np.mod(rel[:, per], self.counts[per])
         idx = np.floor(rel).astype(np.int64)
-        # the closed upper face of a non-periodic domain belongs to the last cell
-        on_top = (~per) & (p == self.upper)
-        idx = np.where(on_top, self.counts - 1, idx)
+        # rounding may land a point just below the upper bound (or a periodic
+        # point just below lower, via mod) on index `count`
+        inside = per | ((p >= self.lower) & (p <= self.upper))
+        idx = np.where(inside & (idx == self.counts), self.counts - 1, idx)
+        idx = np.where(inside & (idx == -1), 0, idx)
         ok = np.all((idx >= 0) & (idx < self.counts) & np.isfinite(p), axis=1)
         flat = np.where(ok, (np.clip(idx, 0, self.counts - 1) * self.strides).sum(axis=1), -1)
         return flat
 
     # ------------------------------------------------------------------ sets
     def _interval_cells(self, i, lo, hi, inner):
-        """Indices along dimension ``i`` of cells inside (inner) or meeting
-        (outer) the closed interval [lo, hi]; int64 array, sorted, unique."""
+        """Indices along dimension ``i`` of the cells inside (inner) or
+        meeting (outer) the closed interval [lo, hi]; int64, sorted, unique.
+
+        In cell units ``a = (lo - lower)/width``, ``b = (hi - lower)/width``,
+        the closed cell ``[j, j+1]`` lies inside ``[a, b]`` iff ``ceil(a) <= j
+        <= floor(b) - 1`` and meets it iff ``ceil(a) - 1 <= j <= floor(b)``
+        (touching included).  Faces within :data:`SNAP` cells of a grid face
+        are snapped onto it, towards more cells: decimal input such as
+        ``0.3`` on cells of width ``0.1`` is read as the face it names.
+        """
         n = int(self.counts[i])
-        if not (np.isfinite(lo) or np.isfinite(hi)) or (hi - lo) == np.inf:
+        if lo == -np.inf and hi == np.inf:
             return np.arange(n)
         w = self.width[i]
         a = (lo - self.lower[i]) / w
         b = (hi - self.lower[i]) / w
+        if inner:
+            j0 = np.ceil(a - SNAP) if np.isfinite(a) else -np.inf
+            j1 = np.floor(b + SNAP) - 1 if np.isfinite(b) else np.inf
+        else:
+            j0 = np.ceil(a - SNAP) - 1 if np.isfinite(a) else -np.inf
+            j1 = np.floor(b + SNAP) if np.isfinite(b) else np.inf
         if self.periodic[i]:
-            if not (np.isfinite(a) and np.isfinite(b)):
+            if not (np.isfinite(j0) and np.isfinite(j1)):
                 return np.arange(n)
-            if inner:
-                j0, j1 = int(np.ceil(a - SNAP)), int(np.floor(b + SNAP)) - 1
-            else:
-                j0, j1 = int(np.ceil(a + SNAP)) - 1, int(np.floor(b - SNAP))
+            j0, j1 = int(j0), int(j1)
             if j1 < j0:
                 return np.zeros(0, dtype=np.int64)
             if j1 - j0 + 1 >= n:
                 return np.arange(n)
             return np.unique(np.mod(np.arange(j0, j1 + 1), n))
-        if inner:
-            j0 = -np.inf if a == -np.inf else np.ceil(a - SNAP)
-            j1 = np.inf if b == np.inf else np.floor(b + SNAP) - 1
-        else:
-            j0 = -np.inf if a == -np.inf else np.ceil(a + SNAP) - 1
-            j1 = np.inf if b == np.inf else np.floor(b - SNAP)
         j0 = int(max(j0, 0))
         j1 = int(min(j1, n - 1))
         return np.arange(j0, j1 + 1) if j1 >= j0 else np.zeros(0, dtype=np.int64)

@@ -29,6 +29,9 @@ from .expr import RESERVED, compile_expr, eval_constant
 
 SPEC_FORMAT_VERSION = 1
 
+#: Largest grid (or finite system) symctl accepts: flat cell indices are int32.
+MAX_CELLS = 2**31 - 1
+
 
 @dataclass(frozen=True)
 class StateDim:
@@ -263,7 +266,7 @@ class _Ctx:
             ok = False
         elif isinstance(value, (int, np.integer)):
             ok = True
-        elif isinstance(value, float) and value.is_integer():
+        elif isinstance(value, float) and value.is_integer() and abs(value) < 2**62:
             ok = True
         if not ok:
             self.fail(key, f"expected an integer, got {_show(value)}")
@@ -357,6 +360,7 @@ def _read(path_or_text, source):
     except yaml.YAMLError as exc:
         mark = getattr(exc, "problem_mark", None) or getattr(exc, "context_mark", None)
         problem = getattr(exc, "problem", None) or str(exc)
+        problem = " ".join(str(problem).split())  # one line
         where = f" at line {mark.line + 1}, column {mark.column + 1}" if mark is not None else ""
         raise SpecError("", f"invalid YAML{where}: {problem}", source) from None
     return text, data, source
@@ -461,7 +465,15 @@ def _load_ode(ctx, data, text):
         periodic = s.get("periodic", False)
         if not isinstance(periodic, bool):
             ctx.fail(f"{p}.periodic", f"expected true or false, got {_show(periodic)}")
+        if count > MAX_CELLS:
+            ctx.fail(f"{p}.cells" if "cells" in s else f"{p}.width",
+                     f"{count} cells along {sname}: more than symctl's limit of {MAX_CELLS}")
         states.append(StateDim(sname, float(lo), float(hi), count, periodic))
+    total = math.prod(st.count for st in states)
+    if total > MAX_CELLS:
+        ctx.fail("states", f"the grid has {total:.3g} cells "
+                 f"({' x '.join(str(st.count) for st in states)}), more than symctl's limit of "
+                 f"{MAX_CELLS:.3g}; use wider cells")
     states = tuple(states)
     state_names = [s.name for s in states]
     sidx = {n: i for i, n in enumerate(state_names)}
@@ -785,6 +797,9 @@ class _Names:
         if isinstance(raw, (int, np.integer)):
             if raw < 1:
                 ctx.fail(key, f"expected a positive number of {what}s, got {_show(raw)}")
+            if raw > 10**7:
+                ctx.fail(key, f"{raw} {what}s is more than an explicit system may have here "
+                         "(10^7); use kind: ode for large systems")
             names = [str(i) for i in range(int(raw))]
             self.by_index = True
         elif isinstance(raw, list) and raw:

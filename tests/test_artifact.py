@@ -258,10 +258,6 @@ def test_blocked_temporary_path(tmp_path, ode_artifact, finite_artifact):
     assert path.read_bytes() == before
 
 
-@pytest.mark.xfail(strict=True, reason="bug: artifact.save only cleans up on OSError: any other "
-                   "exception while writing (here a history entry json cannot encode, e.g. a "
-                   "numpy int64) leaves the .NAME.tmp-PID file behind and escapes as a raw "
-                   "TypeError instead of ArtifactWriteError")
 def test_non_os_error_while_writing_leaves_no_temporary(tmp_path, ode_artifact):
     import copy
 

@@ -438,6 +438,26 @@ def test_broken_spec_count():
     assert len({i for i, _, _ in BROKEN}) == len(BROKEN)
 
 
+@pytest.mark.parametrize("char", ["\x00", "\x07"], ids=["nul", "bell"])
+def test_control_character_in_spec(tmp_path, char):
+    spec = write(tmp_path / "ctl.yaml", TINY_FINITE.replace("a small", f"a{char}small"))
+    out = tmp_path / "out.h5"
+    r = symctl("synthesize", spec, "-o", out, "-q")
+    assert_one_line_error(r, 2, "ctl.yaml", "invalid YAML")
+    assert not out.exists()
+
+
+@pytest.mark.parametrize("cells", ["1000000000000000", "100000000000000000000"],
+                         ids=["1e15", "1e20"])
+def test_absurd_grid_size_is_a_spec_error(tmp_path, cells):
+    # far beyond any address space, so the allocation fails at once everywhere
+    spec = write(tmp_path / "huge.yaml", _ode("cells: 16}", f"cells: {cells}}}"))
+    out = tmp_path / "out.h5"
+    r = symctl("synthesize", spec, "-o", out, "-q", timeout=120)
+    assert_one_line_error(r, 2, "huge.yaml", "states[1].cells")
+    assert not out.exists()
+
+
 def test_spec_file_not_found(tmp_path):
     out = tmp_path / "out.h5"
     r = symctl("synthesize", tmp_path / "nope.yaml", "-o", out)
@@ -473,8 +493,6 @@ def test_state_dependent_cost_not_positive(tmp_path):
     assert tmp_leftovers(tmp_path) == []
 
 
-@pytest.mark.xfail(strict=True, reason="symctl/abstraction.py formats the bad cost with "
-                   "!r, which prints 'np.float64(-1.875)' under numpy 2 instead of -1.875")
 def test_state_dependent_cost_message_shows_plain_number(tmp_path):
     spec = write(tmp_path / "c.yaml", _ode('cost: "1"', 'cost: "x - 2"'))
     r = symctl("synthesize", spec, "-o", tmp_path / "out.h5", "-q")

@@ -172,8 +172,6 @@ def test_outer_mask_equals_brute_force_generic_boxes(case):
 
 
 @pytest.mark.property
-@pytest.mark.xfail(strict=True, reason="bug: Grid._interval_cells (outer) drops cells that only "
-                   "touch the box (see test_outer_mask_includes_touching_cells)")
 @prop_settings(300)
 @given(grid_and_box(faces_allowed=True))
 def test_outer_mask_equals_brute_force_with_faces(case):
@@ -182,9 +180,6 @@ def test_outer_mask_equals_brute_force_with_faces(case):
 
 
 @pytest.mark.property
-@pytest.mark.xfail(strict=True, reason="bug: Grid._interval_cells returns every cell for a "
-                   "half-unbounded interval ([a, inf] or [-inf, b]) in a non-periodic "
-                   "dimension (see test_half_unbounded_box_non_periodic)")
 @prop_settings(200)
 @given(grid_and_box(faces_allowed=True, half_unbounded="all"))
 def test_masks_equal_brute_force_half_unbounded(case):
@@ -194,10 +189,6 @@ def test_masks_equal_brute_force_half_unbounded(case):
                                       brute_mask(g, bounds, inner))
 
 
-@pytest.mark.xfail(strict=True, reason="bug: Grid._interval_cells tests `(hi - lo) == inf` "
-                   "before looking at the dimension: [a, inf] / [-inf, b] in a non-periodic "
-                   "dimension is taken as the whole line (a target {x: [0.5, inf]} makes every "
-                   "cell a target, an obstacle {x: [-inf, 0.2]} every cell an obstacle)")
 def test_half_unbounded_box_non_periodic():
     g = make_grid([0.0], [1.0], [4], [False])
     assert np.flatnonzero(g.box_mask([(0.5, INF)], inner=True)).tolist() == [2, 3]
@@ -215,9 +206,6 @@ def test_inner_mask_decimal_faces():
     assert np.flatnonzero(g.box_mask([(9.0, 9.5)], inner=True)).tolist() == [46, 47]
 
 
-@pytest.mark.xfail(strict=True, reason="bug: Grid._interval_cells with inner=False uses "
-                   "ceil(a + SNAP) - 1 / floor(b - SNAP): a cell that only touches the obstacle "
-                   "box (shared face) is dropped, contrary to the documented outer convention")
 def test_outer_mask_includes_touching_cells():
     """docs/spec-format.md: every cell that meets an obstacle box counts,
     touching (a shared boundary) included.  Obstacle [0.4, 0.6] on cells of
@@ -226,8 +214,6 @@ def test_outer_mask_includes_touching_cells():
     assert np.flatnonzero(g.box_mask([(0.4, 0.6)], inner=False)).tolist() == [1, 2, 3]
 
 
-@pytest.mark.xfail(strict=True, reason="bug: Grid._interval_cells (outer, periodic) drops "
-                   "touching cells")
 def test_outer_mask_includes_touching_cells_periodic():
     g = make_grid([0.0], [4.0], [4], [True])
     # [1, 2] touches cells 0 and 2; [3.5, 4] touches cell 0 (= cell 4 mod 4)
@@ -311,15 +297,17 @@ def test_locate_arbitrary_points_lie_in_their_cell(g, data):
     got = g.locate(pts)
     w = g.width
     for p, c in zip(pts, got):
+        # stay clear of the faces (the domain's too) by far more than the
+        # rounding of (p - lower) / w; points on faces are covered exactly by
+        # test_locate_equals_brute_force
+        rel = (p - g.lower) / w
+        frac = rel - np.floor(rel)
+        if not np.all((frac > 1e-9) & (frac < 1 - 1e-9)):
+            continue
         inside = all(g.periodic[i] or g.lower[i] <= p[i] <= g.upper[i] for i in range(d))
         if not inside:
             assert c == -1
             continue
-        # stay clear of the faces by a few ulps (rounding of (p - lower) / w)
-        rel = (p - g.lower) / w
-        frac = rel - np.floor(rel)
-        if not np.all((frac > 1e-9) & (frac < 1 - 1e-9)):
-            continue   # on a face: covered exactly by test_locate_equals_brute_force
         assert c >= 0
         j = np.unravel_index(int(c), tuple(g.counts))
         for i in range(d):
@@ -350,17 +338,12 @@ def test_locate_centres():
     np.testing.assert_array_equal(g.locate(g.centers(cells).T), cells)
 
 
-@pytest.mark.xfail(strict=True, reason="bug: Grid.locate returns -1 for points inside the "
-                   "domain just below a non-periodic upper bound: floor((p - lower) / width) "
-                   "rounds up to counts")
 def test_locate_just_below_upper_bound():
     g = make_grid([0.0], [1.0], [3], [False])
     p = np.nextafter(1.0, 0.0)
     assert g.locate([[p]]).tolist() == [2]
 
 
-@pytest.mark.xfail(strict=True, reason="bug: Grid.locate returns -1 in a periodic dimension for "
-                   "a point a hair below lower: np.mod(-tiny, n) rounds to n")
 def test_locate_periodic_just_below_lower_bound():
     g = make_grid([0.0], [1.0], [3], [True])
     assert g.locate([[-1e-20]]).tolist() == [2]

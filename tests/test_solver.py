@@ -20,8 +20,9 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from conftest import (attractor, box_abstractions, brute_costs, brute_successors,
-                      check_controller, prop_settings, to_csr)
+                      check_controller, make_grid, prop_settings, to_csr)
 from symctl import reference
+from symctl.abstraction import BoxAbstraction
 from symctl.solver import NO_INPUT, TARGET, BoxArrays, CsrArrays, solve_boxes, solve_finite
 from symctl.spec import load_spec
 
@@ -138,9 +139,6 @@ def test_brute_successors_equal_reference_expansion():
 
 def _fixed_abstraction(rng):
     """A deterministic random abstraction (for the non-hypothesis test)."""
-    from symctl.abstraction import BoxAbstraction
-    from conftest import make_grid
-
     d = int(rng.integers(1, 4))
     counts = rng.integers(2, 6, size=d)
     periodic = rng.random(d) < 0.5
@@ -178,9 +176,6 @@ def test_solve_boxes_no_predecessors_at_the_end_with_target():
 
 
 def _line_abstraction(offsets):
-    from symctl.abstraction import BoxAbstraction
-    from conftest import make_grid
-
     n = len(offsets)
     return BoxAbstraction(grid=make_grid([0.0], [1.0], [n], [False]), inputs=np.zeros((1, 1)),
                           dep_dims=np.array([0]), off_lo=np.array(offsets, np.int32).reshape(n, 1, 1),
