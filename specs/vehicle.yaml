@@ -6,14 +6,25 @@
 #   x' = f(x, u) + w,  f = (x4 cos(alpha + x3) beta, x4 sin(alpha + x3) beta, x4 tan(u2), u1),
 #   alpha = atan(tan(u2)/2), beta = 1/cos(alpha),  |w3| <= 0.01, |w4| <= 0.1.
 #
-# Grid (2,073,600 cells).  Every width puts cell faces on the numbers the paper's
-# sets use: x1 faces at 20, 40 (H0, H1) and 55 (target); x2 faces at 4 (lane
-# boundary, target, H0); x4 faces at 12 (H1).  x4 has width 0.5 and not 1:
-# within one step (tau = 0.1) full braking changes the speed by 0.6 m/s, and a
-# speed cell can only be left *for sure* (worst case, disturbance 0.1*0.1
-# included) when tau*|u1| > width + 2*tau*w4 (0.6 > 0.5 + 0.02).  With width 1 no
-# input ever guarantees a lower speed cell, so the controller could never be
-# forced below 12 m/s (the H1 scenario of Fig. 5 would be unsolvable).
+# Grid: 120 x 18 x 24 x 54 = 2,799,360 cells; 6 x 9 = 54 inputs.
+# * Faces where the paper's sets have them: x1 (width 0.5) at 20, 40 (H0, H1)
+#   and 55 (target); x2 (width 4/9) at 4 (lane boundary, target, H0);
+#   x4 (width 1/3) at 12 (H1).  Targets are inner-approximated, so the target
+#   loses nothing; obstacles are outer-approximated (touching cells count).
+# * x2 width 4/9 also puts cell centres on the lane centre lines x2 = 2 and
+#   x2 = 6 (the cost is evaluated at cell centres: 0 distance there).
+# * x3 has 24 cells of 15 degrees over [-pi - pi/24, pi - pi/24), so that
+#   the headings 0 (east) and pi (west) are cell centres.
+# * x4 width 1/3: a speed cell can be left *for sure* only when one step
+#   changes the speed by more than the cell width plus the disturbance,
+#   tau*|u1| > width + 2*tau*0.1.  Full throttle gives 0.4 > 1/3 + 0.02 and
+#   u1 = -4, -6 give 0.4, 0.6: speeds can be raised and lowered for sure.
+#   (With width 1 neither is possible and the controller could never be forced
+#   below 12 m/s -- Fig. 5's H1 scenario would be unsolvable; with width 0.5
+#   only braking works and every state below ~8 m/s is lost, because there a
+#   step of x1 is shorter than the x1 box's growth.)
+# * u1 in {-6, -4, -2, 0, 2, 4} (both ends of [-6, 4]), u2 nine values
+#   -0.5:0.125:0.5.
 # See docs/specs.md for the problem size, timings and the winning domain.
 symctl: 1
 name: vehicle
@@ -25,10 +36,10 @@ kind: ode
 states:
   - {name: x1, lower: 0, upper: 60, width: 0.5}            # 120 cells
   - {name: x2, lower: 0, upper: 8, width: 4/9}             # 18 cells
-  - {name: x3, lower: -pi - pi/24, upper: pi - pi/24, cells: 24, periodic: true}
+  - {name: x3, lower: -pi - pi/24, upper: pi - pi/24, cells: 24, periodic: true}  # 15 deg
   - {name: x4, lower: 0, upper: 18, width: 1/3}            # 54 cells
 inputs:
-  # 5 x 11 = 55 inputs; u1 = 0 and u2 = 0 are included.
+  # 6 x 9 = 54 inputs; u1 = 0 and u2 = 0 are included.
   - {name: u1, values: [-6, -4, -2, 0, 2, 4]}
   - {name: u2, lower: -0.5, upper: 0.5, points: 9}
 sampling_time: 0.1
