@@ -62,6 +62,11 @@ class Artifact:
     optimal : bool
         Whether ``controller.value`` is the optimal value function of the
         current obstacle set (false after a stopgap insertion).
+    value_semantics : {"optimal", "lower-bound", "closed-loop"}
+        What ``controller.value`` is: the optimal values; after a stopgap
+        insertion, a lower bound of the new optimum (exact ``inf`` where the
+        symbol was lost); or, with re-evaluation, the worst-case cost of the
+        patched closed loop.
     history : list of dict
         Inserted obstacles, oldest first.
     meta : dict
@@ -79,6 +84,7 @@ class Artifact:
     obstacle: np.ndarray
     controller: Controller
     optimal: bool = True
+    value_semantics: str = "optimal"
     history: list = field(default_factory=list)
     meta: dict = field(default_factory=dict)
 
@@ -165,6 +171,7 @@ def _write(f, a: Artifact):
     _ds(sets, "obstacle", a.obstacle.astype(np.uint8))
     c = f.create_group("controller")
     c.attrs["optimal"] = bool(a.optimal)
+    c.attrs["value_semantics"] = a.value_semantics
     _ds(c, "value", a.controller.value)
     _ds(c, "input", a.controller.input.astype(np.int32))
     h = f.create_group("history")
@@ -316,7 +323,9 @@ def _read(f, path):
                     state_names=state_names, input_names=input_names,
                     target=arrays["sets/target"].astype(bool),
                     obstacle=arrays["sets/obstacle"].astype(bool), controller=ctrl,
-                    optimal=bool(f["controller"].attrs.get("optimal", True)), history=history,
+                    optimal=bool(f["controller"].attrs.get("optimal", True)),
+                    value_semantics=str(f["controller"].attrs.get("value_semantics", "optimal")),
+                    history=history,
                     meta=meta)
 
 

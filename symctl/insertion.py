@@ -60,8 +60,9 @@ class InsertionReport:
         Cells (targets included) that had a symbol or were targets and have
         none now.
     affected : int
-        Cells the algorithm looked at (stopgap: closed-loop region whose
-        values were re-evaluated; optimal: the re-solved region).
+        Stopgap: cells whose input changed (with ``evaluate``: the region
+        whose closed-loop values were re-evaluated); optimal: the re-solved
+        region.
     waves : int
     full_resolve : bool
         The optimal mode had to re-solve everything (the file was not
@@ -146,11 +147,55 @@ def obstacle_cells(art, boxes=(), states=()):
     return mask
 
 
-def insert(art, new_mask, mode="stopgap"):
+def summed_area_table(mask, counts):
+    """Summed-area table of a cell mask: flat int32 array of the padded shape
+    ``counts + 1`` and its row-major strides, for :func:`kernels.sat_count`."""
+    d = len(counts)
+    a = np.pad(mask.reshape(tuple(int(c) for c in counts)).astype(np.int32), [(1, 0)] * d)
+    for ax in range(d):
+        np.cumsum(a, axis=ax, out=a)
+    shape = np.array(a.shape, dtype=np.int64)
+    sst = np.ones(d, dtype=np.int64)
+    for i in range(d - 2, -1, -1):
+        sst[i] = sst[i + 1] * shape[i + 1]
+    return a.reshape(-1), sst
+
+
+def _window_any(m, axis, A, B, periodic):
+    """``out[y] = any(m[y + t] for t in A..B)`` along ``axis`` (wrapped when
+    periodic, zero outside otherwise)."""
+    n = m.shape[axis]
+    if periodic and B - A + 1 >= n:
+        return np.broadcast_to(m.any(axis=axis, keepdims=True), m.shape).copy()
+    p = int(max(abs(A), abs(B)))
+    pad = [(0, 0)] * m.ndim
+    pad[axis] = (p, p)
+    mp = np.pad(m.astype(np.int32), pad, mode="wrap" if periodic else "constant")
+    c = np.cumsum(mp, axis=axis)
+    zshape = list(c.shape)
+    zshape[axis] = 1
+    c = np.concatenate([np.zeros(zshape, dtype=c.dtype), c], axis=axis)
+    y = np.arange(n)
+    return (np.take(c, y + p + B + 1, axis=axis) - np.take(c, y + p + A, axis=axis)) > 0
+
+
+def cells_near(ab, mask):
+    """Cells whose successor box under *some* input may meet ``mask``: a
+    superset of the predecessors of the masked cells, (N,) bool."""
+    g = ab.grid
+    A = ab.off_lo.min(axis=(0, 1)).astype(np.int64)
+    B = (ab.off_lo.astype(np.int64) + ab.ext - 1).max(axis=(0, 1))
+    m = mask.reshape(tuple(int(c) for c in g.counts))
+    for i in range(g.ndim):
+        m = _window_any(m, i, int(A[i]), int(B[i]), bool(g.periodic[i]))
+    return m.reshape(-1)
+
+
+def insert(art, new_mask, mode="stopgap", evaluate=False):
     """Insert the obstacle ``new_mask`` into the artifact's controller in memory.
 
     Updates ``art.controller``, ``art.obstacle``, ``art.target``,
-    ``art.optimal`` and ``art.history`` (the caller adds the boxes to the
+    ``art.optimal`` and ``art.value_semantics`` (the caller appends the
     history entry).
 
     Parameters
@@ -158,6 +203,13 @@ def insert(art, new_mask, mode="stopgap"):
     art : Artifact
     new_mask : ndarray (N,), bool
     mode : {"stopgap", "optimal"}
+    evaluate : bool
+        Stopgap only: re-evaluate the values as the worst-case closed-loop
+        cost of the patched controller (``"closed-loop"``) on the cells whose
+        loop changed.  Otherwise the values of the cells that keep a symbol
+        stay the old optimal ones, a lower bound of the new optimum
+        (``"lower-bound"``; obstacles only grow), and cells that lost their
+        symbol get ``inf`` (exact: they cannot reach the target safely).
 
     Returns
     -------
@@ -181,25 +233,39 @@ def insert(art, new_mask, mode="stopgap"):
         forbidden = obstacle.astype(np.uint8)
         forbidden[H] = 0  # the kernel marks the new cells itself
         t1 = time.perf_counter()
-        rep.waves = int(K.stopgap(S, H, inp, forbidden))
+        if art.kind == "ode" and H.size:
+            # first wave by box-meets-set queries on the cells near the obstacle
+            invalid = obstacle | (inp == NO_INPUT)
+            sat, sst = summed_area_table(invalid, art.grid.counts)
+            cand = np.flatnonzero(cells_near(art.abstraction, new_mask) & (inp >= 0)
+                                  & ~obstacle).astype(np.int64)
+            rep.seconds["candidates"] = time.perf_counter() - t1
+        else:
+            sat, sst, cand = _I32, _I64, _I64
+        t1b = time.perf_counter()
+        rep.waves = int(K.stopgap(S, H, inp, forbidden, cand, sat, sst))
         t2 = time.perf_counter()
-        rep.seconds["algorithm1"] = t2 - t1
-        # values: re-evaluate the closed loop where it changed
+        rep.seconds["algorithm1"] = t2 - t1b
         changed = np.flatnonzero(inp != old.input).astype(np.int64)
         V[changed[inp[changed] == NO_INPUT]] = np.inf
-        seeds = changed[inp[changed] >= 0]
-        mark = np.zeros(V.shape[0], dtype=np.uint8)
-        region = K.backward_closure(S, seeds, inp, mark)
-        region = region[inp[region] >= 0]
-        V[region] = np.inf
-        final = np.ones(V.shape[0], dtype=np.uint8)
-        final[region] = 0
-        fixed = np.where(inp >= 0, inp, 0).astype(np.int32)
-        K.dijkstra(S, region, final, _I64, V, inp, True, fixed)
-        rep.affected = int(region.size)
-        rep.seconds["evaluate"] = time.perf_counter() - t2
+        if evaluate:
+            # the worst-case cost of the patched closed loop where it changed
+            seeds = changed[inp[changed] >= 0]
+            mark = np.zeros(V.shape[0], dtype=np.uint8)
+            region = K.backward_closure(S, seeds, inp, mark)
+            region = region[inp[region] >= 0]
+            V[region] = np.inf
+            final = np.ones(V.shape[0], dtype=np.uint8)
+            final[region] = 0
+            fixed = np.where(inp >= 0, inp, 0).astype(np.int32)
+            K.dijkstra(S, region, final, _I64, V, inp, True, fixed)
+            rep.affected = int(region.size)
+            rep.seconds["evaluate"] = time.perf_counter() - t2
+        else:
+            rep.affected = int(changed.size)
         new_ctrl = Controller(V, inp)
         optimal = False
+        semantics = "closed-loop" if evaluate else "lower-bound"
     else:
         t1 = time.perf_counter()
         if not art.optimal:
@@ -222,6 +288,7 @@ def insert(art, new_mask, mode="stopgap"):
             new_ctrl = Controller(V, inp)
         rep.seconds["repair"] = time.perf_counter() - t1
         optimal = True
+        semantics = "optimal"
     t3 = time.perf_counter()
     o_in, n_in = old.input, new_ctrl.input
     had = o_in != NO_INPUT
@@ -237,6 +304,7 @@ def insert(art, new_mask, mode="stopgap"):
     art.obstacle = obstacle
     art.target = target
     art.optimal = optimal
+    art.value_semantics = semantics
     return rep
 
 

@@ -643,6 +643,59 @@ def dijkstra(S, cells, final, final_list, V, inp, scan, fixed):
     return done
 
 
+# ---------------------------------------------------------------- prefix sums
+@njit(cache=True, nogil=True)
+def sat_count(sat, sst, counts, periodic, lo, ex, ia, ib, nint):
+    """Number of marked cells in the cell box ``lo .. lo + ex - 1`` (wrapped
+    in periodic dims) from the summed-area table ``sat`` of the mask
+    (padded shape ``counts + 1``, flat strides ``sst``): O(2^d) per box piece.
+    ``ia``/``ib`` (2, d) and ``nint`` (d,) are scratch."""
+    d = counts.shape[0]
+    for i in range(d):
+        n = counts[i]
+        s = lo[i]
+        ln = ex[i]
+        if periodic[i]:
+            s = s % n
+            if ln >= n:
+                ia[0, i] = 0
+                ib[0, i] = n - 1
+                nint[i] = 1
+            elif s + ln <= n:
+                ia[0, i] = s
+                ib[0, i] = s + ln - 1
+                nint[i] = 1
+            else:
+                ia[0, i] = s
+                ib[0, i] = n - 1
+                ia[1, i] = 0
+                ib[1, i] = s + ln - 1 - n
+                nint[i] = 2
+        else:
+            ia[0, i] = s
+            ib[0, i] = s + ln - 1
+            nint[i] = 1
+    ncombo = 1
+    for i in range(d):
+        ncombo *= nint[i]
+    total = 0
+    for c in range(ncombo):
+        for corner in range(1 << d):
+            idx = 0
+            sign = 1
+            r = c
+            for i in range(d):
+                pick = r % nint[i]
+                r //= nint[i]
+                if (corner >> i) & 1:
+                    idx += (ib[pick, i] + 1) * sst[i]
+                else:
+                    idx += ia[pick, i] * sst[i]
+                    sign = -sign
+            total += sign * sat[idx]
+    return total
+
+
 # ---------------------------------------------------------------- insertion
 @njit(cache=True, nogil=True)
 def _grow(a, n):
@@ -692,7 +745,7 @@ def backward_closure(S, seeds, inp, mark):
 
 
 @njit(cache=True)
-def stopgap(S, new, inp, forbidden):
+def stopgap(S, new, inp, forbidden, cand, sat, sst):
     """Algorithm 1 of the paper (restated in ``algorithm-1.md``).
 
     ``new`` (H,) int64 are the newly forbidden cells; ``inp`` (N,) int32 and
@@ -708,6 +761,13 @@ def stopgap(S, new, inp, forbidden):
     non-target cell has an input with all successors in S; ``inp`` then
     steers every such cell into valid cells only (Theorem III.1).
 
+    When ``cand`` is not empty (box systems), the first wave examines the
+    cells ``cand`` (those near the new cells) with box-meets-set queries on the
+    summed-area table ``sat`` (strides ``sst``) of the cells that are invalid
+    at its start, instead of enumerating the predecessors of every new cell:
+    the same fixpoint, in time proportional to the border of a large obstacle
+    rather than its volume.
+
     Returns the number of waves.
     """
     (kind, nu, N, counts, periodic, strides, cls_of, cls_coords, dep_mask, off_lo, ext,
@@ -715,6 +775,10 @@ def stopgap(S, new, inp, forbidden):
      pred_x, cost1d, maxsucc, maxpred, cellco) = S
     buf, j, lo, ex, sc = workspace(S)
     out2, j2, lo2, ex2, sc2 = workspace(S)
+    d = max(counts.shape[0], 1)
+    ia = np.zeros((2, d), dtype=np.int64)
+    ib = np.zeros((2, d), dtype=np.int64)
+    nint = np.ones(d, dtype=np.int64)
     # dead[y, u] (bit u of word y*nw + u//64): the pair (y, u) is known to
     # reach a forbidden cell.  Forbidden cells only grow, so a dead pair stays
     # dead and is never scanned again: each pair is scanned at most twice.
@@ -728,6 +792,48 @@ def stopgap(S, new, inp, forbidden):
         inp[z] = -1
     Fn = np.empty(16, dtype=np.int64)
     waves = 0
+    if cand.shape[0] > 0:
+        # first wave by box-meets-set queries (kind == BOX)
+        waves = 1
+        nn = 0
+        one = np.uint64(1)
+        for a in range(cand.shape[0]):
+            y = cand[a]
+            if forbidden[y] or inp[y] < 0:
+                continue
+            u = inp[y]
+            decode(y, cellco, j)
+            k = cls_of[y]
+            for i in range(counts.shape[0]):
+                lo[i] = j[i] + off_lo[k, u, i]
+                ex[i] = ext[k, u, i]
+            if sat_count(sat, sst, counts, periodic, lo, ex, ia, ib, nint) == 0:
+                continue
+            dead[y * nw + u // 64] |= one << np.uint64(u % 64)
+            found = False
+            for u2 in range(nu):
+                if u2 == u or dead[y * nw + u2 // 64] & (one << np.uint64(u2 % 64)):
+                    continue
+                ok = valid[k, u2] and not box_fails(j, off_lo[k, u2], ext[k, u2], counts,
+                                                    periodic)
+                if ok:
+                    for i in range(counts.shape[0]):
+                        lo[i] = j[i] + off_lo[k, u2, i]
+                        ex[i] = ext[k, u2, i]
+                    ok = sat_count(sat, sst, counts, periodic, lo, ex, ia, ib, nint) == 0
+                if ok:
+                    inp[y] = u2
+                    found = True
+                    break
+                dead[y * nw + u2 // 64] |= one << np.uint64(u2 % 64)
+            if not found:
+                inp[y] = -1
+                forbidden[y] = 1
+                Fn = _grow(Fn, nn)
+                Fn[nn] = y
+                nn += 1
+        F = Fn[:nn].copy()
+        nF = nn
     while nF > 0:
         waves += 1
         nn = 0

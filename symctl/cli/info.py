@@ -32,6 +32,7 @@ def summarize(path, a):
         "obstacle_cells": int(a.obstacle.sum()),
         "cells_with_symbol": int((ctrl.input >= 0).sum()),
         "optimal": bool(a.optimal),
+        "value_semantics": a.value_semantics,
         "max_value": float(ctrl.value[win].max()) if win.any() else None,
         "file_bytes": os.path.getsize(path),
         "state_names": list(a.state_names),
@@ -87,6 +88,7 @@ def info_cmd(file, as_json):
         f"obstacle cells  {d['obstacle_cells']}",
         f"winning cells   {d['winning_cells']} ({100.0 * d['winning_cells'] / max(1, d['cells']):.1f} %)",
         f"optimal         {'yes' if d['optimal'] else 'no (stopgap insertions since synthesis)'}",
+        f"values          {d['value_semantics']}",
     ]
     if d["max_value"] is not None:
         lines.append(f"max value       {d['max_value']:.6g}")

@@ -24,13 +24,17 @@ from .main import EXIT_CODES, cli, handle_errors
 @click.option("--mode", type=click.Choice(MODES), default="stopgap", show_default=True,
               help="stopgap: Alg. 1 of the paper (safety, milliseconds); optimal: exact repair, "
                    "equal to a full re-synthesis.")
+@click.option("--evaluate", is_flag=True,
+              help="stopgap: re-evaluate the values as the worst-case cost of the patched closed "
+                   "loop (slower); by default they stay a lower bound of the new optimum.")
 @click.option("--dry-run", is_flag=True, help="Compute and report, do not write the file.")
 @click.option("--json", "as_json", is_flag=True, help="Print a JSON summary on stdout.")
 @click.option("-q", "--quiet", is_flag=True, help="No summary line on stderr.")
 @click.option("--lock-timeout", type=float, default=30.0, show_default=True,
               help="Seconds to wait for another writer of the same file.")
 @handle_errors
-def insert_cmd(controller, boxes, box_file, states, mode, dry_run, as_json, quiet, lock_timeout):
+def insert_cmd(controller, boxes, box_file, states, mode, evaluate, dry_run, as_json, quiet,
+               lock_timeout):
     """Insert a new state obstacle into the controller CONTROLLER and patch
     the file in place.
 
@@ -57,7 +61,7 @@ def insert_cmd(controller, boxes, box_file, states, mode, dry_run, as_json, quie
         if box_file:
             parsed += list(load_box_file(box_file, names))
         mask = obstacle_cells(art, parsed, states)
-        rep = insert(art, mask, mode)
+        rep = insert(art, mask, mode, evaluate=evaluate)
         entry = history_entry(rep, parsed, states, names)
         art.history.append(entry)
         rep.seconds["load"] = t_load - t0
