@@ -303,6 +303,195 @@ def bench_synthesize(ctx: Context) -> Section:
     return sec
 
 
+# --------------------------------------------------------------------------- insertion
+
+INSERT_COLUMNS = [
+    Column("case", "case"),
+    Column("cells", "cells", "{:,}"),
+    Column("mode", "mode"),
+    Column("obst cells", "obstacle_cells", "{:,}"),
+    Column("forbidden", "newly_forbidden", "{:,}"),
+    Column("switched", "switched", "{:,}"),
+    Column("insert ms", "insert_ms", "{:.1f}"),
+    Column("resynth ms", "resynth_ms", "{:.0f}"),
+    Column("ratio", "ratio", "{:.3f}"),
+    Column("process s", "process_s", "{:.3f}"),
+]
+
+_SCALING_SPEC = """\
+symctl: 1
+name: bench-insert-{n}
+description: kinematic 3-D point mass (as the UAV) on an {n}^3 grid, for the flat-time check
+states:
+  - {{name: x, lower: 0, upper: {L}, width: 0.05}}
+  - {{name: y, lower: 0, upper: {L}, width: 0.05}}
+  - {{name: z, lower: 0, upper: 1, width: 0.05}}
+inputs:
+  - {{name: vx, values: [-0.3, 0, 0.3]}}
+  - {{name: vy, values: [-0.3, 0, 0.3]}}
+  - {{name: vz, values: [-0.3, 0, 0.3]}}
+sampling_time: 0.25
+disturbance: {{x: 0.01, y: 0.01, z: 0.01}}
+growth_bound: {{}}
+dynamics: {{x: vx, y: vy, z: vz}}
+target:
+  - {{x: [0, 0.3], y: [0, 0.3], z: [0, 0.3]}}
+"""
+
+
+def _inprocess_insert(art_path, boxes, mode, repeat=5):
+    """Fastest of ``repeat`` in-process insertions of the box ``boxes`` (a list
+    of (lo, hi)) into fresh copies of a controller that is operating: its
+    kernel arrays are in memory already (as in ``symctl simulate``), so the
+    time is the insertion's alone.  Returns (seconds, report, prepare seconds)."""
+    from symctl import artifact
+    from symctl.insertion import insert, obstacle_cells, system_arrays
+    from symctl.spec import Box
+
+    times, prep, rep = [], [], None
+    for i in range(repeat + 1):  # the first call warms the numba cache
+        a = artifact.load(art_path)
+        m = obstacle_cells(a, [Box(boxes)])
+        t0 = time.perf_counter()
+        system_arrays(a).system()
+        t1 = time.perf_counter()
+        rep = insert(a, m, mode)
+        if i:
+            times.append(time.perf_counter() - t1)
+            prep.append(t1 - t0)
+    return min(times), rep, min(prep)
+
+
+def _resynth_seconds(spec_path):
+    from symctl.spec import load_spec
+    from symctl.synthesis import synthesize
+
+    spec = load_spec(spec_path)
+    synthesize(spec)  # warm
+    t0 = time.perf_counter()
+    synthesize(spec)
+    return time.perf_counter() - t0
+
+
+def _cli_insert(ctx, art_path, box_args, mode):
+    tmp = art_path + ".bench-copy.h5"
+    shutil.copy(art_path, tmp)
+    try:
+        r = run_child([ctx.symctl, "insert-obstacle", tmp, *box_args, "--mode", mode, "--json",
+                       "-q"])
+        if r.returncode != 0:
+            raise RuntimeError(r.stderr.strip().splitlines()[-1])
+        return r.wall_s, json.loads(r.stdout)
+    finally:
+        for f in glob.glob(tmp + "*"):
+            os.unlink(f)
+
+
+@benchmark("insertion")
+def bench_insertion(ctx: Context) -> Section:
+    """obstacle insertion: latency, repair vs re-synthesis, time vs grid size"""
+    sec = Section("insertion", "symctl insert-obstacle (insert ms: in-process, fastest of 5, "
+                  "kernel arrays built; resynth ms: a full synthesis; process s: the whole "
+                  "command, file I/O included)", INSERT_COLUMNS, [])
+    work = tempfile.mkdtemp(prefix="symctl-bench-")
+    try:
+        # 1. a small obstacle on growing grids: the time follows the affected region
+        small = []
+        for n in (20, 40, 60, 80):
+            L = round(n * 0.05, 2)
+            spec = os.path.join(work, f"grid{n}.yaml")
+            with open(spec, "w") as fh:
+                fh.write(_SCALING_SPEC.format(n=n, L=L))
+            out = os.path.join(work, f"grid{n}.h5")
+            r = run_child([ctx.symctl, "synthesize", spec, "-o", out, "-q", "--json"])
+            if r.returncode != 0:
+                sec.errors.append(f"grid {n}: {r.stderr.strip()}")
+                continue
+            cells = json.loads(r.stdout)["cells"]
+            box = [(0.5, 0.6), (0.5, 0.6), (0.3, 0.5)]
+            resynth = _resynth_seconds(spec)
+            for mode in ("stopgap", "optimal"):
+                t, rep, _ = _inprocess_insert(out, box, mode)
+                wall, _ = _cli_insert(ctx, out, ["--box", "x=0.5:0.6,y=0.5:0.6,z=0.3:0.5"], mode)
+                rec = {"case": f"small box, {n}x{n}x20", "cells": cells, "mode": mode,
+                       "insert_ms": 1000 * t, "resynth_ms": 1000 * resynth,
+                       "ratio": t / resynth, "process_s": wall, **{
+                           k: getattr(rep, k) for k in ("obstacle_cells", "newly_forbidden",
+                                                        "switched", "lost_symbol", "affected")}}
+                sec.records.append(rec)
+                small.append(rec)
+        for mode in ("stopgap", "optimal"):
+            ts = [r["insert_ms"] for r in small if r["mode"] == mode]
+            if len(ts) >= 2:
+                growth = ts[-1] / ts[0]
+                cells = [r["cells"] for r in small if r["mode"] == mode]
+                sec.checks.append(Check(
+                    subject=f"small box, {mode}",
+                    goal=f"about flat over {cells[0]:,}..{cells[-1]:,} cells (x{cells[-1] / cells[0]:.0f}):"
+                         f" time grows <= x3", measured=growth, limit=3.0, unit="x",
+                    passed=growth <= 3.0))
+        opt = [r for r in small if r["mode"] == "optimal"]
+        if opt:
+            worst = max(r["ratio"] for r in opt)
+            sec.checks.append(Check(subject="optimal repair", goal="<= 10 % of a full re-synthesis",
+                                    measured=100 * worst, limit=10.0, unit="%",
+                                    passed=worst <= 0.10))
+        # 2. H_dyn on the UAV controller towards the base
+        uav = os.path.join(ROOT, "specs", "uav", "base.yaml")
+        if os.path.exists(uav):
+            out = os.path.join(work, "uav-base.h5")
+            r = run_child([ctx.symctl, "synthesize", uav, "-o", out, "-q", "--json"])
+            if r.returncode == 0:
+                hdyn = [(0.22, 0.5), (0.55, 0.58), (0.50, 0.85)]
+                t, rep, _ = _inprocess_insert(out, hdyn, "stopgap")
+                wall, _ = _cli_insert(ctx, out, ["--box", "x=0.22:0.5,y=0.55:0.58,z=0.5:0.85"]
+                                      if "name: x" in open(uav).read() else
+                                      ["--box", "0.22:0.5,0.55:0.58,0.5:0.85"], "stopgap")
+                rec = {"case": "UAV H_dyn", "cells": json.loads(r.stdout)["cells"],
+                       "mode": "stopgap", "insert_ms": 1000 * t, "process_s": wall,
+                       **{k: getattr(rep, k) for k in ("obstacle_cells", "newly_forbidden",
+                                                       "switched")}}
+                sec.records.append(rec)
+                sec.checks.append(Check(subject="UAV H_dyn", goal="stopgap <= 50 ms",
+                                        measured=1000 * t, limit=50.0, unit="ms",
+                                        reference=276.0, reference_name="paper",
+                                        passed=t <= 0.05))
+            else:
+                sec.errors.append(f"{uav}: {r.stderr.strip()}")
+        # 3. H0 and H1 on the vehicle (the full 4-D controller with --full)
+        cases = [("specs/tiny/vehicle-reduced.yaml", False)]
+        if ctx.full:
+            cases.append(("specs/vehicle.yaml", True))
+        for path, full_grid in cases:
+            p = os.path.join(ROOT, path)
+            if not os.path.exists(p):
+                continue
+            name = os.path.splitext(os.path.basename(path))[0]
+            out = os.path.join(ctx.out_dir, f"bench-{name}.h5")
+            if not os.path.exists(out) or os.path.getmtime(out) < os.path.getmtime(p):
+                r = run_child([ctx.symctl, "synthesize", path, "-o", out, "-q"])
+                if r.returncode != 0:
+                    sec.errors.append(f"{path}: {r.stderr.strip()}")
+                    continue
+            from symctl import artifact
+            cells = artifact.load(out).n_cells
+            for label, box in (("H0", "x1=20:40,x2=0:4"), ("H1", "x1=20:40,x2=0:8,x4=12:18")):
+                wall, d = _cli_insert(ctx, out, ["--box", box], "stopgap")
+                rec = {"case": f"{name} {label}", "cells": cells, "mode": "stopgap",
+                       "insert_ms": 1000 * d["seconds"]["total"], "process_s": wall,
+                       **{k: d[k] for k in ("obstacle_cells", "newly_forbidden", "switched")}}
+                sec.records.append(rec)
+                if full_grid:
+                    sec.checks.append(Check(subject=f"vehicle {label}", goal="<= 1 s incl. file I/O",
+                                            measured=wall, limit=1.0, unit="s",
+                                            reference=25.0 if label == "H0" else 11.0,
+                                            reference_name="paper, 24 threads",
+                                            passed=wall <= 1.0))
+    finally:
+        shutil.rmtree(work, ignore_errors=True)
+    return sec
+
+
 # --------------------------------------------------------------------------- output
 
 def render_table(columns, records):

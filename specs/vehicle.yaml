@@ -24,7 +24,7 @@
 #   only braking works and every state below ~8 m/s is lost, because there a
 #   step of x1 is shorter than the x1 box's growth.)
 # * u1 in {-6, -4, -2, 0, 2, 4} (both ends of [-6, 4]), u2 nine values
-#   -0.5:0.125:0.5.
+#   -0.5:0.125:0.5, listed straight-ahead first (see `inputs`).
 # See docs/specs.md for the problem size, timings and the winning domain.
 symctl: 1
 name: vehicle
@@ -39,9 +39,12 @@ states:
   - {name: x3, lower: -pi - pi/24, upper: pi - pi/24, cells: 24, periodic: true}  # 15 deg
   - {name: x4, lower: 0, upper: 18, width: 1/3}            # 54 cells
 inputs:
-  # 6 x 9 = 54 inputs; u1 = 0 and u2 = 0 are included.
+  # 6 x 9 = 54 inputs; u1 = 0 and u2 = 0 are included.  The order matters for
+  # Alg. 1 only: TRYFINDALTERNATIVE takes the first valid input in index order
+  # (u1 major, u2 minor), so the stopgap prefers full braking, then straight
+  # ahead, then gentle steering.  (Synthesis breaks exact ties by this order.)
   - {name: u1, values: [-6, -4, -2, 0, 2, 4]}
-  - {name: u2, lower: -0.5, upper: 0.5, points: 9}
+  - {name: u2, values: [0, -0.125, 0.125, -0.25, 0.25, -0.375, 0.375, -0.5, 0.5]}
 sampling_time: 0.1
 integration: {substeps: 10}
 define:

@@ -15,12 +15,15 @@ Two modes, both local to the neighbourhood of the new obstacle:
     target, although it stays safe).
 
 ``optimal``
-    The exact repair: with ``A`` the cells whose old closed loop can reach the
-    new obstacle (:func:`symctl.kernels.backward_closure`), the old values are
-    still optimal outside ``A`` (obstacles only grow, so the new optimum is
-    ``>=`` the old values, and outside ``A`` the old controller attains them).
-    Re-solving the min-max problem on ``A`` alone with the values outside as
-    boundary gives exactly the result of a full re-synthesis.
+    The exact repair.  Obstacles only grow, so the new optimum is ``>=`` the
+    old values; a cell keeps its old value exactly when some input attains it
+    through cells that keep theirs (:func:`symctl.kernels.affected_region`
+    decides this in increasing order of value, starting from the
+    predecessors of the obstacle).  Re-solving the min-max problem on the
+    affected cells alone, with the other values as boundary, gives exactly the
+    result of a full re-synthesis.  The affected cells are a subset of those
+    whose old closed loop can reach the obstacle (the region the note in
+    ``algorithm-1.md`` proposes), often a much smaller one where inputs tie.
 """
 
 from __future__ import annotations
@@ -39,6 +42,11 @@ _I32 = np.zeros(0, dtype=np.int32)
 _I64 = np.zeros(0, dtype=np.int64)
 
 MODES = ("stopgap", "optimal")
+
+#: Obstacles larger than this fraction of the grid start Alg. 1 with
+#: summed-area-table queries (O(N) set-up, then the border only); smaller ones
+#: enumerate the predecessors of their cells (no O(N) work).
+SAT_FRACTION = 0.01
 
 
 @dataclass
@@ -233,8 +241,10 @@ def insert(art, new_mask, mode="stopgap", evaluate=False):
         forbidden = obstacle.astype(np.uint8)
         forbidden[H] = 0  # the kernel marks the new cells itself
         t1 = time.perf_counter()
-        if art.kind == "ode" and H.size:
-            # first wave by box-meets-set queries on the cells near the obstacle
+        N = V.shape[0]
+        if art.kind == "ode" and H.size > SAT_FRACTION * N:
+            # a large obstacle: the first wave by box-meets-set queries on the
+            # cells near it, instead of the predecessors of all its cells
             invalid = obstacle | (inp == NO_INPUT)
             sat, sst = summed_area_table(invalid, art.grid.counts)
             cand = np.flatnonzero(cells_near(art.abstraction, new_mask) & (inp >= 0)
@@ -243,19 +253,21 @@ def insert(art, new_mask, mode="stopgap", evaluate=False):
         else:
             sat, sst, cand = _I32, _I64, _I64
         t1b = time.perf_counter()
-        rep.waves = int(K.stopgap(S, H, inp, forbidden, cand, sat, sst))
+        waves, rewritten = K.stopgap(S, H, inp, forbidden, cand, sat, sst)
+        rep.waves = int(waves)
         t2 = time.perf_counter()
         rep.seconds["algorithm1"] = t2 - t1b
-        changed = np.flatnonzero(inp != old.input).astype(np.int64)
+        changed = np.unique(np.concatenate([H, rewritten]))
+        changed = changed[inp[changed] != old.input[changed]]
         V[changed[inp[changed] == NO_INPUT]] = np.inf
         if evaluate:
             # the worst-case cost of the patched closed loop where it changed
             seeds = changed[inp[changed] >= 0]
-            mark = np.zeros(V.shape[0], dtype=np.uint8)
+            mark = np.zeros(N, dtype=np.uint8)
             region = K.backward_closure(S, seeds, inp, mark)
             region = region[inp[region] >= 0]
             V[region] = np.inf
-            final = np.ones(V.shape[0], dtype=np.uint8)
+            final = np.ones(N, dtype=np.uint8)
             final[region] = 0
             fixed = np.where(inp >= 0, inp, 0).astype(np.int32)
             K.dijkstra(S, region, final, _I64, V, inp, True, fixed)
@@ -273,9 +285,8 @@ def insert(art, new_mask, mode="stopgap", evaluate=False):
             rep.full_resolve = True
             rep.affected = int(V.shape[0])
         else:
-            mark = np.zeros(V.shape[0], dtype=np.uint8)
-            A = K.backward_closure(S, H, old.input, mark)
-            region = A[~obstacle[A]]
+            forbidden = obstacle.astype(np.uint8)
+            region = K.affected_region(S, H, V, inp, forbidden)
             V[H] = np.inf
             inp[H] = NO_INPUT
             V[region] = np.inf
@@ -290,13 +301,15 @@ def insert(art, new_mask, mode="stopgap", evaluate=False):
         optimal = True
         semantics = "optimal"
     t3 = time.perf_counter()
-    o_in, n_in = old.input, new_ctrl.input
+    # the cells whose input may differ (O(N) only in the optimal mode)
+    touched = changed if mode == "stopgap" else np.flatnonzero(new_ctrl.input != old.input)
+    o_in, n_in = old.input[touched], new_ctrl.input[touched]
     had = o_in != NO_INPUT
     has = n_in != NO_INPUT
-    rep.lost_symbol = int((had & ~has).sum())
-    rep.switched = int(((o_in >= 0) & (n_in >= 0) & (o_in != n_in)).sum())
     lost = had & ~has
-    rep.newly_forbidden = int(H.size + (lost & ~new_mask).sum())
+    rep.lost_symbol = int(lost.sum())
+    rep.switched = int(((o_in >= 0) & (n_in >= 0) & (o_in != n_in)).sum())
+    rep.newly_forbidden = int(H.size + (lost & ~new_mask[touched]).sum())
     rep.seconds["summary"] = time.perf_counter() - t3
     rep.seconds["total"] = time.perf_counter() - t0
     art.controller = new_ctrl

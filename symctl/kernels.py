@@ -745,6 +745,87 @@ def backward_closure(S, seeds, inp, mark):
 
 
 @njit(cache=True)
+def affected_region(S, new, V, inp, forbidden):
+    """Cells whose optimal value must increase when ``new`` becomes forbidden.
+
+    With ``V`` the optimal values before, a cell keeps its value exactly when
+    some input attains ``V(x) = g(x, u) + max V(F(x, u))`` with no successor
+    affected (obstacles only grow, so ``V`` is a lower bound of the new
+    optimum); otherwise it is affected.  The successors of an attaining input
+    have smaller values (``g > 0``), so examining the predecessors of
+    affected cells in increasing order of ``V`` decides every cell after its
+    successors.  Unaffected cells whose input lost its optimality take an
+    attaining one (written to ``inp``).
+
+    ``forbidden`` (N,) uint8: obstacles, with ``new`` already marked.
+    Returns the affected cells other than ``new`` (int64); re-solving them
+    with the other values fixed gives the new optimum.
+    """
+    (kind, nu, N, counts, periodic, strides, cls_of, cls_coords, dep_mask, off_lo, ext,
+     valid, inv_ptr, inv_k, dptr, delta, ylo, yhi, ccls_of, cost2d, succ_ptr, succ, pred_ptr,
+     pred_x, cost1d, maxsucc, maxpred, cellco) = S
+    buf, j, lo, ex, sc = workspace(S)
+    out2, j2, lo2, ex2, sc2 = workspace(S)
+    state = np.zeros(N, dtype=np.uint8)  # 1 queued, 2 affected, 3 kept
+    hv = np.empty(1024, dtype=np.float64)
+    hx = np.empty(1024, dtype=np.int64)
+    n = 0
+    for t in range(new.shape[0]):
+        state[new[t]] = 2
+    res = np.empty(16, dtype=np.int64)
+    nres = 0
+    # seeds: predecessors of the new cells
+    q = new.copy()
+    nq = q.shape[0]
+    h = 0
+    while True:
+        while h < nq:
+            z = q[h]
+            h += 1
+            for u in range(nu):
+                m = pred_cells(kind, nu, counts, periodic, strides, cls_of, cls_coords, dep_mask, off_lo, ext, inv_ptr, inv_k, dptr, delta, ylo, yhi, pred_ptr, pred_x, cellco, z, u, buf, j, lo, ex, sc)
+                for t in range(m):
+                    x = buf[t]
+                    if state[x] != 0 or inp[x] < 0 or forbidden[x]:
+                        continue
+                    state[x] = 1
+                    hv, hx, n = heap_push(hv, hx, n, V[x], x)
+        if n == 0:
+            break
+        v, x, n = heap_pop(hv, hx, n)
+        keep = -1
+        for u in range(nu):
+            m2 = succ_cells(kind, nu, counts, periodic, strides, cls_of, off_lo, ext, valid, succ_ptr, succ, cellco, x, u, out2, j2, lo2, ex2, sc2)
+            if m2 < 0:
+                continue
+            g = pair_cost(kind, nu, ccls_of, cost2d, cost1d, x, u)
+            mx = -INF
+            ok = True
+            for b in range(m2):
+                y = out2[b]
+                if state[y] == 2 or forbidden[y]:
+                    ok = False
+                    break
+                if V[y] > mx:
+                    mx = V[y]
+            if ok and g + mx == v:
+                keep = u
+                break
+        if keep >= 0:
+            state[x] = 3
+            inp[x] = keep
+        else:
+            state[x] = 2
+            res = _grow(res, nres)
+            res[nres] = x
+            nres += 1
+            q = _grow(q, nq)
+            q[nq] = x
+            nq += 1
+    return res[:nres].copy()
+
+
+@njit(cache=True)
 def stopgap(S, new, inp, forbidden, cand, sat, sst):
     """Algorithm 1 of the paper (restated in ``algorithm-1.md``).
 
@@ -768,7 +849,8 @@ def stopgap(S, new, inp, forbidden, cand, sat, sst):
     the same fixpoint, in time proportional to the border of a large obstacle
     rather than its volume.
 
-    Returns the number of waves.
+    Returns the number of waves and the cells whose input it rewrote (int64,
+    possibly repeated; ``new`` not included).
     """
     (kind, nu, N, counts, periodic, strides, cls_of, cls_coords, dep_mask, off_lo, ext,
      valid, inv_ptr, inv_k, dptr, delta, ylo, yhi, ccls_of, cost2d, succ_ptr, succ, pred_ptr,
@@ -791,6 +873,8 @@ def stopgap(S, new, inp, forbidden, cand, sat, sst):
         forbidden[z] = 1
         inp[z] = -1
     Fn = np.empty(16, dtype=np.int64)
+    changed = np.empty(16, dtype=np.int64)  # cells whose input was rewritten
+    nch = 0
     waves = 0
     if cand.shape[0] > 0:
         # first wave by box-meets-set queries (kind == BOX)
@@ -826,6 +910,9 @@ def stopgap(S, new, inp, forbidden, cand, sat, sst):
                     found = True
                     break
                 dead[y * nw + u2 // 64] |= one << np.uint64(u2 % 64)
+            changed = _grow(changed, nch)
+            changed[nch] = y
+            nch += 1
             if not found:
                 inp[y] = -1
                 forbidden[y] = 1
@@ -866,6 +953,9 @@ def stopgap(S, new, inp, forbidden, cand, sat, sst):
                             found = True
                             break
                         dead[y * nw + u2 // 64] |= np.uint64(1) << np.uint64(u2 % 64)
+                    changed = _grow(changed, nch)
+                    changed[nch] = y
+                    nch += 1
                     if not found:
                         inp[y] = -1
                         forbidden[y] = 1
@@ -874,4 +964,4 @@ def stopgap(S, new, inp, forbidden, cand, sat, sst):
                         nn += 1
         F = Fn[:nn].copy()
         nF = nn
-    return waves
+    return waves, changed[:nch].copy()
