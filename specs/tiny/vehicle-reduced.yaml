@@ -2,6 +2,11 @@
 # the same model (dynamics, inputs, tau, disturbance, growth bound, target and
 # cost) on 60 x 10 x 16 x 54 = 518,400 cells instead of 2,799,360.
 #
+#   x' = f(x, u) + w,  f = (x4 cos(alpha + x3) beta, x4 sin(alpha + x3) beta, x4 tan(u2), u1),
+#   alpha = atan(tan(u2)/2), beta = 1/cos(alpha),  |w3| <= 0.01, |w4| <= 0.1,
+#   position (x1, x2) [m], heading x3 [rad], speed x4 [m/s], acceleration u1,
+#   steering angle u2; 6 x 9 = 54 inputs as in specs/vehicle.yaml.
+#
 # Cell faces lie where the full grid has them: x1 at 20, 40, 55 (width 1),
 # x2 at 4 (width 0.8, which also puts cell centres on the lane centre lines
 # x2 = 2 and 6), x4 at 12 (width 1/3).  x3 has 16 cells (22.5 degrees),
@@ -18,19 +23,23 @@
 symctl: 1
 name: vehicle-reduced
 description: >-
-  Reduced grid of specs/vehicle.yaml (for tests). Paper Sec. IV: 4-D vehicle on a two-lane road [0,60] x [0,8], reach
+  Reduced grid of specs/vehicle.yaml (for tests). Paper Sec. IV: 4-D
+  vehicle on a two-lane road [0,60] x [0,8], reach
   [55,60] x [0,4] with the lane-keeping running cost (tau^2 + u2^2 + distance
   to the lane centre lines).
 kind: ode
 states:
   - {name: x1, lower: 0, upper: 60, width: 1}              # 60 cells
   - {name: x2, lower: 0, upper: 8, width: 0.8}             # 10 cells
-  - {name: x3, lower: -pi - pi/16, upper: pi - pi/16, cells: 16, periodic: true}
+  - {name: x3, lower: -pi - pi/16, upper: pi - pi/16, cells: 16, periodic: true}  # 22.5 deg
   - {name: x4, lower: 0, upper: 18, width: 1/3}            # 54 cells
 inputs:
-  # 5 x 11 = 55 inputs; u1 = 0 and u2 = 0 are included.
+  # 6 x 9 = 54 inputs; u1 = 0 and u2 = 0 are included.  The order matters for
+  # Alg. 1 only: TRYFINDALTERNATIVE takes the first valid input in index order
+  # (u1 major, u2 minor), so the stopgap prefers full braking, then straight
+  # ahead, then gentle steering.  (Synthesis breaks exact ties by this order.)
   - {name: u1, values: [-6, -4, -2, 0, 2, 4]}
-  - {name: u2, lower: -0.5, upper: 0.5, points: 9}
+  - {name: u2, values: [0, -0.125, 0.125, -0.25, 0.25, -0.375, 0.375, -0.5, 0.5]}
 sampling_time: 0.1
 integration: {substeps: 10}
 define:

@@ -69,7 +69,7 @@ def cli():
 
 
 def main():
-    from . import info, insert, synthesize, verify  # noqa: F401  (registers the subcommands)
+    from . import info, insert, simulate, synthesize, verify  # noqa: F401  (registers them)
 
     try:
         rv = cli.main(prog_name="symctl", standalone_mode=False)

@@ -1,0 +1,285 @@
+"""Closed-loop simulation of the real ODE under a symbolic controller.
+
+At every sampling instant the state's cell is looked up and its input is held
+for ``tau`` (zero-order hold) while the spec's ODE, with an admissible
+disturbance ``w(t)`` in ``W``, is integrated by a fine RK4.  A run stops at a
+target cell, at a cell without a control symbol, when it leaves the domain,
+when it enters an obstacle cell, or after ``steps`` steps.  Obstacles can be
+inserted into the operating controller at given steps.
+
+Many runs are simulated at once (vectorized over runs).  The cost of a run is
+the running cost of the abstraction (the cost of each visited cell and
+applied input), so the controller's guarantee reads: a run from cell ``c``
+reaches the target with cost at most ``V(c)``.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .errors import InputError
+from .insertion import insert, obstacle_cells, system_arrays
+from .solver import NO_INPUT, TARGET
+
+DISTURBANCES = ("random", "none", "worst-corner")
+
+#: Outcomes of a run and the ``mode`` column of the CSV.
+RUNNING, REACHED, NO_SYMBOL, LOST, EXITED, HIT, MAX_STEPS = (
+    "running", "target", "no-symbol", "lost-symbol", "domain-exit", "obstacle-hit", "max-steps")
+
+
+@dataclass
+class Injection:
+    """An obstacle inserted into the operating controller before ``step``."""
+
+    step: int
+    boxes: tuple
+    mode: str = "stopgap"
+    latency_s: float = None
+    report: dict = None
+
+
+@dataclass
+class Trajectories:
+    """Result of :func:`simulate`.
+
+    Attributes
+    ----------
+    states : ndarray (T + 1, M, d), float64
+        ``nan`` after a run stopped.
+    inputs : ndarray (T, M, m), float64
+    cells : ndarray (T + 1, M), int64 (-1 outside the domain or after the stop)
+    outcome : list of str, length M
+    steps : ndarray (M,), int64
+        Number of steps each run took.
+    cost : ndarray (M,), float64
+        Accumulated running cost of the abstraction.
+    bound : ndarray (M,), float64
+        ``V`` of the initial cell: the guaranteed upper bound of ``cost``.
+    injected_at : list of int
+    """
+
+    states: np.ndarray
+    inputs: np.ndarray
+    cells: np.ndarray
+    outcome: list
+    steps: np.ndarray
+    cost: np.ndarray
+    bound: np.ndarray
+    injections: list = field(default_factory=list)
+
+
+def _disturbance(kind, w, shape, rng):
+    if kind == "none" or not np.any(w):
+        return np.zeros(shape)
+    if kind == "random":
+        return rng.uniform(-1.0, 1.0, size=shape) * w[:, None]
+    # worst-corner: a corner of W
+    return np.where(rng.random(shape) < 0.5, -1.0, 1.0) * w[:, None]
+
+
+def simulate(art, spec, x0, steps=300, disturbance="random", seed=None, injections=(),
+             substeps=None, on_injection=None):
+    """Simulate the closed loop from the initial states ``x0``.
+
+    Parameters
+    ----------
+    art : Artifact
+        An ODE controller; it is patched in memory by ``injections``.
+    spec : OdeSpec
+        The spec the controller was synthesized from (its ODE).
+    x0 : array_like (M, d)
+    steps : int
+    disturbance : {"random", "none", "worst-corner"}
+        ``random``: ``w`` uniform in ``W``, piecewise constant over each
+        integration substep; ``worst-corner``: a random corner of ``W`` per
+        sampling period; ``none``: ``w = 0``.
+    seed : int, optional
+    injections : sequence of Injection
+    substeps : int, optional
+        RK4 substeps per sampling period (default: twice the spec's).
+    on_injection : callable, optional
+        ``on_injection(injection, art)`` after each insertion (``--persist``).
+
+    Returns
+    -------
+    Trajectories
+    """
+    if art.kind != "ode":
+        raise InputError("simulate needs a controller of an ODE spec (kind: ode)")
+    if disturbance not in DISTURBANCES:
+        raise InputError(f"unknown disturbance {disturbance!r}; expected one of: "
+                         + ", ".join(DISTURBANCES))
+    rng = np.random.default_rng(seed)
+    g = art.grid
+    ab = art.abstraction
+    X = np.array(np.atleast_2d(x0), dtype=np.float64)
+    M, d = X.shape
+    if d != g.ndim:
+        raise InputError(f"initial states have {d} coordinates, the controller has {g.ndim} "
+                         f"({', '.join(art.state_names)})")
+    U = ab.inputs
+    m = U.shape[1]
+    n_sub = int(substeps or 2 * spec.substeps)
+    h = spec.tau / n_sub
+    w = np.asarray(spec.disturbance, dtype=np.float64)
+    per = g.periodic
+    period = g.upper - g.lower
+    ccls_stride = ab.cost_stride
+    inj = sorted(injections, key=lambda i: i.step)
+
+    states = np.full((steps + 1, M, d), np.nan)
+    inputs = np.full((steps, M, m), np.nan)
+    cells = np.full((steps + 1, M), -1, dtype=np.int64)
+    outcome = np.array([RUNNING] * M, dtype=object)
+    nsteps = np.zeros(M, dtype=np.int64)
+    cost = np.zeros(M)
+    active = np.ones(M, dtype=bool)
+    c0 = g.locate(X)
+    bound = np.where(c0 >= 0, art.controller.value[np.maximum(c0, 0)], np.inf)
+    states[0] = X
+    next_inj = 0
+    for t in range(steps + 1):
+        injected = False
+        while next_inj < len(inj) and inj[next_inj].step <= t:
+            injected = True
+            ij = inj[next_inj]
+            t0 = time.perf_counter()
+            mask = obstacle_cells(art, ij.boxes)
+            rep = insert(art, mask, ij.mode)
+            ij.latency_s = time.perf_counter() - t0
+            ij.report = rep.as_dict()
+            if on_injection is not None:
+                on_injection(ij, art)
+            next_inj += 1
+        inp = art.controller.input
+        c = g.locate(X)
+        c_safe = np.maximum(c, 0)
+        cells[t, active] = c[active]
+        if injected:
+            # runs whose cell lost its symbol (or lies in the new obstacle):
+            # the patch gives them no guarantee; they are counted, not hidden
+            lost = active & (c >= 0) & (inp[c_safe] == NO_INPUT)
+            outcome[lost] = LOST
+            active &= ~lost
+        exited = active & (c < 0)
+        hit = active & ~exited & art.obstacle[c_safe]
+        reached = active & ~exited & ~hit & (inp[c_safe] == TARGET)
+        nosym = active & ~exited & ~hit & ~reached & (inp[c_safe] == NO_INPUT)
+        outcome[exited] = EXITED
+        outcome[hit] = HIT
+        outcome[reached] = REACHED
+        outcome[nosym] = NO_SYMBOL
+        active &= ~(exited | hit | reached | nosym)
+        if t == steps or not active.any():
+            outcome[active] = MAX_STEPS
+            break
+        idx = np.flatnonzero(active)
+        cu = inp[c[idx]]
+        u = U[cu]  # (A, m)
+        inputs[t, idx] = u
+        j = g.unravel(c[idx])
+        cost[idx] += ab.cost[(j * ccls_stride[:, None]).sum(axis=0), cu]
+        nsteps[idx] += 1
+        x = X[idx].T.copy()
+        uu = u.T
+        corner = _disturbance(disturbance, w, x.shape, rng) if disturbance == "worst-corner" else None
+        for _ in range(n_sub):
+            wk = corner if corner is not None else _disturbance(disturbance, w, x.shape, rng)
+            k1 = spec.f(x, uu) + wk
+            k2 = spec.f(x + 0.5 * h * k1, uu) + wk
+            k3 = spec.f(x + 0.5 * h * k2, uu) + wk
+            k4 = spec.f(x + h * k3, uu) + wk
+            x = x + (h / 6.0) * (k1 + 2 * k2 + 2 * k3 + k4)
+        x = x.T
+        if per.any():
+            x[:, per] = g.lower[per] + np.mod(x[:, per] - g.lower[per], period[per])
+        X[idx] = x
+        states[t + 1, idx] = x
+    T = int(nsteps.max()) if M else 0
+    return Trajectories(states=states[:T + 1], inputs=inputs[:T], cells=cells[:T + 1],
+                        outcome=list(outcome), steps=nsteps, cost=cost, bound=bound,
+                        injections=list(inj))
+
+
+def winning_starts(art, n, seed=None):
+    """``n`` random initial states: uniform in random winning non-target cells.
+
+    Returns (n, d) float64.
+    """
+    rng = np.random.default_rng(seed)
+    inp = art.controller.input
+    cand = np.flatnonzero(inp >= 0)
+    if cand.size == 0:
+        raise InputError("the controller has no winning cell outside the target")
+    cells = cand[rng.integers(0, cand.size, n)]
+    g = art.grid
+    lo = g.lower[:, None] + g.unravel(cells) * g.width[:, None]
+    return (lo + rng.random(lo.shape) * g.width[:, None]).T
+
+
+def check_start(art, x):
+    """Raise InputError unless the state ``x`` (d,) is in a cell with a control
+    symbol (or a target cell); say how far the nearest such cell is."""
+    g = art.grid
+    x = np.asarray(x, dtype=np.float64)
+    if x.shape != (g.ndim,):
+        raise InputError(f"--from has {x.size} coordinates, the controller has {g.ndim} "
+                         f"({', '.join(art.state_names)})")
+    c = int(g.locate(x[None])[0])
+    if c < 0:
+        dom = ", ".join(f"{n} [{a:g}, {b:g}]" for n, a, b in zip(art.state_names, g.lower,
+                                                                  g.upper))
+        raise InputError(f"start state {fmt_state(x)} is outside the domain ({dom})")
+    inp = art.controller.input
+    if inp[c] == NO_INPUT:
+        win = np.flatnonzero(inp != NO_INPUT)
+        if win.size == 0:
+            raise InputError("the controller has no winning cell")
+        ctr = g.centers(win).T
+        dx = ctr - x
+        if g.periodic.any():
+            P = (g.upper - g.lower)
+            dx[:, g.periodic] = (dx[:, g.periodic] + P[g.periodic] / 2) % P[g.periodic] \
+                - P[g.periodic] / 2
+        k = int(np.argmin(np.linalg.norm(dx, axis=1)))
+        raise InputError(
+            f"start state {fmt_state(x)} is not winning (its cell has no control symbol); the "
+            f"nearest winning cell is centred at {fmt_state(ctr[k])}, "
+            f"{float(np.linalg.norm(dx[k])):.3g} away")
+    return c
+
+
+def fmt_state(x):
+    return "(" + ", ".join(f"{v:g}" for v in x) + ")"
+
+
+def summary(tr):
+    """Statistics of a batch of runs (the ``--runs`` JSON)."""
+    oc = np.array(tr.outcome, dtype=object)
+    ok = oc == REACHED
+
+    def stats(a):
+        a = np.asarray(a, dtype=np.float64)
+        if a.size == 0:
+            return None
+        return {"mean": float(a.mean()), "min": float(a.min()), "max": float(a.max())}
+
+    return {
+        "runs": int(oc.size),
+        "success_rate": float(ok.mean()) if oc.size else None,
+        "reached": int(ok.sum()),
+        "obstacle_hits": int((oc == HIT).sum()),
+        "domain_exits": int((oc == EXITED).sum()),
+        "no_symbol": int((oc == NO_SYMBOL).sum()),
+        "lost_symbol_at_injection": int((oc == LOST).sum()),
+        "max_steps": int((oc == MAX_STEPS).sum()),
+        "cost": stats(tr.cost[ok]),
+        "steps": stats(tr.steps[ok]),
+        # the guarantee of an unpatched controller: cost <= V(initial cell)
+        "cost_within_bound": (None if tr.injections else
+                              bool(np.all(tr.cost[ok] <= tr.bound[ok] * (1 + 1e-9) + 1e-9))),
+    }
