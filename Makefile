@@ -5,7 +5,7 @@ PY     := $(VENV)/bin/python
 SYMCTL := $(VENV)/bin/symctl
 STAMP  := $(VENV)/.installed
 
-.PHONY: install demo test test-fast bench lint clean fig3 fig4 fig5 fig7 fig8
+.PHONY: install demo test test-fast bench lint clean fig3
 
 $(STAMP): pyproject.toml
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
@@ -31,9 +31,10 @@ test-fast: $(STAMP)
 bench: $(STAMP)
 	$(PY) bench/run.py
 
+## lint: pyflakes-level checks with ruff (installed into .venv on first use)
 lint: $(STAMP)
-	$(PY) -m compileall -q symctl tests bench
-	$(PY) -m pyflakes symctl tests bench 2>/dev/null || true
+	$(PY) -m ruff --version >/dev/null 2>&1 || $(PY) -m pip install --quiet ruff
+	$(PY) -m ruff check symctl tests bench scripts
 
 ## figures of the paper (PNG files in artifacts/)
 fig3: $(STAMP)

@@ -37,7 +37,6 @@ Exit status 0 when every check passes, 1 otherwise.
 from __future__ import annotations
 
 import argparse
-import math
 import os
 import sys
 import time

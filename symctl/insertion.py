@@ -9,10 +9,11 @@ Two modes, both local to the neighbourhood of the new obstacle:
     valid, or loses its symbol and is forbidden in turn.  Guarantee: no cell
     with a symbol can reach a forbidden cell (Theorem III.1).  The cells that
     keep a symbol are the maximal controlled-invariant subset of the old
-    winning domain minus the obstacle.  Values are then re-evaluated for the
-    patched closed loop on the cells whose loop changed (worst-case cost of
-    the *new* controller; ``inf`` where it may cycle without reaching the
-    target, although it stays safe).
+    winning domain minus the obstacle.  The values of the cells that keep a
+    symbol stay the old ones, a lower bound of the new optimum; on request
+    (``evaluate``) they are re-evaluated as the worst-case cost of the patched
+    closed loop on the cells whose loop changed (``inf`` where it may cycle
+    without reaching the target, although it stays safe).
 
 ``optimal``
     The exact repair.  Obstacles only grow, so the new optimum is ``>=`` the
@@ -47,6 +48,10 @@ MODES = ("stopgap", "optimal")
 #: summed-area-table queries (O(N) set-up, then the border only); smaller ones
 #: enumerate the predecessors of their cells (no O(N) work).
 SAT_FRACTION = 0.01
+
+#: The optimal mode re-solves from scratch when more than this fraction of the
+#: grid is affected (a local repair pays a scan per pair to start its counters).
+FULL_RESOLVE_FRACTION = 0.3
 
 
 @dataclass
@@ -139,8 +144,8 @@ def obstacle_cells(art, boxes=(), states=()):
             mask |= g.box_mask(bounds, inner=False)
     else:
         if boxes:
-            raise InputError("--box is for grid controllers; this one is a finite system: "
-                             "use --state")
+            raise InputError("boxes (--box, --boxes) are for grid controllers; this one is a "
+                             "finite system: use --state")
         names = list(art.state_names)
         for s in states:
             key = str(s)
@@ -225,6 +230,9 @@ def insert(art, new_mask, mode="stopgap", evaluate=False):
     """
     if mode not in MODES:
         raise InputError(f"unknown mode {mode!r}; expected one of: {', '.join(MODES)}")
+    if evaluate and mode != "stopgap":
+        raise InputError("--evaluate applies to --mode stopgap (the optimal mode's values are "
+                         "exact)")
     t0 = time.perf_counter()
     arr = system_arrays(art)
     S = arr.system()
@@ -287,6 +295,12 @@ def insert(art, new_mask, mode="stopgap", evaluate=False):
         else:
             forbidden = obstacle.astype(np.uint8)
             region = K.affected_region(S, H, V, inp, forbidden)
+        if art.optimal and region.size > FULL_RESOLVE_FRACTION * V.shape[0]:
+            # most of the grid is affected: a full solve is faster, same result
+            new_ctrl = solve(arr, target, obstacle)
+            rep.full_resolve = True
+            rep.affected = int(region.size)
+        elif art.optimal:
             V[H] = np.inf
             inp[H] = NO_INPUT
             V[region] = np.inf

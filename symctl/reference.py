@@ -1,7 +1,8 @@
 """Plain numpy reference implementations of the kernels' contracts.
 
 Deliberately simple and slow: the tests run them beside the numba kernels on
-small systems, and ``symctl verify`` uses them as an independent code path.
+small systems.  (``symctl verify`` has its own, equally independent, code in
+:mod:`symctl.verification`.)
 """
 
 from __future__ import annotations

@@ -21,7 +21,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .errors import InputError
-from .insertion import insert, obstacle_cells, system_arrays
+from .insertion import insert, obstacle_cells
 from .solver import NO_INPUT, TARGET
 
 DISTURBANCES = ("random", "none", "worst-corner")

@@ -220,7 +220,6 @@ def check_controller(ctrl, nu, lists, cost, target, obstacle, rel=1e-12):
     """The closed-loop guarantee and the Bellman optimality of a Controller,
     checked exhaustively on explicit successor sets ``lists`` (per pair)."""
     V, inp = np.asarray(ctrl.value), np.asarray(ctrl.input)
-    n = V.shape[0]
     target = np.asarray(target, bool)
     obstacle = np.asarray(obstacle, bool)
     tgt = target & ~obstacle

@@ -104,12 +104,55 @@ def check_optimal(art, lists, cost, target, obstacle):
     assert art.optimal
 
 
+def closed_loop_cost(n, nu, lists, cost, inp, target):
+    """Worst-case cost of the closed loop of a fixed controller, by brute
+    force: value iteration with the single input inp[x] (inf where the loop
+    may cycle or reach a cell without a symbol)."""
+    single = [frozenset() for _ in range(n * nu)]
+    for x in range(n):
+        if inp[x] >= 0:
+            single[x * nu] = lists[x * nu + int(inp[x])]
+    c1 = np.zeros(n * nu)
+    for x in range(n):
+        if inp[x] >= 0:
+            c1[x * nu] = cost[x * nu + int(inp[x])]
+        c1[x * nu + 1:(x + 1) * nu] = 1.0
+    ptr, succ = to_csr(single)
+    return value_iteration(n, nu, ptr, succ, c1, target, np.zeros(n, bool))
+
+
+def check_stopgap_values(a0, a, lists, cost, target, obstacle, H, evaluate):
+    n, nu = a.n_cells, a.n_inputs
+    V = a.controller.value
+    inp = a.controller.input
+    lost = (a0.controller.input != -1) & (inp == -1)
+    assert np.all(np.isinf(V[lost]))
+    ptr, succ = to_csr(lists)
+    Vstar = value_iteration(n, nu, ptr, succ, cost, target & ~H, obstacle | H)
+    kept = inp >= 0
+    if evaluate:
+        # exactly the worst-case cost of the patched closed loop
+        Vcl = closed_loop_cost(n, nu, lists, cost, inp, (target & ~obstacle & ~H))
+        np.testing.assert_allclose(V[kept], Vcl[kept], rtol=0, atol=1e-9)
+        assert a.value_semantics == "closed-loop"
+        assert np.all(V[kept] >= Vstar[kept] - 1e-9)  # no better than the optimum
+    else:
+        # the old values: a lower bound of the new optimum
+        assert a.value_semantics == "lower-bound"
+        assert np.all(V[kept] <= Vstar[kept] + 1e-9)
+
+
 def run_all_checks(make, lists, cost, target, obstacle, H1, H2):
     # stopgap: Theorem III.1 and the maximal controlled-invariant set
     a0 = make()
     a = make()
     insert(a, H1, "stopgap")
     check_stopgap(a0, a, lists, H1)
+    check_stopgap_values(a0, a, lists, cost, target, obstacle, H1, evaluate=False)
+    e = make()
+    insert(e, H1, "stopgap", evaluate=True)
+    check_stopgap(a0, e, lists, H1)
+    check_stopgap_values(a0, e, lists, cost, target, obstacle, H1, evaluate=True)
     # (c) optimal repair = full re-synthesis with the enlarged obstacle set
     b = make()
     insert(b, H1, "optimal")

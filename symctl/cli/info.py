@@ -95,8 +95,10 @@ def info_cmd(file, as_json):
     if a.history:
         lines.append(f"insertions      {len(a.history)}")
         for h in a.history:
-            lines.append(f"  - {h.get('time', '?')} mode={h.get('mode')} boxes={h.get('boxes')}"
-                         f" forbidden={h.get('newly_forbidden')}")
+            what = (f"boxes={h.get('boxes')}" if h.get("boxes") else
+                    f"states={h.get('states')}")
+            lines.append(f"  - {h.get('time', '?')} mode={h.get('mode')} {what}"
+                         f" forbidden={h.get('newly_forbidden')} switched={h.get('switched')}")
     else:
         lines.append("insertions      none")
     click.echo("\n".join(lines))

@@ -22,8 +22,8 @@ from .main import EXIT_CODES, cli, handle_errors
 @click.option("--state", "states", multiple=True, metavar="STATE",
               help="A state of a finite system to forbid (repeatable).")
 @click.option("--mode", type=click.Choice(MODES), default="stopgap", show_default=True,
-              help="stopgap: Alg. 1 of the paper (safety, milliseconds); optimal: exact repair, "
-                   "equal to a full re-synthesis.")
+              help="stopgap: Alg. 1 of the paper (safety only; local, fast); optimal: exact "
+                   "repair, equal to a full re-synthesis.")
 @click.option("--evaluate", is_flag=True,
               help="stopgap: re-evaluate the values as the worst-case cost of the patched closed "
                    "loop (slower); by default they stay a lower bound of the new optimum.")

@@ -1,0 +1,200 @@
+"""Closed-loop simulation of the real ODE: the controllers' guarantees hold on
+the continuous plant (Monte Carlo), obstacles injected mid-run are avoided,
+and the command line's CSV, stdin pipeline and seeds behave."""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from symctl import artifact
+from symctl.simulation import REACHED, Injection, simulate, summary, winning_starts
+from symctl.spec import Box, load_spec
+from symctl.synthesis import synthesize
+
+ROOT = Path(__file__).resolve().parent.parent
+SYMCTL = os.path.join(os.path.dirname(sys.executable), "symctl")
+
+
+def controller(tmp_path_factory, rel):
+    spec = load_spec(ROOT / rel)
+    art, _ = synthesize(spec)
+    out = tmp_path_factory.mktemp("sim") / (Path(rel).stem + ".h5")
+    artifact.save(out, art)
+    return out, spec
+
+
+@pytest.fixture(scope="module")
+def vehicle(tmp_path_factory):
+    return controller(tmp_path_factory, "specs/tiny/vehicle-reduced.yaml")
+
+
+@pytest.fixture(scope="module")
+def uav(tmp_path_factory):
+    rel = "specs/uav/a2.yaml" if (ROOT / "specs/uav/a2.yaml").exists() else "specs/tiny/uav-small.yaml"
+    return controller(tmp_path_factory, rel)
+
+
+def check_guarantee(art, tr):
+    """Every run reaches the target, never hits an obstacle or leaves the
+    domain, with the abstraction's cost at most V(initial cell), so within
+    V / min g steps."""
+    s = summary(tr)
+    assert s["obstacle_hits"] == 0 and s["domain_exits"] == 0, s
+    assert s["reached"] == s["runs"], s
+    assert s["cost_within_bound"], s
+    gmin = art.abstraction.cost.min()
+    assert np.all(tr.steps <= np.floor(tr.bound / gmin + 1e-9)), "more steps than V bounds"
+    # the visited cells' values decrease along every run (the closed-loop guarantee)
+    V = art.controller.value
+    for r in range(0, tr.cells.shape[1], 37):
+        c = tr.cells[: tr.steps[r] + 1, r]
+        assert np.all(np.diff(V[c]) < 0)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("disturbance", ["random", "worst-corner"])
+def test_monte_carlo_vehicle(vehicle, disturbance):
+    path, spec = vehicle
+    art = artifact.load(path)
+    n = 1000 if disturbance == "random" else 300
+    tr = simulate(art, spec, winning_starts(art, n, seed=1), steps=400,
+                  disturbance=disturbance, seed=2)
+    check_guarantee(art, tr)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("disturbance", ["random", "worst-corner"])
+def test_monte_carlo_uav(uav, disturbance):
+    path, spec = uav
+    art = artifact.load(path)
+    n = 1000 if disturbance == "random" else 300
+    tr = simulate(art, spec, winning_starts(art, n, seed=3), steps=600,
+                  disturbance=disturbance, seed=4)
+    check_guarantee(art, tr)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("mode", ["stopgap", "optimal"])
+def test_injected_obstacle_is_never_hit(vehicle, mode):
+    """H0 (the right lane blocked between x1 = 20 and 40) inserted after a few
+    steps: no run that kept its symbol enters it (nor any obstacle, nor
+    leaves the domain); the runs that lost their symbol are counted."""
+    path, spec = vehicle
+    art = artifact.load(path)
+    h0 = Box(((20, 40), (0, 4), (-np.inf, np.inf), (0, 18)))
+    X0 = winning_starts(art, 1000, seed=5)
+    tr = simulate(art, spec, X0, steps=400, seed=6, injections=[Injection(3, (h0,), mode)])
+    s = summary(tr)
+    assert s["obstacle_hits"] == 0 and s["domain_exits"] == 0, s
+    assert s["lost_symbol_at_injection"] > 0  # some runs were inside or doomed
+    # no state after the injection lies in a cell of H0
+    mask = art.grid.box_mask(h0, inner=False)
+    after = tr.cells[4:]
+    assert not mask[after[after >= 0]].any()
+    if mode == "optimal":
+        # the repaired controller is optimal again: every run that kept its
+        # symbol reaches the target
+        assert s["max_steps"] == 0 and s["no_symbol"] == 0
+
+
+def run(*args, stdin=None):
+    return subprocess.run([SYMCTL, *args], capture_output=True, text=True, input=stdin)
+
+
+@pytest.mark.cli
+def test_csv_schema_pipeline_and_seed(uav, tmp_path):
+    path, spec = uav
+    art = artifact.load(path)
+    x0 = winning_starts(art, 1, seed=9)[0]
+    start = ",".join(f"{v:.6f}" for v in x0)
+    r = run("simulate", str(path), "--from", start, "--seed", "7")
+    assert r.returncode == 0, r.stderr
+    rows = list(csv.DictReader(io.StringIO(r.stdout)))
+    header = r.stdout.splitlines()[0].split(",")
+    assert header == ["step", "t", *art.state_names, *art.input_names, "cell", "mode"]
+    assert [int(x["step"]) for x in rows] == list(range(len(rows)))
+    assert rows[-1]["mode"] == REACHED
+    assert all(x["mode"] == "running" for x in rows[:-1])
+    assert float(rows[1]["t"]) == pytest.approx(spec.tau)
+    # same seed, same trajectory; another seed, another one
+    assert run("simulate", str(path), "--from", start, "--seed", "7").stdout == r.stdout
+    other = run("simulate", str(path), "--from", start, "--seed", "8").stdout
+    assert other != r.stdout
+    # pipeline: the CSV's last row as the start state of the next command
+    mid = "\n".join(r.stdout.splitlines()[: len(rows) // 2 + 1]) + "\n"
+    p = run("simulate", str(path), "--from", "-", "--seed", "1", "--json", stdin=mid)
+    assert p.returncode == 0, p.stderr
+    d = json.loads(p.stdout)
+    assert d["outcome"] == REACHED
+    # a plain line of coordinates on stdin
+    p = run("simulate", str(path), "--from", "-", "--json", stdin=start.replace(",", " ") + "\n")
+    assert p.returncode == 0 and json.loads(p.stdout)["outcome"] == REACHED
+    # -o FILE and --json together
+    out = tmp_path / "run.csv"
+    p = run("simulate", str(path), "--from", start, "-o", str(out), "--json", "--seed", "7")
+    assert p.returncode == 0 and out.read_text() == r.stdout
+
+
+@pytest.mark.cli
+def test_monte_carlo_through_the_command_line(uav):
+    path, _ = uav
+    r = run("simulate", str(path), "--runs", "200", "--seed", "1", "--json")
+    assert r.returncode == 0, r.stderr
+    d = json.loads(r.stdout)
+    assert d["runs"] == 200 and d["success_rate"] == 1.0 and d["obstacle_hits"] == 0
+    assert run("simulate", str(path), "--runs", "200", "--seed", "1", "--json").stdout == r.stdout
+
+
+@pytest.mark.cli
+def test_injection_through_the_command_line(vehicle, tmp_path):
+    path, _ = vehicle
+    r = run("simulate", str(path), "--from", "2,2,0,10", "--inject", "3:x1=20:40,x2=0:4",
+            "--json", "--seed", "1")
+    assert r.returncode == 0, r.stderr
+    d = json.loads(r.stdout)
+    assert d["insertions"][0]["step"] == 3 and d["insertions"][0]["latency_ms"] > 0
+    assert d["outcome"] != "obstacle-hit"
+    before = artifact.load(path).history
+    assert before == []  # in memory by default
+    csv_out = run("simulate", str(path), "--from", "2,2,0,10", "--inject", "3:x1=20:40,x2=0:4",
+                  "--seed", "1").stdout
+    step3 = [ln for ln in csv_out.splitlines() if ln.startswith("3,")][0]
+    assert step3.endswith((",injected", ",lost-symbol"))
+
+
+@pytest.mark.cli
+@pytest.mark.parametrize("args, needle", [
+    (["--from", "100,2,0,10"], "outside the domain"),
+    (["--from", "2,2,0"], "coordinates"),
+    (["--from", "a,b,c,d"], "numbers"),
+    (["--from", "2,2,0,10", "--inject", "x:x1=1:2"], "STEP:BOX"),
+    (["--from", "2,2,0,10", "--inject", "3:x9=1:2"], "unknown state"),
+    (["--from", "2,2,0,10", "--runs", "3"], "exactly one"),
+    ([], "exactly one"),
+    (["--from", "2,2,0,10", "--json", "-o", "-"], "--json"),
+])
+def test_bad_input_exit_2(vehicle, args, needle):
+    path, _ = vehicle
+    r = run("simulate", str(path), *args)
+    assert r.returncode == 2, (r.stdout, r.stderr)
+    assert needle in r.stderr and "Traceback" not in r.stderr
+
+
+@pytest.mark.cli
+def test_not_winning_start_says_how_far(vehicle):
+    path, _ = vehicle
+    art = artifact.load(path)
+    lose = np.flatnonzero((art.controller.input == -1) & ~art.obstacle)
+    x = art.grid.centers(lose[:1])[:, 0]
+    r = run("simulate", str(path), "--from", ",".join(map(str, x)))
+    assert r.returncode == 2
+    assert "not winning" in r.stderr and "nearest winning cell" in r.stderr
