@@ -51,7 +51,7 @@ SAT_FRACTION = 0.01
 
 #: The optimal mode re-solves from scratch when more than this fraction of the
 #: grid is affected (a local repair pays a scan per pair to start its counters).
-FULL_RESOLVE_FRACTION = 0.3
+FULL_RESOLVE_FRACTION = 0.1
 
 
 @dataclass
