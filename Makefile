@@ -5,7 +5,7 @@ PY     := $(VENV)/bin/python
 SYMCTL := $(VENV)/bin/symctl
 STAMP  := $(VENV)/.installed
 
-.PHONY: install demo test test-fast bench lint clean fig3
+.PHONY: install demo test test-fast bench lint clean fig3 fig4 fig5
 
 $(STAMP): pyproject.toml
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
@@ -39,6 +39,16 @@ lint: $(STAMP)
 ## figures of the paper (PNG files in artifacts/)
 fig3: $(STAMP)
 	$(PY) scripts/fig3.py -o artifacts/fig3.png
+
+## the full 4-D vehicle controller of Section IV (about 2 minutes)
+artifacts/vehicle.h5: specs/vehicle.yaml $(STAMP)
+	$(SYMCTL) synthesize specs/vehicle.yaml -o $@
+
+fig4: artifacts/vehicle.h5
+	$(PY) scripts/vehicle_figs.py 4 --controller artifacts/vehicle.h5 -o artifacts/fig4.png
+
+fig5: artifacts/vehicle.h5
+	$(PY) scripts/vehicle_figs.py 5 --controller artifacts/vehicle.h5 -o artifacts/fig5.png
 
 clean:
 	rm -rf $(VENV) build *.egg-info .pytest_cache artifacts/*.h5 artifacts/*.png

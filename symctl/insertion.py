@@ -278,7 +278,7 @@ def insert(art, new_mask, mode="stopgap", evaluate=False):
             final = np.ones(N, dtype=np.uint8)
             final[region] = 0
             fixed = np.where(inp >= 0, inp, 0).astype(np.int32)
-            K.dijkstra(S, region, final, _I64, V, inp, True, fixed)
+            K.dijkstra(S, region, final, _I64, V, inp, True, fixed, np.zeros(1, np.int64))
             rep.affected = int(region.size)
             rep.seconds["evaluate"] = time.perf_counter() - t2
         else:
@@ -307,7 +307,7 @@ def insert(art, new_mask, mode="stopgap", evaluate=False):
             inp[region] = NO_INPUT
             final = np.ones(V.shape[0], dtype=np.uint8)
             final[region] = 0
-            K.dijkstra(S, region, final, _I64, V, inp, True, _I32)
+            K.dijkstra(S, region, final, _I64, V, inp, True, _I32, np.zeros(1, np.int64))
             inp[region[~np.isfinite(V[region])]] = NO_INPUT
             rep.affected = int(region.size)
             new_ctrl = Controller(V, inp)

@@ -458,8 +458,8 @@ def pair_cost(kind, nu, ccls_of, cost2d, cost1d, x, u):
 
 
 # ---------------------------------------------------------------- solver
-@njit(cache=True)
-def dijkstra(S, cells, final, final_list, V, inp, scan, fixed):
+@njit(cache=True, nogil=True)
+def dijkstra(S, cells, final, final_list, V, inp, scan, fixed, prog):
     """Worst-case shortest paths (Gallo's hypergraph Dijkstra, as in SCOTS)
     on the cells ``cells``, given the values of the ``final`` cells:
 
@@ -490,6 +490,9 @@ def dijkstra(S, cells, final, final_list, V, inp, scan, fixed):
     fixed : (N,) int32 or (0,)
         When given, only the pair (x, fixed[x]) of each cell is used: the
         closed-loop cost of a fixed controller (policy evaluation).
+    prog : (1,) int64
+        Progress: the number of cells finalized so far, updated as it runs
+        (the kernel releases the GIL, so another thread can report it).
 
     Returns
     -------
@@ -588,6 +591,8 @@ def dijkstra(S, cells, final, final_list, V, inp, scan, fixed):
             continue
         final[y] = 1
         done += 1
+        if (done & 1023) == 0:
+            prog[0] = done
         if kind == BOX:
             decode(y, cellco, j)
             q = cls_of[y]

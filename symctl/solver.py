@@ -175,7 +175,7 @@ class CsrArrays:
         return self._system
 
 
-def solve(arr, target, obstacle):
+def solve(arr, target, obstacle, progress=None):
     """Optimal reach-avoid controller.
 
     Parameters
@@ -184,6 +184,10 @@ def solve(arr, target, obstacle):
     target, obstacle : ndarray (N,), bool
         Target cells (inner approximation) and obstacle cells (outer
         approximation); an obstacle cell is never a target.
+    progress : callable, optional
+        ``progress(done, total)``: cells finalized so far (the kernel runs in
+        a thread while this is called about five times a second; it stops
+        early when no cell is left that can reach the target).
 
     Returns
     -------
@@ -199,7 +203,29 @@ def solve(arr, target, obstacle):
     final_list = np.flatnonzero(tgt).astype(np.int64)
     if final_list.size == 0 or final_list.size > cells.size:
         final_list = _I64
-    K.dijkstra(arr.system(), cells, final, final_list, V, inp, False, _I32)
+    S = arr.system()
+    prog = np.zeros(1, dtype=np.int64)
+    if progress is None:
+        K.dijkstra(S, cells, final, final_list, V, inp, False, _I32, prog)
+    else:
+        import threading
+
+        err = []
+
+        def work():
+            try:
+                K.dijkstra(S, cells, final, final_list, V, inp, False, _I32, prog)
+            except BaseException as e:  # pragma: no cover - re-raised below
+                err.append(e)
+
+        th = threading.Thread(target=work, daemon=True)
+        th.start()
+        while th.is_alive():
+            progress(int(prog[0]), int(cells.size))
+            th.join(0.2)
+        if err:
+            raise err[0]
+        progress(int(cells.size), int(cells.size))
     inp[tgt] = TARGET
     inp[~np.isfinite(V)] = NO_INPUT
     return Controller(V, inp)

@@ -93,12 +93,9 @@ def synthesize(spec, progress=None):
         obstacle = grid.union_mask(spec.obstacles, inner=False)
         t["sets"] = time.perf_counter() - t1
         t1 = time.perf_counter()
-        if progress:
-            progress("solve", 0, 1)
         arr = BoxArrays.from_abstraction(ab)
-        ctrl = solve_boxes(arr, target, obstacle)
-        if progress:
-            progress("solve", 1, 1)
+        cb = (lambda done, total: progress("solve", done, total)) if progress else None
+        ctrl = solve_boxes(arr, target, obstacle, progress=cb)
         t["solve"] = time.perf_counter() - t1
         art = Artifact(kind="ode", name=spec.name, spec_text=spec.text, abstraction=ab,
                        system=None, state_names=tuple(spec.state_names),

@@ -224,3 +224,42 @@ def test_stopgap_reexamines_cells_that_switched_earlier():
     assert art.controller.input.tolist() == [-2, -1, -1, -1, -1]
     assert rep.waves >= 2
     check_stopgap(art0, art, lists, H)
+
+
+# ---------------------------------------------------------------- the paper's vehicle
+@pytest.fixture(scope="module")
+def reduced_vehicle():
+    from pathlib import Path
+
+    from symctl.spec import load_spec
+    from symctl.synthesis import synthesize
+
+    spec = load_spec(Path(__file__).resolve().parent.parent / "specs/tiny/vehicle-reduced.yaml")
+    return spec, synthesize(spec)[0]
+
+
+#: docs/specs.md: the documented start states on the reduced grid
+START_H0 = (2.0, 2.0, 0.0, 14.0)
+START_H1 = (2.0, 2.0, 0.0, 10.0)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name, box, start", [
+    ("H0", ((20, 40), (0, 4), (-np.inf, np.inf), (0, 18)), START_H0),
+    ("H1", ((20, 40), (0, 8), (-np.inf, np.inf), (12, 18)), START_H1),
+])
+def test_vehicle_h0_h1_keep_the_start_state(reduced_vehicle, name, box, start):
+    import copy
+
+    from symctl.insertion import obstacle_cells
+    from symctl.spec import Box
+    from symctl.verification import verify
+
+    spec, art0 = reduced_vehicle
+    art = copy.deepcopy(art0)
+    c = int(art.grid.locate([start])[0])
+    assert art.controller.input[c] >= 0
+    insert(art, obstacle_cells(art, [Box(box)]), "stopgap")
+    assert art.controller.input[c] >= 0, f"{name}: the start state lost its symbol"
+    rep = verify(art)
+    assert rep.ok, rep.violations[:5]

@@ -21,10 +21,12 @@ class PhaseProgress:
         if phase != self.phase:
             self.close()
             self.phase = phase
+            unit = {"abstraction": "pairs", "solve": "cells", "verify": "pairs"}.get(phase, "")
             self.bar = tqdm(total=total, desc=phase, file=sys.stderr, leave=False,
-                            unit="", dynamic_ncols=True, mininterval=0.2)
-        self.bar.n = done
-        self.bar.refresh()
+                            unit=f" {unit}" if unit else "", unit_scale=True,
+                            dynamic_ncols=True, mininterval=0.2)
+        if done > self.bar.n:
+            self.bar.update(done - self.bar.n)
 
     def close(self):
         if self.bar is not None:
