@@ -44,14 +44,14 @@ _I64 = np.zeros(0, dtype=np.int64)
 
 MODES = ("stopgap", "optimal")
 
-#: Obstacles larger than this fraction of the grid start Alg. 1 with
-#: summed-area-table queries (O(N) set-up, then the border only); smaller ones
-#: enumerate the predecessors of their cells (no O(N) work).
-SAT_FRACTION = 0.01
 
 #: The optimal mode re-solves from scratch when more than this fraction of the
 #: grid is affected (a local repair pays a scan per pair to start its counters).
 FULL_RESOLVE_FRACTION = 0.1
+
+#: Force (True) or forbid (False) the table-driven waves of Alg. 1 on grids;
+#: None chooses per wave by cost.  For tests: both paths reach one fixpoint.
+TABLE_WAVES = None
 
 
 @dataclass
@@ -192,16 +192,77 @@ def _window_any(m, axis, A, B, periodic):
     return (np.take(c, y + p + B + 1, axis=axis) - np.take(c, y + p + A, axis=axis)) > 0
 
 
-def cells_near(ab, mask):
-    """Cells whose successor box under *some* input may meet ``mask``: a
-    superset of the predecessors of the masked cells, (N,) bool."""
-    g = ab.grid
+def _reach(ab):
+    """Per dimension, the offsets ``[A, B]`` (in cells) that any successor box
+    spans relative to its cell: (d,), (d,) int64."""
     A = ab.off_lo.min(axis=(0, 1)).astype(np.int64)
     B = (ab.off_lo.astype(np.int64) + ab.ext - 1).max(axis=(0, 1))
-    m = mask.reshape(tuple(int(c) for c in g.counts))
-    for i in range(g.ndim):
-        m = _window_any(m, i, int(A[i]), int(B[i]), bool(g.periodic[i]))
-    return m.reshape(-1)
+    return A, B
+
+
+def _window(grid, coords, reach):
+    """Index window around cells ``coords`` (M, d): ``reach`` cells more on
+    each side in non-periodic dims, the whole range in periodic ones."""
+    n = grid.counts.astype(np.int64)
+    lo = np.where(grid.periodic, 0, np.maximum(coords.min(axis=0) - reach, 0))
+    hi = np.where(grid.periodic, n - 1, np.minimum(coords.max(axis=0) + reach, n - 1))
+    return lo, hi - lo + 1
+
+
+def _stopgap(art, S, H, inp, forbidden):
+    """Algorithm 1, wave by wave (see :func:`symctl.kernels.stopgap_wave`).
+
+    A wave with many forbidden cells on a grid runs as box-meets-set queries
+    (:func:`symctl.kernels.stopgap_wave_sat`) on a summed-area table of the
+    invalid cells in a window around them; a small wave enumerates the
+    predecessors of its cells.  Returns (waves, rewritten cells, number of
+    table-driven waves).
+    """
+    nu = art.n_inputs
+    N = inp.shape[0]
+    dead = np.zeros(N * ((nu + 63) // 64), dtype=np.uint64)
+    forbidden[H] = 1
+    inp[H] = NO_INPUT
+    F = H
+    waves, sat_waves, rewritten = 0, 0, [_I64]
+    box = art.kind == "ode"
+    if box:
+        g = art.grid
+        ab = art.abstraction
+        A, B = _reach(ab)
+        R = np.maximum(np.abs(A), np.abs(B))
+        cellco = S[27]
+        maxpred = S[26]
+        shape = tuple(int(c) for c in g.counts)
+    while F.size:
+        waves += 1
+        use_sat = False
+        if box:
+            co = cellco[F].astype(np.int64)
+            wlo, wn = _window(g, co, 2 * R)
+            # predecessor enumeration costs about |F| * nu * (predecessors per
+            # input); a table wave costs a few passes over the window
+            use_sat = F.size * nu * max(1, maxpred // 2) > 8 * int(np.prod(wn))
+            if TABLE_WAVES is not None:
+                use_sat = TABLE_WAVES
+        if use_sat:
+            sat_waves += 1
+            sl = tuple(slice(int(a), int(a + m)) for a, m in zip(wlo, wn))
+            invalid = (forbidden.reshape(shape)[sl] != 0) | (inp.reshape(shape)[sl] == NO_INPUT)
+            sat, sst = summed_area_table(invalid.reshape(-1), wn)
+            # candidates: the cells with a symbol within reach of F (a box
+            # of cells around it), found in the window by plain slicing
+            clo, cn = _window(g, co, R)
+            sub = tuple(slice(int(a), int(a + m)) for a, m in zip(clo, cn))
+            ok = (inp.reshape(shape)[sub] >= 0) & (forbidden.reshape(shape)[sub] == 0)
+            near = np.argwhere(ok) + clo
+            cand = (near * g.strides).sum(axis=1).astype(np.int64)
+            F, ch = K.stopgap_wave_sat(S, cand, inp, forbidden, dead, sat, sst,
+                                       wlo.astype(np.int64), wn.astype(np.int64))
+        else:
+            F, ch = K.stopgap_wave(S, F, inp, forbidden, dead)
+        rewritten.append(ch)
+    return waves, np.concatenate(rewritten), sat_waves
 
 
 def insert(art, new_mask, mode="stopgap", evaluate=False):
@@ -250,19 +311,8 @@ def insert(art, new_mask, mode="stopgap", evaluate=False):
         forbidden[H] = 0  # the kernel marks the new cells itself
         t1 = time.perf_counter()
         N = V.shape[0]
-        if art.kind == "ode" and H.size > SAT_FRACTION * N:
-            # a large obstacle: the first wave by box-meets-set queries on the
-            # cells near it, instead of the predecessors of all its cells
-            invalid = obstacle | (inp == NO_INPUT)
-            sat, sst = summed_area_table(invalid, art.grid.counts)
-            cand = np.flatnonzero(cells_near(art.abstraction, new_mask) & (inp >= 0)
-                                  & ~obstacle).astype(np.int64)
-            rep.seconds["candidates"] = time.perf_counter() - t1
-        else:
-            sat, sst, cand = _I32, _I64, _I64
         t1b = time.perf_counter()
-        waves, rewritten = K.stopgap(S, H, inp, forbidden, cand, sat, sst)
-        rep.waves = int(waves)
+        rep.waves, rewritten, rep.seconds["sat_waves"] = _stopgap(art, S, H, inp, forbidden)
         t2 = time.perf_counter()
         rep.seconds["algorithm1"] = t2 - t1b
         changed = np.unique(np.concatenate([H, rewritten]))

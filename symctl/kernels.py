@@ -20,7 +20,7 @@ Conventions shared by every kernel
 from __future__ import annotations
 
 import numpy as np
-from numba import njit
+from numba import njit, prange
 
 INF = np.inf
 
@@ -830,143 +830,162 @@ def affected_region(S, new, V, inp, forbidden):
     return res[:nres].copy()
 
 
+@njit(cache=True, nogil=True)
+def _is_dead(dead, nw, y, u):
+    return (dead[y * nw + u // 64] >> np.uint64(u % 64)) & np.uint64(1)
+
+
+@njit(cache=True, nogil=True)
+def _kill(dead, nw, y, u):
+    dead[y * nw + u // 64] |= np.uint64(1) << np.uint64(u % 64)
+
+
 @njit(cache=True)
-def stopgap(S, new, inp, forbidden, cand, sat, sst):
-    """Algorithm 1 of the paper (restated in ``algorithm-1.md``).
+def stopgap_wave(S, F, inp, forbidden, dead):
+    """One wave of Algorithm 1 (restated in ``algorithm-1.md``).
 
-    ``new`` (H,) int64 are the newly forbidden cells; ``inp`` (N,) int32 and
-    ``forbidden`` (N,) uint8 are updated in place.  A cell ``z`` is valid
-    when ``forbidden[z] == 0`` and ``inp[z] != -1`` (a target, -2, or a
-    cell with a symbol).  Wave by wave, every cell ``y`` whose *current*
-    input ``u = inp[y]`` has a successor in the last wave's forbidden cells
-    takes the first other input whose successors are all valid, or else
-    loses its symbol and is forbidden in the next wave.
+    For every cell ``z`` of ``F`` (forbidden in the previous wave) and every
+    cell ``y`` whose *current* input ``u = inp[y]`` may reach ``z``
+    (``y in pred(z, u)``): TRYFINDALTERNATIVE(y) takes the first other input
+    whose successors are all valid (not forbidden, and a target or a cell with
+    a symbol), or else ``y`` loses its symbol and is forbidden.
 
-    The cells that keep a symbol (with the targets outside ``new``) form the
-    largest set S in the old winning domain minus ``new`` in which every
-    non-target cell has an input with all successors in S; ``inp`` then
-    steers every such cell into valid cells only (Theorem III.1).
+    ``dead`` (N * ceil(nu / 64),) uint64 marks pairs known to reach a
+    forbidden cell; forbidden cells only grow, so a dead pair is never
+    scanned again (each pair is scanned at most twice over all waves).
 
-    When ``cand`` is not empty (box systems), the first wave examines the
-    cells ``cand`` (those near the new cells) with box-meets-set queries on the
-    summed-area table ``sat`` (strides ``sst``) of the cells that are invalid
-    at its start, instead of enumerating the predecessors of every new cell:
-    the same fixpoint, in time proportional to the border of a large obstacle
-    rather than its volume.
-
-    Returns the number of waves and the cells whose input it rewrote (int64,
-    possibly repeated; ``new`` not included).
+    Returns the cells forbidden in this wave and the cells whose input was
+    rewritten (both int64; the latter may repeat).
     """
     (kind, nu, N, counts, periodic, strides, cls_of, cls_coords, dep_mask, off_lo, ext,
      valid, inv_ptr, inv_k, dptr, delta, ylo, yhi, ccls_of, cost2d, succ_ptr, succ, pred_ptr,
      pred_x, cost1d, maxsucc, maxpred, cellco) = S
     buf, j, lo, ex, sc = workspace(S)
     out2, j2, lo2, ex2, sc2 = workspace(S)
-    d = max(counts.shape[0], 1)
-    ia = np.zeros((2, d), dtype=np.int64)
-    ib = np.zeros((2, d), dtype=np.int64)
-    nint = np.ones(d, dtype=np.int64)
-    # dead[y, u] (bit u of word y*nw + u//64): the pair (y, u) is known to
-    # reach a forbidden cell.  Forbidden cells only grow, so a dead pair stays
-    # dead and is never scanned again: each pair is scanned at most twice.
     nw = (nu + 63) // 64
-    dead = np.zeros(N * nw, dtype=np.uint64)
-    F = new.copy()
-    nF = F.shape[0]
-    for t in range(nF):
-        z = F[t]
-        forbidden[z] = 1
-        inp[z] = -1
     Fn = np.empty(16, dtype=np.int64)
-    changed = np.empty(16, dtype=np.int64)  # cells whose input was rewritten
+    nn = 0
+    changed = np.empty(16, dtype=np.int64)
     nch = 0
-    waves = 0
-    if cand.shape[0] > 0:
-        # first wave by box-meets-set queries (kind == BOX)
-        waves = 1
-        nn = 0
-        one = np.uint64(1)
-        for a in range(cand.shape[0]):
+    for a in range(F.shape[0]):
+        z = F[a]
+        for u in range(nu):
+            m = pred_cells(kind, nu, counts, periodic, strides, cls_of, cls_coords, dep_mask,
+                           off_lo, ext, inv_ptr, inv_k, dptr, delta, ylo, yhi, pred_ptr, pred_x,
+                           cellco, z, u, buf, j, lo, ex, sc)
+            for t in range(m):
+                y = buf[t]
+                if inp[y] != u or forbidden[y]:
+                    continue
+                _kill(dead, nw, y, u)
+                found = False
+                for u2 in range(nu):
+                    if u2 == u or _is_dead(dead, nw, y, u2):
+                        continue
+                    m2 = succ_cells(kind, nu, counts, periodic, strides, cls_of, off_lo, ext,
+                                    valid, succ_ptr, succ, cellco, y, u2, out2, j2, lo2, ex2, sc2)
+                    ok = m2 >= 0
+                    for b in range(max(m2, 0)):
+                        w = out2[b]
+                        if forbidden[w] or inp[w] == -1:
+                            ok = False
+                            break
+                    if ok:
+                        inp[y] = u2
+                        found = True
+                        break
+                    _kill(dead, nw, y, u2)
+                changed = _grow(changed, nch)
+                changed[nch] = y
+                nch += 1
+                if not found:
+                    inp[y] = -1
+                    forbidden[y] = 1
+                    Fn = _grow(Fn, nn)
+                    Fn[nn] = y
+                    nn += 1
+    return Fn[:nn].copy(), changed[:nch].copy()
+
+
+@njit(cache=True, parallel=True)
+def stopgap_wave_sat(S, cand, inp, forbidden, dead, sat, sst, wlo, wcounts):
+    """The same wave by box-meets-set queries (box systems): every cell of
+    ``cand`` (unique; a superset of the cells whose current box meets the
+    last wave's forbidden cells) whose current box meets an invalid cell, per
+    the summed-area table ``sat`` of the invalid cells at the start of the
+    wave over the window ``wlo .. wlo + wcounts - 1`` (full in periodic dims;
+    strides ``sst``), takes the first other input whose box meets none, or is
+    forbidden.  Cells forbidden during the wave are found again by the next
+    one, so the waves reach the same fixpoint as :func:`stopgap_wave`.
+
+    Each candidate's decision reads only the table, so the candidates are
+    examined in parallel (and the result does not depend on the threads)."""
+    (kind, nu, N, counts, periodic, strides, cls_of, cls_coords, dep_mask, off_lo, ext,
+     valid, inv_ptr, inv_k, dptr, delta, ylo, yhi, ccls_of, cost2d, succ_ptr, succ, pred_ptr,
+     pred_x, cost1d, maxsucc, maxpred, cellco) = S
+    d = counts.shape[0]
+    nw = (nu + 63) // 64
+    M = cand.shape[0]
+    status = np.zeros(M, dtype=np.int8)  # 1: input rewritten, 2: forbidden
+    nchunk = 64
+    for ch in prange(nchunk):
+        j = np.empty(d, dtype=np.int64)
+        lo = np.empty(d, dtype=np.int64)
+        ex = np.empty(d, dtype=np.int64)
+        ia = np.zeros((2, d), dtype=np.int64)
+        ib = np.zeros((2, d), dtype=np.int64)
+        nint = np.ones(d, dtype=np.int64)
+        for a in range(ch * M // nchunk, (ch + 1) * M // nchunk):
             y = cand[a]
             if forbidden[y] or inp[y] < 0:
                 continue
             u = inp[y]
             decode(y, cellco, j)
             k = cls_of[y]
-            for i in range(counts.shape[0]):
-                lo[i] = j[i] + off_lo[k, u, i]
+            for i in range(d):
+                lo[i] = j[i] + off_lo[k, u, i] - wlo[i]
                 ex[i] = ext[k, u, i]
-            if sat_count(sat, sst, counts, periodic, lo, ex, ia, ib, nint) == 0:
+            if sat_count(sat, sst, wcounts, periodic, lo, ex, ia, ib, nint) == 0:
                 continue
-            dead[y * nw + u // 64] |= one << np.uint64(u % 64)
+            _kill(dead, nw, y, u)
             found = False
             for u2 in range(nu):
-                if u2 == u or dead[y * nw + u2 // 64] & (one << np.uint64(u2 % 64)):
+                if u2 == u or _is_dead(dead, nw, y, u2):
                     continue
                 ok = valid[k, u2] and not box_fails(j, off_lo[k, u2], ext[k, u2], counts,
                                                     periodic)
                 if ok:
-                    for i in range(counts.shape[0]):
-                        lo[i] = j[i] + off_lo[k, u2, i]
+                    for i in range(d):
+                        lo[i] = j[i] + off_lo[k, u2, i] - wlo[i]
                         ex[i] = ext[k, u2, i]
-                    ok = sat_count(sat, sst, counts, periodic, lo, ex, ia, ib, nint) == 0
+                    ok = sat_count(sat, sst, wcounts, periodic, lo, ex, ia, ib, nint) == 0
                 if ok:
                     inp[y] = u2
                     found = True
                     break
-                dead[y * nw + u2 // 64] |= one << np.uint64(u2 % 64)
-            changed = _grow(changed, nch)
-            changed[nch] = y
-            nch += 1
-            if not found:
+                _kill(dead, nw, y, u2)
+            if found:
+                status[a] = 1
+            else:
                 inp[y] = -1
                 forbidden[y] = 1
-                Fn = _grow(Fn, nn)
-                Fn[nn] = y
-                nn += 1
-        F = Fn[:nn].copy()
-        nF = nn
-    while nF > 0:
-        waves += 1
-        nn = 0
-        for a in range(nF):
-            z = F[a]
-            for u in range(nu):
-                m = pred_cells(kind, nu, counts, periodic, strides, cls_of, cls_coords, dep_mask, off_lo, ext, inv_ptr, inv_k, dptr, delta, ylo, yhi, pred_ptr, pred_x, cellco, z, u, buf, j, lo, ex, sc)
-                for t in range(m):
-                    y = buf[t]
-                    if inp[y] != u or forbidden[y]:
-                        continue
-                    dead[y * nw + u // 64] |= np.uint64(1) << np.uint64(u % 64)
-                    # TRYFINDALTERNATIVE(y): the first other input whose
-                    # successors are all valid
-                    found = False
-                    for u2 in range(nu):
-                        if u2 == u:
-                            continue
-                        if dead[y * nw + u2 // 64] & (np.uint64(1) << np.uint64(u2 % 64)):
-                            continue
-                        m2 = succ_cells(kind, nu, counts, periodic, strides, cls_of, off_lo, ext, valid, succ_ptr, succ, cellco, y, u2, out2, j2, lo2, ex2, sc2)
-                        ok = m2 >= 0
-                        for b in range(max(m2, 0)):
-                            w = out2[b]
-                            if forbidden[w] or inp[w] == -1:
-                                ok = False
-                                break
-                        if ok:
-                            inp[y] = u2
-                            found = True
-                            break
-                        dead[y * nw + u2 // 64] |= np.uint64(1) << np.uint64(u2 % 64)
-                    changed = _grow(changed, nch)
-                    changed[nch] = y
-                    nch += 1
-                    if not found:
-                        inp[y] = -1
-                        forbidden[y] = 1
-                        Fn = _grow(Fn, nn)
-                        Fn[nn] = y
-                        nn += 1
-        F = Fn[:nn].copy()
-        nF = nn
-    return waves, changed[:nch].copy()
+                status[a] = 2
+    nF = 0
+    nch = 0
+    for a in range(M):
+        if status[a] == 2:
+            nF += 1
+        if status[a] != 0:
+            nch += 1
+    Fn = np.empty(nF, dtype=np.int64)
+    changed = np.empty(nch, dtype=np.int64)
+    nF = 0
+    nch = 0
+    for a in range(M):
+        if status[a] == 2:
+            Fn[nF] = cand[a]
+            nF += 1
+        if status[a] != 0:
+            changed[nch] = cand[a]
+            nch += 1
+    return Fn, changed

@@ -187,9 +187,22 @@ def test_insertion_on_random_finite_systems(case):
 
 
 @pytest.mark.property
-@prop_settings(80)
-@given(box_abstractions(max_dims=3, max_count=5), st.integers(0, 2**32 - 1))
-def test_insertion_on_random_box_abstractions(case, seed):
+@pytest.mark.parametrize("tables", [None, True, False])
+@prop_settings(60)
+@given(case=box_abstractions(max_dims=3, max_count=5), seed=st.integers(0, 2**32 - 1))
+def test_insertion_on_random_box_abstractions(tables, case, seed):
+    """Both ways of running Alg. 1's waves on grids (predecessor enumeration
+    and summed-area-table queries) satisfy every property."""
+    import symctl.insertion as ins
+
+    saved, ins.TABLE_WAVES = ins.TABLE_WAVES, tables
+    try:
+        _box_case(case, seed)
+    finally:
+        ins.TABLE_WAVES = saved
+
+
+def _box_case(case, seed):
     ab, target, obstacle = case
     rng = np.random.default_rng(seed)
     N = ab.grid.size
