@@ -492,6 +492,58 @@ def bench_insertion(ctx: Context) -> Section:
     return sec
 
 
+# --------------------------------------------------------------------------- simulation
+
+SIM_COLUMNS = [
+    Column("controller", "case"),
+    Column("cells", "cells", "{:,}"),
+    Column("runs", "runs", "{:,}"),
+    Column("steps", "steps", "{:,}"),
+    Column("seconds", "seconds", "{:.2f}"),
+    Column("steps/s", "steps_per_s", "{:,.0f}"),
+    Column("success", "success_rate", "{:.3f}"),
+]
+
+
+@benchmark("simulate")
+def bench_simulate(ctx: Context) -> Section:
+    """closed-loop Monte Carlo on the real ODE: steps per second"""
+    from symctl import artifact
+    from symctl.simulation import simulate, summary, winning_starts
+    from symctl.spec import load_spec
+
+    sec = Section("simulate", "symctl simulate --runs 1000 (in-process; cell lookup + RK4 of "
+                  "the ODE with twice the spec's substeps + disturbance)", SIM_COLUMNS, [])
+    cases = [("specs/tiny/vehicle-reduced.yaml", "bench-vehicle-reduced.h5")]
+    if ctx.full or os.path.exists(os.path.join(ctx.out_dir, "vehicle.h5")):
+        cases.append(("specs/vehicle.yaml", "vehicle.h5"))
+    for path, fname in cases:
+        out = os.path.join(ctx.out_dir, fname)
+        if not os.path.exists(out):
+            if fname == "vehicle.h5" and not ctx.full:
+                continue
+            r = run_child([ctx.symctl, "synthesize", path, "-o", out, "-q"])
+            if r.returncode != 0:
+                sec.errors.append(f"{path}: {r.stderr.strip()}")
+                continue
+        art = artifact.load(out)
+        spec = load_spec(art.spec_text)
+        X0 = winning_starts(art, 1000, seed=1)
+        simulate(art, spec, X0[:10], steps=5, seed=1)  # warm
+        t0 = time.perf_counter()
+        tr = simulate(art, spec, X0, steps=300, seed=2)
+        dt = time.perf_counter() - t0
+        steps = int(tr.steps.sum())
+        rec = {"case": os.path.basename(path), "cells": art.n_cells, "runs": 1000,
+               "steps": steps, "seconds": dt, "steps_per_s": steps / dt,
+               "success_rate": summary(tr)["success_rate"]}
+        sec.records.append(rec)
+        sec.checks.append(Check(subject=rec["case"], goal=">= 100,000 closed-loop steps/s",
+                                measured=steps / dt, limit=1e5, unit="steps/s",
+                                passed=steps / dt >= 1e5))
+    return sec
+
+
 # --------------------------------------------------------------------------- output
 
 def render_table(columns, records):

@@ -169,6 +169,13 @@ class Expr:
         with np.errstate(all="ignore"):
             return self._fn(env if env is not None else {})
 
+    def raw(self, env):
+        """As calling the expression, without the ``np.errstate`` guard: for
+        hot loops whose caller holds one already."""
+        if self._const is not None:
+            return self._const
+        return self._fn(env)
+
     def __repr__(self):
         return f"Expr({self.text!r})"
 

@@ -645,28 +645,29 @@ def _load_ode(ctx, data, text):
                 env[sn] = x[i]
         for j, un in enumerate(input_names):
             env[un] = u[j]
-        with np.errstate(all="ignore"):
-            for k, ex in defs:
-                env[k] = ex(env)
+        for k, ex in defs:
+            env[k] = ex.raw(env)
         return env
 
     def f(x, u):
         x = np.asarray(x, dtype=np.float64)
         u = np.asarray(u, dtype=np.float64)
         shape = np.broadcast_shapes(x.shape[1:], u.shape[1:])
-        env = make_env(x, u, f_defs)
         out = np.empty((d,) + shape, dtype=np.float64)
-        for i, ex in enumerate(dyn):
-            out[i] = ex(env)
+        with np.errstate(all="ignore"):
+            env = make_env(x, u, f_defs)
+            for i, ex in enumerate(dyn):
+                out[i] = ex.raw(env)
         return out
 
     def growth_bound(u):
         u = np.asarray(u, dtype=np.float64)
         shape = u.shape[1:]
-        env = make_env(None, u, gb_defs)
         out = np.zeros(shape + (d, d), dtype=np.float64)
-        for i, j, ex in gb:
-            out[..., i, j] = ex(env)
+        with np.errstate(all="ignore"):
+            env = make_env(None, u, gb_defs)
+            for i, j, ex in gb:
+                out[..., i, j] = ex.raw(env)
         return out
 
     # check the growth bound on the input grid
@@ -714,9 +715,10 @@ def _load_ode(ctx, data, text):
         x = np.asarray(x, dtype=np.float64)
         u = np.asarray(u, dtype=np.float64)
         shape = np.broadcast_shapes(x.shape[1:], u.shape[1:])
-        env = make_env(x, u, cost_defs)
         out = np.empty(shape, dtype=np.float64)
-        out[...] = cost_ex(env)
+        with np.errstate(all="ignore"):
+            env = make_env(x, u, cost_defs)
+            out[...] = cost_ex.raw(env)
         return out
 
     # boxes
