@@ -257,8 +257,14 @@ def _stopgap(art, S, H, inp, forbidden):
             ok = (inp.reshape(shape)[sub] >= 0) & (forbidden.reshape(shape)[sub] == 0)
             near = np.argwhere(ok) + clo
             cand = (near * g.strides).sum(axis=1).astype(np.int64)
-            F, ch = K.stopgap_wave_sat(S, cand, inp, forbidden, dead, sat, sst,
-                                       wlo.astype(np.int64), wn.astype(np.int64))
+            # threads pay off on large waves only (waking them costs more)
+            old_threads = K.set_threads(1) if cand.size < 50_000 else None
+            try:
+                F, ch = K.stopgap_wave_sat(S, cand, inp, forbidden, dead, sat, sst,
+                                           wlo.astype(np.int64), wn.astype(np.int64))
+            finally:
+                if old_threads is not None:
+                    K.set_threads(old_threads)
         else:
             F, ch = K.stopgap_wave(S, F, inp, forbidden, dead)
         rewritten.append(ch)

@@ -799,7 +799,11 @@ def affected_region(S, new, V, inp, forbidden):
             break
         v, x, n = heap_pop(hv, hx, n)
         keep = -1
-        for u in range(nu):
+        for uu in range(-1, nu):
+            # the cell's own input first: usually it still attains V(x)
+            u = inp[x] if uu < 0 else uu
+            if uu >= 0 and uu == inp[x]:
+                continue
             m2 = succ_cells(kind, nu, counts, periodic, strides, cls_of, off_lo, ext, valid, succ_ptr, succ, cellco, x, u, out2, j2, lo2, ex2, sc2)
             if m2 < 0:
                 continue
@@ -838,6 +842,15 @@ def _is_dead(dead, nw, y, u):
 @njit(cache=True, nogil=True)
 def _kill(dead, nw, y, u):
     dead[y * nw + u // 64] |= np.uint64(1) << np.uint64(u % 64)
+
+
+def set_threads(n):
+    """Set the number of threads of the parallel kernels; returns the old one."""
+    import numba
+
+    old = numba.get_num_threads()
+    numba.set_num_threads(max(1, min(int(n), numba.config.NUMBA_NUM_THREADS)))
+    return old
 
 
 @njit(cache=True)
