@@ -70,7 +70,8 @@ def cli():
 
 
 def main():
-    from . import info, insert, simulate, synthesize, verify  # noqa: F401  (registers them)
+    from . import (info, insert, mission_plan, recognize, simulate,  # noqa: F401
+                   synthesize, verify)
 
     try:
         rv = cli.main(prog_name="symctl", standalone_mode=False)
