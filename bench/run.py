@@ -544,6 +544,65 @@ def bench_simulate(ctx: Context) -> Section:
     return sec
 
 
+# --------------------------------------------------------------------------- mission
+
+MISSION_COLUMNS = [
+    Column("what", "case"),
+    Column("size", "size"),
+    Column("ms", "ms", "{:.3f}"),
+]
+
+
+@benchmark("mission")
+def bench_mission(ctx: Context) -> Section:
+    """plan recognition per observation and candidate; Held-Karp mission planning"""
+    import numpy as np
+
+    from symctl import artifact
+    from symctl.mission import plan_order
+    from symctl.recognition import recognize
+    from symctl.simulation import simulate, winning_starts
+    from symctl.spec import load_spec
+
+    sec = Section("mission", "recognize and mission-plan (in-process)", MISSION_COLUMNS, [])
+    rng = np.random.default_rng(0)
+    for n in (8, 12):
+        times = []
+        for _ in range(5):
+            start, pair, end = rng.uniform(1, 10, n), rng.uniform(1, 10, (n, n)), rng.uniform(1, 10, n)
+            t0 = time.perf_counter()
+            plan_order(start, pair, end)
+            times.append(time.perf_counter() - t0)
+        ms = 1000 * min(times)
+        sec.records.append({"case": "mission-plan (Held-Karp)", "size": f"{n} targets", "ms": ms})
+        if n == 8:
+            sec.checks.append(Check(subject="mission-plan", goal="<= 50 ms for 8 targets",
+                                    measured=ms, limit=50.0, unit="ms", passed=ms <= 50.0))
+    names = ["a1", "a2", "a3", "a4", "base"]
+    paths = {t: os.path.join(ctx.out_dir, f"uav-{t}.h5") for t in names}
+    for t, p in paths.items():
+        if not os.path.exists(p):
+            r = run_child([ctx.symctl, "synthesize", f"specs/uav/{t}.yaml", "-o", p, "-q"])
+            if r.returncode != 0:
+                sec.errors.append(f"specs/uav/{t}.yaml: {r.stderr.strip()}")
+                return sec
+    named = {t: artifact.load(p) for t, p in paths.items()}
+    specs = {t: load_spec(a.spec_text) for t, a in named.items()}
+    x0 = winning_starts(named["a3"], 1, seed=3)
+    tr = simulate(named["a3"], specs["a3"], x0, steps=400, seed=4)
+    X = tr.states[: int(tr.steps[0]) + 1, 0]
+    recognize(named, specs, X[:3])  # warm
+    t0 = time.perf_counter()
+    recognize(named, specs, X)
+    dt = time.perf_counter() - t0
+    per = 1000 * dt / (len(X) * len(names))
+    sec.records.append({"case": "recognize, per observation and candidate",
+                        "size": f"{len(X)} obs x {len(names)} candidates", "ms": per})
+    sec.checks.append(Check(subject="recognize", goal="<= 1 ms per observation per candidate",
+                            measured=per, limit=1.0, unit="ms", passed=per <= 1.0))
+    return sec
+
+
 # --------------------------------------------------------------------------- output
 
 def render_table(columns, records):
