@@ -5,7 +5,7 @@ PY     := $(VENV)/bin/python
 SYMCTL := $(VENV)/bin/symctl
 STAMP  := $(VENV)/.installed
 
-.PHONY: install demo test test-fast bench lint clean fig3 fig4 fig5
+.PHONY: install demo test test-fast bench lint clean fig3 fig4 fig5 uav-controllers
 
 $(STAMP): pyproject.toml
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
@@ -49,6 +49,14 @@ fig4: artifacts/vehicle.h5
 
 fig5: artifacts/vehicle.h5
 	$(PY) scripts/vehicle_figs.py 5 --controller artifacts/vehicle.h5 -o artifacts/fig5.png
+
+## the five UAV controllers of Section V (one per target; about 10 s)
+UAV_TARGETS := a1 a2 a3 a4 base
+UAV_H5 := $(UAV_TARGETS:%=artifacts/uav-%.h5)
+artifacts/uav-%.h5: specs/uav/%.yaml $(STAMP)
+	$(SYMCTL) synthesize $< -o $@ -q
+
+uav-controllers: $(UAV_H5)
 
 clean:
 	rm -rf $(VENV) build *.egg-info .pytest_cache artifacts/*.h5 artifacts/*.png
