@@ -62,11 +62,13 @@ class Artifact:
     optimal : bool
         Whether ``controller.value`` is the optimal value function of the
         current obstacle set (false after a stopgap insertion).
-    value_semantics : {"optimal", "lower-bound", "closed-loop"}
-        What ``controller.value`` is: the optimal values; after a stopgap
-        insertion, a lower bound of the new optimum (exact ``inf`` where the
-        symbol was lost); or, with re-evaluation, the worst-case cost of the
-        patched closed loop.
+    value_semantics : {"optimal", "lower-bound", "closed-loop", "stale"}
+        What ``controller.value`` is: the optimal values; after stopgap
+        insertions into an optimal file, a lower bound of the new optimum
+        (exact ``inf`` where the symbol was lost); with re-evaluation, the
+        worst-case cost of the patched closed loop; "stale" when stopgap
+        insertions with and without re-evaluation were mixed (the values are
+        neither).
     history : list of dict
         Inserted obstacles, oldest first.
     meta : dict
@@ -324,7 +326,9 @@ def _read(f, path):
                     target=arrays["sets/target"].astype(bool),
                     obstacle=arrays["sets/obstacle"].astype(bool), controller=ctrl,
                     optimal=bool(f["controller"].attrs.get("optimal", True)),
-                    value_semantics=str(f["controller"].attrs.get("value_semantics", "optimal")),
+                    value_semantics=str(f["controller"].attrs.get(
+                        "value_semantics",
+                        "optimal" if f["controller"].attrs.get("optimal", True) else "stale")),
                     history=history,
                     meta=meta)
 

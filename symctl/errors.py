@@ -53,6 +53,12 @@ class ArtifactWriteError(SymctlError):
     exit_code = EXIT_IO
 
 
+class OutputError(SymctlError):
+    """An output file (CSV, figure) could not be written."""
+
+    exit_code = EXIT_IO
+
+
 class SynthesisError(SymctlError):
     """The abstraction or the solver cannot proceed (e.g. non-finite dynamics)."""
 

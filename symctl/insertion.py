@@ -77,6 +77,9 @@ class InsertionReport:
         whose closed-loop values were re-evaluated); optimal: the re-solved
         region.
     waves : int
+    table_waves : int
+        Waves of Alg. 1 run as summed-area-table queries (the others
+        enumerate predecessors).
     full_resolve : bool
         The optimal mode had to re-solve everything (the file was not
         optimal any more after a stopgap insertion).
@@ -90,6 +93,7 @@ class InsertionReport:
     lost_symbol: int = 0
     affected: int = 0
     waves: int = 0
+    table_waves: int = 0
     full_resolve: bool = False
     seconds: dict = field(default_factory=dict)
 
@@ -318,7 +322,7 @@ def insert(art, new_mask, mode="stopgap", evaluate=False):
         t1 = time.perf_counter()
         N = V.shape[0]
         t1b = time.perf_counter()
-        rep.waves, rewritten, rep.seconds["sat_waves"] = _stopgap(art, S, H, inp, forbidden)
+        rep.waves, rewritten, rep.table_waves = _stopgap(art, S, H, inp, forbidden)
         t2 = time.perf_counter()
         rep.seconds["algorithm1"] = t2 - t1b
         changed = np.unique(np.concatenate([H, rewritten]))
@@ -341,7 +345,12 @@ def insert(art, new_mask, mode="stopgap", evaluate=False):
             rep.affected = int(changed.size)
         new_ctrl = Controller(V, inp)
         optimal = False
-        semantics = "closed-loop" if evaluate else "lower-bound"
+        prev = art.value_semantics
+        if evaluate:
+            # only the region whose loop changed was re-evaluated
+            semantics = "closed-loop" if prev in ("optimal", "closed-loop") else "stale"
+        else:
+            semantics = "lower-bound" if prev in ("optimal", "lower-bound") else "stale"
     else:
         t1 = time.perf_counter()
         if not art.optimal:

@@ -198,3 +198,23 @@ def test_not_winning_start_says_how_far(vehicle):
     r = run("simulate", str(path), "--from", ",".join(map(str, x)))
     assert r.returncode == 2
     assert "not winning" in r.stderr and "nearest winning cell" in r.stderr
+
+
+@pytest.mark.cli
+def test_persist_writes_the_injection_into_the_file(uav, tmp_path):
+    import shutil
+
+    path, _ = uav
+    p = tmp_path / "c.h5"
+    shutil.copy(path, p)
+    art = artifact.load(p)
+    x0 = winning_starts(art, 1, seed=11)[0]
+    start = ",".join(f"{v:.6f}" for v in x0)
+    r = run("simulate", str(p), "--from", start, "--inject", "1:x=0.22:0.5,y=0.55:0.58,z=0.5:0.85",
+            "--persist", "--json", "--seed", "1")
+    assert r.returncode == 0, r.stderr
+    after = artifact.load(p)
+    assert len(after.history) == 1 and after.history[0]["mode"] == "stopgap"
+    assert after.obstacle.sum() > art.obstacle.sum()
+    r = run("verify", str(p), "-q")
+    assert r.returncode == 0, r.stdout

@@ -12,8 +12,8 @@ import click
 import numpy as np
 
 from .. import artifact
-from ..errors import InputError
-from ..insertion import MODES, history_entry
+from ..errors import InputError, OutputError
+from ..insertion import MODES, history_entry, insert, obstacle_cells
 from ..simulation import (DISTURBANCES, RUNNING, Injection, check_start, simulate, summary,
                           winning_starts)
 from ..spec import load_spec
@@ -127,7 +127,7 @@ def simulate_cmd(controller, start, runs, steps, disturbance, seed, injects, inj
     \b
     Examples:
       symctl simulate artifacts/vehicle.h5 --from 2,2,0,10 -o run.csv
-      symctl simulate artifacts/vehicle.h5 --from 2,2,0,10 --inject 20:x1=20:40,x2=0:4 --json
+      symctl simulate artifacts/vehicle.h5 --from 2,2,0,10 --inject 3:x1=20:40,x2=0:4 --json
       echo 2,2,0,10 | symctl simulate artifacts/vehicle.h5 --from - | tail -1
       symctl simulate artifacts/uav-a1.h5 --runs 1000 --seed 1 --json
     """
@@ -154,11 +154,12 @@ def simulate_cmd(controller, start, runs, steps, disturbance, seed, injects, inj
         X0 = winning_starts(art, runs, seed=seed)
 
     def persist_cb(ij, a):
+        # the same insertion into the file, under its lock, on what the file
+        # holds now (another writer may have patched it meanwhile)
         with artifact.locked(controller):
             disk = artifact.load(controller)
-            disk.controller, disk.obstacle, disk.target = a.controller, a.obstacle, a.target
-            disk.optimal, disk.value_semantics = a.optimal, a.value_semantics
-            disk.history.append(history_entry(_Rep(ij), ij.boxes, (), names))
+            rep = insert(disk, obstacle_cells(disk, ij.boxes), ij.mode)
+            disk.history.append(history_entry(rep, ij.boxes, (), names))
             artifact.save(controller, disk)
 
     tr = simulate(art, spec, X0, steps=steps, disturbance=disturbance, seed=seed,
@@ -169,7 +170,7 @@ def simulate_cmd(controller, start, runs, steps, disturbance, seed, injects, inj
             with open(output, "w") as fh:
                 write_csv(fh, art, tr, runs is not None)
         except OSError as e:
-            raise InputError(f"cannot write {output}: {e.strerror or e}") from None
+            raise OutputError(f"cannot write {output}: {e.strerror or e}") from None
     elif not as_json:
         write_csv(sys.stdout, art, tr, runs is not None)
     if as_json:
@@ -183,14 +184,3 @@ def simulate_cmd(controller, start, runs, steps, disturbance, seed, injects, inj
         else:
             d = dict(summary(tr), insertions=inj)
         click.echo(json.dumps(d))
-
-
-class _Rep:
-    """Adapter: an Injection's report for :func:`history_entry`."""
-
-    def __init__(self, ij):
-        self.mode = ij.mode
-        self._d = dict(ij.report)
-
-    def as_dict(self):
-        return self._d
