@@ -76,6 +76,79 @@ class _Virtual:
         return p[min(k, p.shape[0] - 1)]
 
 
+class Monitor:
+    """An incremental plan recognition monitor (one per observed teammate).
+
+    Parameters
+    ----------
+    named : dict name -> Artifact
+    specs : dict name -> OdeSpec
+    kappa, beta : float
+    horizon : int
+    """
+
+    def __init__(self, named, specs, kappa=KAPPA, beta=BETA, horizon=600):
+        check_same_grid(named)
+        self.named, self.specs = named, specs
+        self.kappa, self.beta, self.horizon = kappa, beta, horizon
+        self.names = list(named)
+        self.gmin = min(float(a.abstraction.cost.min()) for a in named.values())
+        self.grid = named[self.names[0]].grid
+        self.virt = None
+        self.i0 = self.o0 = self.alive = None
+        self.prior = {n: 1.0 / len(self.names) for n in self.names}
+        self.post = dict(self.prior)
+        self.inferred = None
+
+    def paths(self):
+        """The current virtual trajectories: name -> (T, d) (None: cannot start)."""
+        return {} if self.virt is None else {n: p for n, p in self.virt.paths.items()
+                                              if p is not None}
+
+    def observe(self, i, o):
+        """Take the observation ``o`` (d,) at step ``i``; returns the step record."""
+        names = self.names
+        o = np.asarray(o, dtype=np.float64)
+        step = {"restarted": False}
+        dist = None
+        if self.virt is not None:
+            dist = {n: (float(np.linalg.norm(o - self.virt.at(n, i - self.i0)))
+                        if self.virt.at(n, i - self.i0) is not None else np.inf) for n in names}
+            for n in names:
+                if dist[n] > self.kappa:
+                    self.alive[n] = False
+        if self.virt is None or not any(self.alive.values()):
+            if self.virt is not None:
+                self.prior = {n: 0.5 * self.post.get(n, 0.0) + 0.5 / len(names) for n in names}
+            self.virt = _Virtual(self.named, self.specs, o, self.horizon)
+            self.i0, self.o0 = i, o
+            self.alive = {n: self.virt.paths[n] is not None for n in names}
+            dist = {n: 0.0 if self.alive[n] else np.inf for n in names}
+            step["restarted"] = True
+        c = int(self.grid.locate(o[None])[0])
+        c0 = int(self.grid.locate(self.o0[None])[0])
+        delta = {}
+        for n in names:
+            V = self.named[n].controller.value
+            if self.alive[n] and c >= 0 and c0 >= 0 and np.isfinite(V[c]):
+                delta[n] = (i - self.i0) * self.gmin + V[c] - V[c0]
+        if delta:
+            lo = min(delta.values())
+            wts = {n: self.prior[n] * np.exp(-self.beta * (d - lo)) for n, d in delta.items()}
+            tot = sum(wts.values())
+            self.post = {n: float(wts.get(n, 0.0) / tot) if tot > 0 else 0.0 for n in names}
+            inferred = max(delta, key=lambda n: (self.post[n], -names.index(n)))
+        else:
+            self.post = {n: 0.0 for n in names}
+            inferred = None
+        step["changed"] = inferred != self.inferred
+        self.inferred = inferred
+        step.update(consistent=[n for n in names if self.alive[n]], posterior=dict(self.post),
+                    inferred=inferred,
+                    distance={n: (None if not np.isfinite(d) else d) for n, d in dist.items()})
+        return step
+
+
 def recognize(named, specs, observations, times=None, kappa=KAPPA, beta=BETA, horizon=600):
     """Recognize which candidate controller the observed agent follows.
 
@@ -95,63 +168,27 @@ def recognize(named, specs, observations, times=None, kappa=KAPPA, beta=BETA, ho
     -------
     Recognition
     """
-    check_same_grid(named)
     obs = np.asarray(observations, dtype=np.float64)
     if obs.ndim != 2 or obs.shape[0] == 0:
         raise InputError("no observations")
     seen = np.all(np.isfinite(obs), axis=1)
     if not seen.any():
         raise InputError("no complete observation (every row has a gap)")
-    names = list(named)
-    gmin = min(float(a.abstraction.cost.min()) for a in named.values())
+    mon = Monitor(named, specs, kappa=kappa, beta=beta, horizon=horizon)
     res = Recognition()
-    virt, i0, o0, alive = None, None, None, None
-    prior = {n: 1.0 / len(names) for n in names}
-    post = dict(prior)
-    V = {n: named[n].controller.value for n in names}
-    grid = named[names[0]].grid
     history = []
     for i in range(obs.shape[0]):
-        o = obs[i]
         step = {"index": i, "t": None if times is None else float(times[i]),
-                "observed": bool(seen[i]), "restarted": False}
+                "observed": bool(seen[i])}
         if seen[i]:
-            if virt is not None:
-                dist = {n: (float(np.linalg.norm(o - virt.at(n, i - i0)))
-                            if virt.at(n, i - i0) is not None else np.inf) for n in names}
-                for n in names:
-                    if dist[n] > kappa:
-                        alive[n] = False
-            if virt is None or not any(alive.values()):
-                if virt is not None:
-                    prior = {n: 0.5 * post.get(n, 0.0) + 0.5 / len(names) for n in names}
-                virt = _Virtual(named, specs, o, horizon)
-                i0, o0 = i, o
-                alive = {n: virt.paths[n] is not None for n in names}
-                dist = {n: 0.0 if alive[n] else np.inf for n in names}
-                step["restarted"] = True
+            r = mon.observe(i, obs[i])
+            r.pop("changed")
+            step.update(r)
+            if r["restarted"]:
                 res.restarts.append(i)
-            c = int(grid.locate(o[None])[0])
-            c0 = int(grid.locate(o0[None])[0])
-            delta = {}
-            for n in names:
-                if alive[n] and c >= 0 and c0 >= 0 and np.isfinite(V[n][c]):
-                    delta[n] = (i - i0) * gmin + V[n][c] - V[n][c0]
-            if delta:
-                lo = min(delta.values())
-                w = {n: prior[n] * np.exp(-beta * (d - lo)) for n, d in delta.items()}
-                s = sum(w.values())
-                post = {n: float(w.get(n, 0.0) / s) if s > 0 else 0.0 for n in names}
-                inferred = max(delta, key=lambda n: (post[n], -names.index(n)))
-            else:
-                post = {n: 0.0 for n in names}
-                inferred = None
-            step.update(consistent=[n for n in names if alive[n]], posterior=post,
-                        inferred=inferred, distance={n: (None if not np.isfinite(d) else d)
-                                                     for n, d in dist.items()})
         else:
             last = history[-1] if history else {}
-            step.update(consistent=last.get("consistent", []),
+            step.update(restarted=False, consistent=last.get("consistent", []),
                         posterior=last.get("posterior", {}), inferred=last.get("inferred"),
                         distance={})
         history.append(step)

@@ -70,8 +70,8 @@ def cli():
 
 
 def main():
-    from . import (info, insert, mission_plan, recognize, simulate,  # noqa: F401
-                   synthesize, verify)
+    from . import (info, insert, mission_plan, mission_run, recognize,  # noqa: F401
+                   simulate, synthesize, verify)
 
     try:
         rv = cli.main(prog_name="symctl", standalone_mode=False)

@@ -1,0 +1,24 @@
+# The two-UAV firefighting mission of Section V (Table I, Figs. 7 and 8):
+# two homogeneous UAVs, no communication, one controller per target
+# (make uav-controllers builds them from specs/uav/).  Run it with
+#   symctl mission-run specs/mission/firefighting.yaml -o artifacts/mission
+controllers:                      # paths relative to the repository root
+  A1: artifacts/uav-a1.h5
+  A2: artifacts/uav-a2.h5
+  A3: artifacts/uav-a3.h5
+  A4: artifacts/uav-a4.h5
+  base: artifacts/uav-base.h5
+targets: [A1, A2, A3, A4]         # the fires (water release areas)
+end: base
+uavs:                             # the first has priority (the other yields)
+  - {name: UAV1, start: [0.05, 0.05, 0.05], takeoff: 45}
+  - {name: UAV2, start: [-0.05, -0.05, 0.05], takeoff: 52}
+dynamic_obstacle:                 # H_dyn, inserted into UAV1's controllers
+  step: 70
+  uav: UAV1
+  box: {x: [0.22, 0.5], y: [0.55, 0.58], z: [0.5, 0.85]}
+hold: 4                           # steps of hovering to release the water
+steps: 800
+seed: 1
+observation: {noise: 0.02, drop: 0.1}   # position noise [m] (uniform) and dropout rate
+kappa: 0.15
