@@ -5,7 +5,7 @@ PY     := $(VENV)/bin/python
 SYMCTL := $(VENV)/bin/symctl
 STAMP  := $(VENV)/.installed
 
-.PHONY: install demo test test-fast bench lint clean fig3 fig4 fig5 uav-controllers
+.PHONY: install demo test test-fast bench lint clean fig3 fig4 fig5 fig7 fig8 uav-controllers
 
 $(STAMP): pyproject.toml
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
@@ -57,6 +57,16 @@ artifacts/uav-%.h5: specs/uav/%.yaml $(STAMP)
 	$(SYMCTL) synthesize $< -o $@ -q
 
 uav-controllers: $(UAV_H5)
+
+## the two-UAV scenario of Section V and its figures
+artifacts/mission/summary.json: specs/mission/firefighting.yaml $(UAV_H5)
+	$(SYMCTL) mission-run specs/mission/firefighting.yaml -o artifacts/mission -q
+
+fig7: artifacts/mission/summary.json
+	$(PY) scripts/mission_figs.py 7 --run artifacts/mission -o artifacts/fig7.png
+
+fig8: artifacts/mission/summary.json
+	$(PY) scripts/mission_figs.py 8 --run artifacts/mission -o artifacts/fig8.png
 
 clean:
 	rm -rf $(VENV) build *.egg-info .pytest_cache artifacts/*.h5 artifacts/*.png

@@ -60,9 +60,21 @@ class UAV:
     skipped: set = field(default_factory=set)
 
 
+def _order_cost(named, start, order):
+    """Cost of visiting ``order`` from ``start`` (value functions, as
+    :func:`symctl.mission.plan`)."""
+    from .mission import target_point
+
+    c, p = 0.0, np.asarray(start, dtype=np.float64)
+    for t in order:
+        c += value_at(named[t], p)
+        p = target_point(named[t])
+    return c
+
+
 def run_mission(named, specs, uavs, targets, end="base", hold=4, steps=600, seed=1,
                 noise=0.02, drop=0.1, kappa=0.15, separation=None, dynamic=None,
-                alpha=0.5):
+                alpha=0.5, initial_plan=None):
     """Simulate the mission.
 
     Parameters
@@ -74,6 +86,9 @@ def run_mission(named, specs, uavs, targets, end="base", hold=4, steps=600, seed
         highest priority.
     targets : list of str
         The fires to serve.
+    initial_plan : list of str, optional
+        The pre-computed single-UAV plan both UAVs start with (the paper's
+        Fig. 8a); default: the optimal single-UAV order (Held-Karp).
     dynamic : dict, optional
         ``{"step": int, "uav": name, "box": Box}``: the dynamic obstacle,
         inserted into that UAV's controllers at that step.
@@ -94,6 +109,11 @@ def run_mission(named, specs, uavs, targets, end="base", hold=4, steps=600, seed
     w = np.asarray(spec0.disturbance, dtype=np.float64)
     tau = spec0.tau
     events, predicted = [], []
+    boxes = {}
+    for t in list(targets) + [end]:
+        cells = np.flatnonzero(named[t].target & ~named[t].obstacle)
+        ctr = grid.centers(cells)
+        boxes[t] = (ctr.min(axis=1) - grid.width / 2, ctr.max(axis=1) + grid.width / 2)
 
     def log(step, uav, comp, event, **kw):
         events.append({"step": step, "uav": uav, "component": comp, "event": event, **kw})
@@ -104,12 +124,18 @@ def run_mission(named, specs, uavs, targets, end="base", hold=4, steps=600, seed
                 priority=k)
         a.controllers = {t: copy.deepcopy(named[t]) for t in named}
         a.x = a.start.copy()
-        single = plan(a.controllers, a.x, list(targets), end)
-        a.plan = list(single.order)
+        if initial_plan:
+            a.plan = list(initial_plan) + ([end] if initial_plan[-1] != end else [])
+            cost = _order_cost(named, a.x, a.plan)
+        else:
+            single = plan(a.controllers, a.x, list(targets), end)
+            a.plan, cost = list(single.order), single.cost
         a.monitor = Monitor({t: a.controllers[t] for t in named}, specs, kappa=kappa)
-        log(0, a.name, "MP", "initial plan", plan=a.plan, cost=single.cost)
+        log(0, a.name, "MP", "initial plan", plan=a.plan, cost=cost)
         team.append(a)
-    single_cost = plan(named, team[0].start, list(targets), end).cost
+    single_plan = (list(initial_plan) + ([end] if initial_plan[-1] != end else [])
+                   if initial_plan else plan(named, team[0].start, list(targets), end).order)
+    single_cost = _order_cost(named, team[0].start, single_plan)
 
     for step in range(steps):
         # -- observations through the input manager
@@ -117,13 +143,14 @@ def run_mission(named, specs, uavs, targets, end="base", hold=4, steps=600, seed
             mate = team[1 - a.priority] if len(team) == 2 else None
             if mate is None:
                 continue
+            raw = None
             if rng.random() < drop or mate.mode == "ground" and step == 0:
                 if a.estimate is not None and a.prev_estimate is not None:
                     obs = 2 * a.estimate - a.prev_estimate  # extrapolate the gap
                 else:
                     obs = None
             else:
-                obs = mate.x + rng.uniform(-noise, noise, 3)
+                obs = raw = mate.x + rng.uniform(-noise, noise, 3)
             if obs is not None:
                 est = obs if a.estimate is None else alpha * obs + (1 - alpha) * a.estimate
                 a.prev_estimate, a.estimate = a.estimate, est
@@ -137,17 +164,18 @@ def run_mission(named, specs, uavs, targets, end="base", hold=4, steps=600, seed
                                                 a.monitor.paths().items()}})
                 if r.get("changed") and r["inferred"] is not None:
                     log(step, a.name, "PR", "inferred", of=mate.name, target=r["inferred"])
-                # a target the teammate hovers in is served by it
+                # a target the teammate hovers in (raw observations inside the
+                # target's box, widened by the noise) is served by it
                 for t in targets:
                     if t in a.teammate_served:
                         continue
-                    c = int(grid.locate(a.estimate[None])[0])
-                    if c >= 0 and named[t].target[c]:
+                    lo, hi = boxes[t]
+                    if raw is not None and np.all(raw >= lo - noise) and np.all(raw <= hi + noise):
                         a.teammate_hover[t] = a.teammate_hover.get(t, 0) + 1
                         if a.teammate_hover[t] >= max(2, hold // 2):
                             a.teammate_served.add(t)
                             log(step, a.name, "PR", "teammate served", of=mate.name, target=t)
-                    else:
+                    elif raw is not None:
                         a.teammate_hover[t] = 0
         # -- emergency monitor: the dynamic obstacle
         if dynamic is not None and step == dynamic["step"]:
@@ -183,7 +211,12 @@ def run_mission(named, specs, uavs, targets, end="base", hold=4, steps=600, seed
                     if theirs < mine:
                         skip.add(inferred)
                 keep = [t for t in remaining if t not in skip]
-                new = plan(a.controllers, a.x, keep, end).order if keep else [end]
+                # replan only when the set of targets to serve changed: until
+                # then the UAV follows its (initially the pre-computed) plan
+                if set(keep) == set(t for t in a.plan if t != end):
+                    new = a.plan
+                else:
+                    new = plan(a.controllers, a.x, keep, end).order if keep else [end]
                 if new != a.plan:
                     for t in skip - a.skipped:
                         log(step, a.name, "MP", "skip", target=t)
@@ -221,11 +254,17 @@ def run_mission(named, specs, uavs, targets, end="base", hold=4, steps=600, seed
                 j = art.grid.unravel([c])
                 cc = int((j[:, 0] * art.abstraction.cost_stride).sum())
                 a.cost += float(art.abstraction.cost[cc, inp])
-                # separation: the lower-priority UAV waits while too close
-                if (mate is not None and a.priority > 0 and mate.mode != "landed"
-                        and mate.mode != "ground" and a.estimate is not None):
+                # separation: wait while the next position would come too close
+                # to the teammate -- the lower-priority UAV waits, and so does
+                # any UAV whose teammate is hovering (releasing water, landing)
+                if mate is not None and mate.mode not in ("landed", "ground") \
+                        and a.estimate is not None:
+                    lo_t, hi_t = boxes[target]
+                    mate_there = bool(np.all(a.estimate >= lo_t - sep)
+                                      and np.all(a.estimate <= hi_t + sep))
                     nxt = a.x + tau * u
-                    if np.linalg.norm(nxt - a.estimate) < sep + 2 * noise + 0.08:
+                    close = np.linalg.norm(nxt - a.estimate) < sep + 2 * noise + 0.08
+                    if close and (a.priority > 0 or mate.hold_left > 0 or mate_there):
                         u = np.zeros(3)
                         log(step, a.name, "EM", "hold for separation")
             a.x = a.x + tau * (u + rng.uniform(-1, 1, 3) * w)
@@ -241,6 +280,7 @@ def run_mission(named, specs, uavs, targets, end="base", hold=4, steps=600, seed
         "landed": {a.name: a.mode == "landed" for a in team},
         "cost": {a.name: a.cost for a in team},
         "total_cost": sum(a.cost for a in team),
+        "single_uav_plan": single_plan,
         "single_uav_plan_cost": single_cost,
     }
     return {"events": events, "flown": flown, "predicted": predicted, "summary": summary}

@@ -59,6 +59,8 @@ def test_every_fire_served_and_both_land(scenario):
     assert ca and ca[0]["step"] == sc["dynamic_obstacle"]["step"] and ca[0]["uav"] == "UAV1"
     # no communication: each UAV skipped at least one target on its own inference
     assert {e["uav"] for e in events if e["event"] == "skip"} == {"UAV1", "UAV2"}
+    # the team is cheaper than the paper's pre-computed single-UAV plan (Fig. 8a)
+    assert final["total_cost"] < final["single_uav_plan_cost"]
 
 
 @pytest.mark.slow

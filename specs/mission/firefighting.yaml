@@ -10,6 +10,7 @@ controllers:                      # paths relative to the repository root
   base: artifacts/uav-base.h5
 targets: [A1, A2, A3, A4]         # the fires (water release areas)
 end: base
+initial_plan: [A4, A3, A1, A2]   # the paper's pre-computed single-UAV plan (Fig. 8a)
 uavs:                             # the first has priority (the other yields)
   - {name: UAV1, start: [0.05, 0.05, 0.05], takeoff: 45}
   - {name: UAV2, start: [-0.05, -0.05, 0.05], takeoff: 52}

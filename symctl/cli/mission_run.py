@@ -16,7 +16,7 @@ from ..spec import load_spec, parse_boxes
 from .main import EXIT_CODES, cli, handle_errors
 
 _KEYS = {"controllers", "targets", "end", "uavs", "dynamic_obstacle", "hold", "steps", "seed",
-         "observation", "kappa"}
+         "observation", "kappa", "initial_plan"}
 
 
 def load_scenario(path):
@@ -83,7 +83,7 @@ def mission_run_cmd(scenario, out_dir, quiet):
                       hold=int(sc.get("hold", 4)), steps=int(sc.get("steps", 600)),
                       seed=int(sc.get("seed", 1)), noise=float(obs.get("noise", 0.02)),
                       drop=float(obs.get("drop", 0.1)), kappa=float(sc.get("kappa", 0.15)),
-                      dynamic=dyn)
+                      dynamic=dyn, initial_plan=sc.get("initial_plan"))
     if not quiet:
         for e in res["events"]:
             click.echo(json.dumps(e))
