@@ -600,6 +600,16 @@ def bench_mission(ctx: Context) -> Section:
                         "size": f"{len(X)} obs x {len(names)} candidates", "ms": per})
     sec.checks.append(Check(subject="recognize", goal="<= 1 ms per observation per candidate",
                             measured=per, limit=1.0, unit="ms", passed=per <= 1.0))
+    # the whole two-UAV scenario, as a user runs it
+    r = run_child([ctx.symctl, "mission-run", "specs/mission/firefighting.yaml", "-q"])
+    if r.returncode == 0:
+        steps = json.loads(r.stdout.splitlines()[-1])["steps"]
+        sec.records.append({"case": "mission-run (whole scenario, process)",
+                            "size": f"2 UAVs x {steps} steps", "ms": 1000 * r.wall_s})
+        sec.checks.append(Check(subject="scenario", goal="<= 60 s after the controllers exist",
+                                measured=r.wall_s, limit=60.0, unit="s", passed=r.wall_s <= 60))
+    else:
+        sec.errors.append(f"mission-run: {r.stderr.strip()}")
     return sec
 
 

@@ -117,9 +117,6 @@ def fig8(scenario, events, flown, predicted, summary, out):
             ax.plot(Y[:, 0], Y[:, 1], Y[:, 2], color=COLORS[u], lw=1.8, label=u)
             ax.scatter(*Y[-1], color=COLORS[u], s=18)
         for p in predicted:
-            if p["step"] <= s:
-                last = p
-        for p in predicted:
             if p["step"] <= s and p["step"] >= s - 40:
                 for name, path in p["paths"].items():
                     P = np.asarray(path)
