@@ -66,8 +66,9 @@ def plan_order(start, pair, end=None):
         inS = (S & bits) != 0
         for j in np.flatnonzero(inS):
             prev = S & ~(1 << int(j))
-            cand = np.where((prev & bits) != 0, C[prev, :] + pair[:, j], np.inf)
-            i = int(np.argmin(cand))
+            member = (prev & bits) != 0
+            cand = np.where(member, C[prev, :] + pair[:, j], np.inf)
+            i = int(np.argmin(cand)) if np.isfinite(cand).any() else int(np.argmax(member))
             C[S, j] = cand[i]
             P[S, j] = i
     last = C[full] + (np.asarray(end, dtype=np.float64) if end is not None else 0.0)
@@ -110,9 +111,11 @@ def check_same_grid(named):
     items = list(named.items())
     if not items:
         raise InputError("no controllers given (--controller NAME=FILE.h5)")
+    for n, a in items:
+        if a.kind != "ode":
+            raise InputError(f"controller {n}: needs a grid controller (kind: ode); this one "
+                             "is a finite system")
     n0, a0 = items[0]
-    if a0.kind != "ode":
-        raise InputError(f"controller {n0}: mission planning needs grid controllers")
     for n, a in items[1:]:
         g, h = a0.grid, a.grid
         if a.kind != "ode" or not (np.array_equal(g.counts, h.counts)
@@ -147,7 +150,8 @@ def plan(named, position, remaining, end=None):
         raise InputError(f"the end target {end!r} is also in --remaining")
     g = next(iter(named.values())).grid
     if g.locate(np.asarray(position, dtype=np.float64)[None])[0] < 0:
-        raise InputError(f"position {tuple(position)} is outside the domain")
+        raise InputError("position (" + ", ".join(f"{float(v):g}" for v in position)
+                         + ") is outside the domain")
     pts = {t: target_point(named[t]) for t in remaining}
     start = np.array([value_at(named[t], position) for t in remaining])
     pair = np.array([[value_at(named[b], pts[a]) if a != b else 0.0 for b in remaining]

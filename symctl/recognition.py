@@ -178,7 +178,8 @@ def recognize(named, specs, observations, times=None, kappa=KAPPA, beta=BETA, ho
     res = Recognition()
     history = []
     for i in range(obs.shape[0]):
-        step = {"index": i, "t": None if times is None else float(times[i]),
+        t = None if times is None or not np.isfinite(times[i]) else float(times[i])
+        step = {"index": i, "t": t,
                 "observed": bool(seen[i])}
         if seen[i]:
             r = mon.observe(i, obs[i])

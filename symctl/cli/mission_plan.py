@@ -48,7 +48,7 @@ def mission_plan_cmd(controllers, position, remaining, end, as_json):
     named = parse_named(controllers)
     names = [r.strip() for r in remaining.split(",") if r.strip()]
     first = next(iter(named.values()))
-    p = plan(named, parse_state(position, list(first.state_names)), names, end)
+    p = plan(named, parse_state(position, list(first.state_names), "--position"), names, end)
     if as_json:
         click.echo(json.dumps({"order": p.order, "cost": p.cost,
                                "legs": [{"from": a, "to": b, "cost": c} for a, b, c in p.legs]}))

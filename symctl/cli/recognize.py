@@ -87,6 +87,8 @@ def recognize_cmd(observations, candidates, kappa, beta, horizon, quiet):
     """
     if not math.isfinite(kappa) or kappa <= 0:
         raise InputError(f"--kappa must be a positive number, got {kappa}")
+    if not math.isfinite(beta) or beta < 0:
+        raise InputError(f"--beta must be a number >= 0, got {beta}")
     named = parse_named(candidates, "--candidate")
     first = next(iter(named.values()))
     names = list(first.state_names)

@@ -21,18 +21,18 @@ from .boxes import BOX_HELP, parse_box
 from .main import EXIT_CODES, cli, handle_errors
 
 
-def parse_state(text, names):
+def parse_state(text, names, option="--from"):
     """A state from ``'x1,x2,...'`` (commas or spaces)."""
     parts = [p for p in text.replace(",", " ").split()]
     if len(parts) != len(names):
-        raise InputError(f"--from {text!r} has {len(parts)} coordinates, the controller has "
+        raise InputError(f"{option} {text!r} has {len(parts)} coordinates, the controller has "
                          f"{len(names)} ({', '.join(names)})")
     try:
         x = [float(p) for p in parts]
     except ValueError:
-        raise InputError(f"--from {text!r}: coordinates must be numbers") from None
+        raise InputError(f"{option} {text!r}: coordinates must be numbers") from None
     if not all(math.isfinite(v) for v in x):
-        raise InputError(f"--from {text!r}: coordinates must be finite")
+        raise InputError(f"{option} {text!r}: coordinates must be finite")
     return np.array(x)
 
 
