@@ -207,3 +207,9 @@ def test_bad_mission_input(uav, tmp_path):
     r = run("mission-plan", "--controller", f"a1{paths['a1']}", "--position", "0,0,0",
             "--remaining", "a1")
     assert r.returncode == 2 and "NAME=FILE" in r.stderr
+
+
+def test_plan_order_without_a_finite_order_is_still_a_permutation():
+    for n in (1, 2, 4):
+        order, cost = plan_order(np.full(n, np.inf), np.full((n, n), np.inf), np.full(n, np.inf))
+        assert sorted(order) == list(range(n)) and not np.isfinite(cost)
