@@ -77,10 +77,7 @@ def synthesize(spec, progress=None):
         t1 = time.perf_counter()
         ctrl = solve_finite(system, target, obstacle)
         t["solve"] = time.perf_counter() - t1
-        art = Artifact(kind="finite", name=spec.name, spec_text=spec.text, abstraction=None,
-                       system=system, state_names=tuple(spec.state_names),
-                       input_names=tuple(spec.input_names), target=target, obstacle=obstacle,
-                       controller=ctrl)
+        ab = None
         n_inputs = spec.n_inputs
         transitions = int(system.succ.shape[0])
     else:
@@ -97,12 +94,13 @@ def synthesize(spec, progress=None):
         cb = (lambda done, total: progress("solve", done, total)) if progress else None
         ctrl = solve_boxes(arr, target, obstacle, progress=cb)
         t["solve"] = time.perf_counter() - t1
-        art = Artifact(kind="ode", name=spec.name, spec_text=spec.text, abstraction=ab,
-                       system=None, state_names=tuple(spec.state_names),
-                       input_names=tuple(spec.input_names), target=target, obstacle=obstacle,
-                       controller=ctrl)
+        system = None
         n_inputs = ab.n_inputs
         transitions = count_transitions(ab)
+    art = Artifact(kind=spec.kind, name=spec.name, spec_text=spec.text, abstraction=ab,
+                   system=system, state_names=tuple(spec.state_names),
+                   input_names=tuple(spec.input_names), target=target, obstacle=obstacle,
+                   controller=ctrl)
     t["total"] = time.perf_counter() - t0
     art.meta["synthesis_seconds"] = t["total"]
     n = art.n_cells

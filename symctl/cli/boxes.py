@@ -67,16 +67,21 @@ def _interval(text, what):
     return (a, b)
 
 
-def load_box_file(path, state_names):
-    """Boxes from a YAML file: a list of mappings ``state: [lo, hi]`` (as in
-    a spec's ``obstacles``), or a mapping with key ``boxes``."""
+def read_yaml(path):
+    """A YAML file's content; InputError (one line) when unreadable or invalid."""
     try:
         with open(path) as f:
-            raw = yaml.safe_load(f)
+            return yaml.safe_load(f)
     except OSError as e:
         raise InputError(f"{path}: {e.strerror or e}") from None
     except yaml.YAMLError as e:
-        raise InputError(f"{path}: not valid YAML ({str(e).splitlines()[0]})") from None
+        raise InputError(f"{path}: not valid YAML ({' '.join(str(e).split())})") from None
+
+
+def load_box_file(path, state_names):
+    """Boxes from a YAML file: a list of mappings ``state: [lo, hi]`` (as in
+    a spec's ``obstacles``), or a mapping with key ``boxes``."""
+    raw = read_yaml(path)
     if isinstance(raw, dict) and set(raw) == {"boxes"}:
         raw = raw["boxes"]
     try:

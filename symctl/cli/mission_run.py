@@ -7,12 +7,11 @@ import os
 
 import click
 import numpy as np
-import yaml
-
 from .. import artifact
 from ..errors import InputError
 from ..scenario import run_mission
 from ..spec import load_spec, parse_boxes
+from .boxes import read_yaml
 from .main import EXIT_CODES, cli, handle_errors
 
 _KEYS = {"controllers", "targets", "end", "uavs", "dynamic_obstacle", "hold", "steps", "seed",
@@ -20,13 +19,7 @@ _KEYS = {"controllers", "targets", "end", "uavs", "dynamic_obstacle", "hold", "s
 
 
 def load_scenario(path):
-    try:
-        with open(path) as f:
-            sc = yaml.safe_load(f)
-    except OSError as e:
-        raise InputError(f"{path}: {e.strerror or e}") from None
-    except yaml.YAMLError as e:
-        raise InputError(f"{path}: not valid YAML ({' '.join(str(e).split())})") from None
+    sc = read_yaml(path)
     if not isinstance(sc, dict):
         raise InputError(f"{path}: expected a mapping of scenario keys")
     unknown = set(sc) - _KEYS
