@@ -13,12 +13,12 @@ end: base
 initial_plan: [A4, A3, A1, A2]   # the paper's pre-computed single-UAV plan (Fig. 8a)
 uavs:                             # the first has priority (the other yields)
   - {name: UAV1, start: [0.05, 0.05, 0.05], takeoff: 45}
-  - {name: UAV2, start: [-0.05, -0.05, 0.05], takeoff: 52}
+  - {name: UAV2, start: [-0.05, -0.05, 0.05], takeoff: 128}
 dynamic_obstacle:                 # H_dyn, inserted into UAV1's controllers
-  step: 70
+  step: 208
   uav: UAV1
   box: {x: [0.22, 0.5], y: [0.55, 0.58], z: [0.5, 0.85]}
-hold: 4                           # steps of hovering to release the water
+hold: 30                          # steps of hovering to release the water (and to land)
 steps: 800
 seed: 1
 observation: {noise: 0.02, drop: 0.1}   # position noise [m] (uniform) and dropout rate
