@@ -4,7 +4,7 @@ Two modes, both local to the neighbourhood of the new obstacle:
 
 ``stopgap``
     Algorithm 1 (restated in ``shared/notes/algorithm-1.md``;
-    :func:`symctl.kernels.stopgap`): every cell whose *current* input may
+    :func:`symctl.kernels.stopgap_wave`): every cell whose *current* input may
     reach a newly forbidden cell takes another input whose successors are all
     valid, or loses its symbol and is forbidden in turn.  Guarantee: no cell
     with a symbol can reach a forbidden cell (Theorem III.1).  The cells that

@@ -351,11 +351,8 @@ def pred_box(yj, u, k, counts, periodic, dep_mask, cls_coords, off_lo, ext, lo, 
     return True
 
 
-# The system's arrays, unpacked once per kernel and passed on explicitly (taking
-# arrays out of a tuple inside a hot loop costs reference counting).
-UNPACK = ("kind, nu, N, counts, periodic, strides, cls_of, cls_coords, dep_mask, off_lo, ext, "
-          "valid, inv_ptr, inv_k, dptr, delta, ylo, yhi, ccls_of, cost2d, succ_ptr, succ, "
-          "pred_ptr, pred_x, cost1d, maxsucc, maxpred, cellco")
+# Each kernel unpacks the system's arrays once and passes them on explicitly:
+# taking arrays out of a tuple inside a hot loop costs reference counting.
 
 
 @njit(cache=True, nogil=True)
