@@ -117,13 +117,30 @@ def _json_default(o):
     raise TypeError(f"{type(o).__name__} is not JSON serializable")
 
 
-def _ds(group, name, data):
+#: Chunk length of the uncompressed large datasets.
+_RAW_CHUNK = 1 << 18
+
+
+def _ds(group, name, data, compress=True):
+    """A dataset; large ones chunked with checksums (fletcher32, so that a
+    damaged chunk fails loudly) and, unless ``compress`` is false, gzip."""
     data = np.asarray(data)
     kw = {}
     if data.size >= _COMPRESS_MIN and data.ndim >= 1:
-        kw = dict(compression="gzip", compression_opts=1, shuffle=True, fletcher32=True,
-                  chunks=True)
+        if compress:
+            kw = dict(compression="gzip", compression_opts=1, shuffle=True, fletcher32=True,
+                      chunks=True)
+        else:
+            kw = dict(fletcher32=True, chunks=(min(data.shape[0], _RAW_CHUNK),) + data.shape[1:])
     group.create_dataset(name, data=data, **kw)
+
+
+def _input_dtype(n_inputs):
+    """The smallest signed integer type that holds -2 .. n_inputs - 1."""
+    for t in (np.int8, np.int16):
+        if n_inputs - 1 <= np.iinfo(t).max:
+            return t
+    return np.int32
 
 
 def _write(f, a: Artifact):
@@ -174,8 +191,11 @@ def _write(f, a: Artifact):
     c = f.create_group("controller")
     c.attrs["optimal"] = bool(a.optimal)
     c.attrs["value_semantics"] = a.value_semantics
-    _ds(c, "value", a.controller.value)
-    _ds(c, "input", a.controller.input.astype(np.int32))
+    # the value function is written raw: its finite entries barely compress
+    # (x2.5 overall, from the inf cells) and gzip would dominate the time of
+    # patching a large controller in place
+    _ds(c, "value", a.controller.value, compress=False)
+    _ds(c, "input", a.controller.input.astype(_input_dtype(a.n_inputs)))
     h = f.create_group("history")
     h.attrs["insertions"] = json.dumps(a.history, default=_json_default)
 

@@ -30,12 +30,15 @@ Two modes, both local to the neighbourhood of the new obstacle:
 from __future__ import annotations
 
 import datetime as _dt
+import os
+import threading
 import time
 from dataclasses import dataclass, field
 
 import numpy as np
 
 from . import kernels as K
+from . import rowsets as R
 from .errors import InputError
 from .solver import NO_INPUT, TARGET, BoxArrays, Controller, solve
 
@@ -47,11 +50,18 @@ MODES = ("stopgap", "optimal")
 
 #: The optimal mode re-solves from scratch when more than this fraction of the
 #: grid is affected (a local repair pays a scan per pair to start its counters).
-FULL_RESOLVE_FRACTION = 0.1
+FULL_RESOLVE_FRACTION = 0.3
 
-#: Force (True) or forbid (False) the table-driven waves of Alg. 1 on grids;
-#: None chooses per wave by cost.  For tests: both paths reach one fixpoint.
-TABLE_WAVES = None
+#: Force one way of running Alg. 1 on grids: ``"pred"`` (enumerate the
+#: predecessors of each wave), ``"table"`` (summed-area-table queries per wave)
+#: or ``"rows"`` (the bit-row fixpoint of :mod:`symctl.rowsets`); None chooses
+#: by cost.  For tests: every way reaches the same controller.
+ENGINE = None
+
+#: The bit-row fixpoint takes over when a wave would enumerate more than this
+#: many (cell, input, predecessor) triples per grid cell (its fixed cost is a
+#: pass over the grid to build the rows).
+ROWS_FROM = 0.25
 
 
 @dataclass
@@ -77,9 +87,13 @@ class InsertionReport:
         whose closed-loop values were re-evaluated); optimal: the re-solved
         region.
     waves : int
+        Waves of Alg. 1 run cell by cell (predecessor enumeration or
+        summed-area-table queries).
     table_waves : int
-        Waves of Alg. 1 run as summed-area-table queries (the others
-        enumerate predecessors).
+        Of those, the waves run as summed-area-table queries.
+    row_rounds : int
+        Rounds of the bit-row fixpoint that finished the insertion (0 when it
+        did not run).
     full_resolve : bool
         The optimal mode had to re-solve everything (the file was not
         optimal any more after a stopgap insertion).
@@ -94,6 +108,7 @@ class InsertionReport:
     affected: int = 0
     waves: int = 0
     table_waves: int = 0
+    row_rounds: int = 0
     full_resolve: bool = False
     seconds: dict = field(default_factory=dict)
 
@@ -213,42 +228,128 @@ def _window(grid, coords, reach):
     return lo, hi - lo + 1
 
 
-def _stopgap(art, S, H, inp, forbidden):
+def _warm_rows():
+    """Call the bit-row kernel once on a tiny grid (loads it from the JIT
+    cache)."""
+    i64 = np.zeros(1, dtype=np.int64)
+    R.stopgap_rows(np.zeros(4, np.int32), np.zeros(4, np.uint8), np.zeros(0, np.int64),
+                   np.array([4], np.int64), np.zeros(1, np.uint8), np.ones(1, np.int64), 0, i64,
+                   np.zeros((1, 1, 1), np.int32), np.ones((1, 1, 1), np.int32),
+                   np.ones((1, 1), np.uint8), i64, i64)
+
+
+def warm_up():
+    """Start loading the bit-row kernel from the JIT cache in a background
+    thread, so that a command overlaps it with reading its controller file
+    (a fresh process pays ≈ 0.2 s for its first compiled call).  Does nothing
+    when the kernel is not cached yet (it would compile for seconds, perhaps
+    for nothing).  Returns the thread or None."""
+    try:
+        index = R.stopgap_rows._cache._cache_file._index_path
+        if not os.path.exists(index):
+            return None
+    except AttributeError:  # pragma: no cover - another numba layout
+        return None
+
+    def run():
+        try:
+            _warm_rows()
+        except Exception:  # pragma: no cover - the real call reports errors
+            pass
+
+    t = threading.Thread(target=run, name="symctl-warm-up", daemon=True)
+    t.start()
+    return t
+
+
+def _distinct(cells, N):
+    """The distinct values of ``cells`` (int64, in ``0 .. N-1``), sorted: a
+    mask over the grid when they are many (numpy's hash-based unique is slow
+    on millions)."""
+    if cells.size > N // 32:
+        mark = np.zeros(N, dtype=bool)
+        mark[cells] = True
+        return np.flatnonzero(mark)
+    c = np.sort(cells)
+    return c[np.concatenate(([True], c[1:] != c[:-1]))] if c.size else c
+
+
+def _bit_dim(art, force):
+    """The bit dimension for the row engine, or -1 (finite systems, or ``f``
+    reads every long dimension)."""
+    if art.kind != "ode":
+        return -1
+    ab = art.abstraction
+    return R.pick_bit_dim(ab.grid.counts, ab.dep_dims, min_count=1 if force else 16)
+
+
+def _stopgap_rows(art, b, inp, forbidden, F):
+    """Finish Alg. 1 with the bit-row fixpoint (:mod:`symctl.rowsets`) from a
+    consistent state: ``F`` are the cells forbidden last, whose predecessors
+    have not been re-examined.  Returns (rounds, rewritten cells)."""
+    ab = art.abstraction
+    g = ab.grid
+    A, B = _reach(ab)
+    rounds, cells, bad = R.stopgap_rows(
+        inp, forbidden, F.astype(np.int64), g.counts.astype(np.int64),
+        g.periodic.astype(np.uint8), g.strides.astype(np.int64), b,
+        ab.cls_stride.astype(np.int64), np.ascontiguousarray(ab.off_lo, dtype=np.int32),
+        np.ascontiguousarray(ab.ext, dtype=np.int32),
+        np.ascontiguousarray(ab.valid, dtype=np.uint8), A, B)
+    if bad:  # pragma: no cover - V is a fixpoint by construction
+        raise AssertionError(f"{bad} kept cells without a valid input")
+    return rounds, cells
+
+
+def _stopgap(art, system, H, inp, forbidden):
     """Algorithm 1, wave by wave (see :func:`symctl.kernels.stopgap_wave`).
 
-    A wave with many forbidden cells on a grid runs as box-meets-set queries
-    (:func:`symctl.kernels.stopgap_wave_sat`) on a summed-area table of the
-    invalid cells in a window around them; a small wave enumerates the
-    predecessors of its cells.  Returns (waves, rewritten cells, number of
-    table-driven waves).
+    A small wave enumerates the predecessors of its cells; once a wave is
+    large, the bit-row fixpoint finishes the job on grids that have a
+    dimension ``f`` does not read (:func:`_stopgap_rows`), and waves of
+    box-meets-set queries (:func:`symctl.kernels.stopgap_wave_sat`) on a
+    summed-area table of the invalid cells in a window around the wave do so
+    on other grids.  ``system`` builds the kernels' system tuple on demand.
+    Returns (waves, rewritten cells, table-driven waves, row rounds).
     """
     nu = art.n_inputs
     N = inp.shape[0]
-    dead = np.zeros(N * ((nu + 63) // 64), dtype=np.uint64)
     forbidden[H] = 1
     inp[H] = NO_INPUT
     F = H
     waves, sat_waves, rewritten = 0, 0, [_I64]
     box = art.kind == "ode"
+    b = _bit_dim(art, ENGINE == "rows")
+    dead = None
     if box:
         g = art.grid
         ab = art.abstraction
         A, B = _reach(ab)
-        R = np.maximum(np.abs(A), np.abs(B))
-        cellco = S[27]
-        maxpred = S[26]
+        Rch = np.maximum(np.abs(A), np.abs(B))
+        vol = float(np.prod(ab.ext, axis=2).mean())
         shape = tuple(int(c) for c in g.counts)
     while F.size:
+        if box and b >= 0 and ENGINE in (None, "rows"):
+            work = F.size * nu * vol
+            if ENGINE == "rows" or work > ROWS_FROM * N:
+                rounds, ch = _stopgap_rows(art, b, inp, forbidden, F)
+                rewritten.append(ch)
+                return waves, np.concatenate(rewritten), sat_waves, rounds
+        S = system()
+        if dead is None:
+            dead = np.zeros(N * ((nu + 63) // 64), dtype=np.uint64)
         waves += 1
         use_sat = False
         if box:
+            cellco = S[27]
+            maxpred = S[26]
             co = cellco[F].astype(np.int64)
-            wlo, wn = _window(g, co, 2 * R)
+            wlo, wn = _window(g, co, 2 * Rch)
             # predecessor enumeration costs about |F| * nu * (predecessors per
             # input); a table wave costs a few passes over the window
             use_sat = F.size * nu * max(1, maxpred // 2) > 8 * int(np.prod(wn))
-            if TABLE_WAVES is not None:
-                use_sat = TABLE_WAVES
+            if ENGINE is not None:
+                use_sat = ENGINE == "table"
         if use_sat:
             sat_waves += 1
             sl = tuple(slice(int(a), int(a + m)) for a, m in zip(wlo, wn))
@@ -256,7 +357,7 @@ def _stopgap(art, S, H, inp, forbidden):
             sat, sst = summed_area_table(invalid.reshape(-1), wn)
             # candidates: the cells with a symbol within reach of F (a box
             # of cells around it), found in the window by plain slicing
-            clo, cn = _window(g, co, R)
+            clo, cn = _window(g, co, Rch)
             sub = tuple(slice(int(a), int(a + m)) for a, m in zip(clo, cn))
             ok = (inp.reshape(shape)[sub] >= 0) & (forbidden.reshape(shape)[sub] == 0)
             near = np.argwhere(ok) + clo
@@ -272,7 +373,7 @@ def _stopgap(art, S, H, inp, forbidden):
         else:
             F, ch = K.stopgap_wave(S, F, inp, forbidden, dead)
         rewritten.append(ch)
-    return waves, np.concatenate(rewritten), sat_waves
+    return waves, np.concatenate(rewritten), sat_waves, 0
 
 
 def insert(art, new_mask, mode="stopgap", evaluate=False):
@@ -305,27 +406,35 @@ def insert(art, new_mask, mode="stopgap", evaluate=False):
         raise InputError("--evaluate applies to --mode stopgap (the optimal mode's values are "
                          "exact)")
     t0 = time.perf_counter()
-    arr = system_arrays(art)
-    S = arr.system()
-    t_sys = time.perf_counter()
+    prep = [0.0]
+
+    def system():
+        # the kernels' arrays (built on first use: the bit-row engine of a
+        # large stopgap insertion does without them)
+        t = time.perf_counter()
+        S = system_arrays(art).system()
+        prep[0] += time.perf_counter() - t
+        return S
+
+    S = system() if mode != "stopgap" or evaluate else None
     old = art.controller
     H = np.flatnonzero(new_mask & ~art.obstacle).astype(np.int64)
     rep = InsertionReport(mode=mode, obstacle_cells=int(H.size))
-    rep.seconds["prepare"] = t_sys - t0
     inp = old.input.copy()
     V = old.value.copy()
     target = art.target & ~new_mask
     obstacle = art.obstacle | new_mask
     if mode == "stopgap":
-        forbidden = obstacle.astype(np.uint8)
+        forbidden = obstacle.view(np.uint8).copy()  # a memcpy, not a conversion
         forbidden[H] = 0  # the kernel marks the new cells itself
-        t1 = time.perf_counter()
         N = V.shape[0]
-        t1b = time.perf_counter()
-        rep.waves, rewritten, rep.table_waves = _stopgap(art, S, H, inp, forbidden)
+        t1 = time.perf_counter()
+        p0 = prep[0]
+        rep.waves, rewritten, rep.table_waves, rep.row_rounds = _stopgap(art, system, H, inp,
+                                                                          forbidden)
         t2 = time.perf_counter()
-        rep.seconds["algorithm1"] = t2 - t1b
-        changed = np.unique(np.concatenate([H, rewritten]))
+        rep.seconds["algorithm1"] = t2 - t1 - (prep[0] - p0)
+        changed = _distinct(np.concatenate([H, rewritten]), N)
         changed = changed[inp[changed] != old.input[changed]]
         V[changed[inp[changed] == NO_INPUT]] = np.inf
         if evaluate:
@@ -354,7 +463,7 @@ def insert(art, new_mask, mode="stopgap", evaluate=False):
     else:
         t1 = time.perf_counter()
         if not art.optimal:
-            new_ctrl = solve(arr, target, obstacle)
+            new_ctrl = solve(system_arrays(art), target, obstacle)
             rep.full_resolve = True
             rep.affected = int(V.shape[0])
         else:
@@ -362,7 +471,7 @@ def insert(art, new_mask, mode="stopgap", evaluate=False):
             region = K.affected_region(S, H, V, inp, forbidden)
         if art.optimal and region.size > FULL_RESOLVE_FRACTION * V.shape[0]:
             # most of the grid is affected: a full solve is faster, same result
-            new_ctrl = solve(arr, target, obstacle)
+            new_ctrl = solve(system_arrays(art), target, obstacle)
             rep.full_resolve = True
             rep.affected = int(region.size)
         elif art.optimal:
@@ -390,9 +499,11 @@ def insert(art, new_mask, mode="stopgap", evaluate=False):
     rep.switched = int(((o_in >= 0) & (n_in >= 0) & (o_in != n_in)).sum())
     rep.newly_forbidden = int(H.size + (lost & ~new_mask[touched]).sum())
     rep.seconds["summary"] = time.perf_counter() - t3
+    rep.seconds["prepare"] = prep[0]
     rep.seconds["total"] = time.perf_counter() - t0
     art.controller = new_ctrl
-    art.controller.input[target & ~obstacle] = TARGET
+    if mode != "stopgap":  # (the stopgap leaves the targets' inputs alone)
+        art.controller.input[target & ~obstacle] = TARGET
     art.obstacle = obstacle
     art.target = target
     art.optimal = optimal

@@ -25,7 +25,7 @@ from numba import njit, prange
 INF = np.inf
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, inline='always')
 def decode(x, cellco, out):
     """Per-dimension indices of flat cell ``x`` into ``out`` (d,) int64, read
     from the precomputed ``cellco`` (N, d) int32 (integer division is slow)."""
@@ -33,7 +33,7 @@ def decode(x, cellco, out):
         out[i] = cellco[x, i]
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, inline='always')
 def box_fails(j, lo_off, ext, counts, periodic):
     """Whether the box ``j + lo_off .. + ext - 1`` leaves a non-periodic dimension."""
     for i in range(counts.shape[0]):
@@ -51,7 +51,7 @@ def box_cells(lo, ext, counts, periodic, strides, out):
     return box_cells_s(lo, ext, counts, periodic, strides, out, idx)
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, inline='always')
 def box_cells_s(lo, ext, counts, periodic, strides, out, idx):
     """Write the flat indices of the cell box ``lo .. lo + ext - 1`` into
     ``out`` (row-major order) and return how many.  ``lo`` may be unwrapped in
@@ -321,7 +321,7 @@ BOX = 0
 CSR = 1
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, inline='always')
 def pred_box(yj, u, k, counts, periodic, dep_mask, cls_coords, off_lo, ext, lo, ex):
     """Cells ``x`` of class ``k`` whose box under ``u`` contains the cell with
     indices ``yj`` (given that class ``k`` covers it in the dependent dims):
@@ -365,7 +365,7 @@ def workspace(S):
             np.zeros(d, dtype=np.int64))
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, inline='always')
 def succ_count(kind, nu, counts, periodic, cellco, cls_of, off_lo, ext, valid, succ_ptr, x, u, j):
     """Number of successors of pair (x, u), or -1 when the pair fails
     (its box leaves the domain, its successor is not finite, or the input is
@@ -386,7 +386,7 @@ def succ_count(kind, nu, counts, periodic, cellco, cls_of, off_lo, ext, valid, s
     return m if m > 0 else -1
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, inline='always')
 def succ_cells(kind, nu, counts, periodic, strides, cls_of, off_lo, ext, valid, succ_ptr, succ,
                cellco, x, u, out, j, lo, ex, sc):
     """Successors of pair (x, u) written into ``out``; returns their number,
@@ -411,7 +411,7 @@ def succ_cells(kind, nu, counts, periodic, strides, cls_of, off_lo, ext, valid, 
     return b - a
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, inline='always')
 def pred_cells(kind, nu, counts, periodic, strides, cls_of, cls_coords, dep_mask, off_lo, ext,
                inv_ptr, inv_k, dptr, delta, ylo, yhi, pred_ptr, pred_x, cellco, y, u, out, j, lo,
                ex, sc):
@@ -447,7 +447,7 @@ def pred_cells(kind, nu, counts, periodic, strides, cls_of, cls_coords, dep_mask
     return b - a
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, inline='always')
 def pair_cost(kind, nu, ccls_of, cost2d, cost1d, x, u):
     if kind == BOX:
         return cost2d[ccls_of[x], u]
@@ -502,6 +502,7 @@ def dijkstra(S, cells, final, final_list, V, inp, scan, fixed, prog):
     buf, j, lo, ex, sc = workspace(S)
     buf2, j2, lo2, ex2, sc2 = workspace(S)
     use_fixed = fixed.shape[0] > 0
+    d = counts.shape[0]
     # per-pair arrays are indexed by the cell itself when the region is a large
     # part of the grid (dense), else by the cell's position in ``cells``
     dense = M > N // 8
@@ -540,6 +541,42 @@ def dijkstra(S, cells, final, final_list, V, inp, scan, fixed, prog):
                     if m < 0:
                         continue
                 counter[r * nu + u] = m
+            elif kind == BOX:
+                # the successor box walked by hand (a call with this many
+                # arrays costs more than the walk): its non-final cells
+                if u == 0 or use_fixed:
+                    decode(x, cellco, j)
+                    k = cls_of[x]
+                if not valid[k, u]:
+                    continue
+                # (inlined by hand: calls that pass this many arrays cost
+                # more than the walk)
+                total = 1
+                inside = True
+                for i in range(d):
+                    a0 = j[i] + off_lo[k, u, i]
+                    if not periodic[i] and (a0 < 0 or a0 + ext[k, u, i] > counts[i]):
+                        inside = False
+                    total *= ext[k, u, i]
+                    sc[i] = 0
+                if not inside:
+                    continue
+                c = 0
+                for _ in range(total):
+                    yy = 0
+                    for i in range(d):
+                        a0 = j[i] + off_lo[k, u, i] + sc[i]
+                        if periodic[i]:
+                            a0 = a0 % counts[i]
+                        yy += a0 * strides[i]
+                    if not final[yy]:
+                        c += 1
+                    for i in range(d - 1, -1, -1):
+                        sc[i] += 1
+                        if sc[i] < ext[k, u, i]:
+                            break
+                        sc[i] = 0
+                counter[r * nu + u] = c
             else:
                 m = succ_cells(kind, nu, counts, periodic, strides, cls_of, off_lo, ext, valid, succ_ptr, succ, cellco, x, u, buf, j, lo, ex, sc)
                 if m < 0:
@@ -629,7 +666,29 @@ def dijkstra(S, cells, final, final_list, V, inp, scan, fixed, prog):
                 c -= 1
                 counter[r * nu + u] = c
                 if c == 0 and not final[x]:
-                    if scan:
+                    if scan and kind == BOX:
+                        decode(x, cellco, j2)
+                        kx = cls_of[x]
+                        total = 1
+                        for i in range(d):
+                            total *= ext[kx, u, i]
+                            sc2[i] = 0
+                        mx = -INF
+                        for _ in range(total):
+                            yy = 0
+                            for i in range(d):
+                                a0 = j2[i] + off_lo[kx, u, i] + sc2[i]
+                                if periodic[i]:
+                                    a0 = a0 % counts[i]
+                                yy += a0 * strides[i]
+                            if V[yy] > mx:
+                                mx = V[yy]
+                            for i in range(d - 1, -1, -1):
+                                sc2[i] += 1
+                                if sc2[i] < ext[kx, u, i]:
+                                    break
+                                sc2[i] = 0
+                    elif scan:
                         m2 = succ_cells(kind, nu, counts, periodic, strides, cls_of, off_lo, ext, valid, succ_ptr, succ, cellco, x, u, buf2, j2, lo2, ex2, sc2)
                         mx = -INF
                         for a in range(m2):
@@ -754,9 +813,10 @@ def affected_region(S, new, V, inp, forbidden):
     some input attains ``V(x) = g(x, u) + max V(F(x, u))`` with no successor
     affected (obstacles only grow, so ``V`` is a lower bound of the new
     optimum); otherwise it is affected.  The successors of an attaining input
-    have smaller values (``g > 0``), so examining the predecessors of
-    affected cells in increasing order of ``V`` decides every cell after its
-    successors.  Unaffected cells whose input lost its optimality take an
+    have smaller values (``g > 0``), so examining, in increasing order of
+    ``V``, the cells whose own input (which attains ``V``) reaches an
+    affected cell decides every cell after its successors; a cell whose own
+    input reaches none keeps its value and input.  Unaffected cells whose input lost its optimality take an
     attaining one (written to ``inp``).
 
     ``forbidden`` (N,) uint8: obstacles, with ``new`` already marked.
@@ -768,6 +828,7 @@ def affected_region(S, new, V, inp, forbidden):
      pred_x, cost1d, maxsucc, maxpred, cellco) = S
     buf, j, lo, ex, sc = workspace(S)
     out2, j2, lo2, ex2, sc2 = workspace(S)
+    d = counts.shape[0]
     state = np.zeros(N, dtype=np.uint8)  # 1 queued, 2 affected, 3 kept
     hv = np.empty(1024, dtype=np.float64)
     hx = np.empty(1024, dtype=np.int64)
@@ -784,11 +845,37 @@ def affected_region(S, new, V, inp, forbidden):
         while h < nq:
             z = q[h]
             h += 1
+            if kind == BOX:
+                decode(z, cellco, j)
+                qz = cls_of[z]
             for u in range(nu):
-                m = pred_cells(kind, nu, counts, periodic, strides, cls_of, cls_coords, dep_mask, off_lo, ext, inv_ptr, inv_k, dptr, delta, ylo, yhi, pred_ptr, pred_x, cellco, z, u, buf, j, lo, ex, sc)
+                if kind == BOX:
+                    # pred_cells, inlined by hand (a call with this many
+                    # arrays costs more than the loop)
+                    m = 0
+                    for e in range(inv_ptr[qz * nu + u], inv_ptr[qz * nu + u + 1]):
+                        fast = True
+                        for i in range(d):
+                            if j[i] < ylo[e, i] or j[i] > yhi[e, i]:
+                                fast = False
+                                break
+                        if fast:
+                            o = dptr[e]
+                            for a in range(dptr[e + 1] - o):
+                                buf[m] = z + delta[o + a]
+                                m += 1
+                        elif pred_box(j, u, inv_k[e], counts, periodic, dep_mask, cls_coords,
+                                      off_lo, ext, lo, ex):
+                            m += box_cells_s(lo, ex, counts, periodic, strides, buf[m:], sc)
+                else:
+                    m = pred_cells(kind, nu, counts, periodic, strides, cls_of, cls_coords,
+                                   dep_mask, off_lo, ext, inv_ptr, inv_k, dptr, delta, ylo, yhi,
+                                   pred_ptr, pred_x, cellco, z, u, buf, j, lo, ex, sc)
                 for t in range(m):
                     x = buf[t]
-                    if state[x] != 0 or inp[x] < 0 or forbidden[x]:
+                    # only a cell whose own (attaining) input may reach z
+                    # can lose its value
+                    if state[x] != 0 or inp[x] != u or forbidden[x]:
                         continue
                     state[x] = 1
                     hv, hx, n = heap_push(hv, hx, n, V[x], x)
@@ -796,24 +883,61 @@ def affected_region(S, new, V, inp, forbidden):
             break
         v, x, n = heap_pop(hv, hx, n)
         keep = -1
-        for uu in range(-1, nu):
-            # the cell's own input first: usually it still attains V(x)
-            u = inp[x] if uu < 0 else uu
-            if uu >= 0 and uu == inp[x]:
-                continue
-            m2 = succ_cells(kind, nu, counts, periodic, strides, cls_of, off_lo, ext, valid, succ_ptr, succ, cellco, x, u, out2, j2, lo2, ex2, sc2)
-            if m2 < 0:
-                continue
-            g = pair_cost(kind, nu, ccls_of, cost2d, cost1d, x, u)
+        if kind == BOX:
+            decode(x, cellco, j2)
+            kx = cls_of[x]
+        cx = ccls_of[x] if kind == BOX else 0
+        for u in range(nu):
+            if u == inp[x]:
+                continue  # it reaches an affected cell
+            g = cost2d[cx, u] if kind == BOX else cost1d[x * nu + u]
             mx = -INF
             ok = True
-            for b in range(m2):
-                y = out2[b]
-                if state[y] == 2 or forbidden[y]:
-                    ok = False
-                    break
-                if V[y] > mx:
-                    mx = V[y]
+            if kind == BOX:
+                # the successor box, walked by hand with an early exit
+                if not valid[kx, u]:
+                    continue
+                total = 1
+                for i in range(d):
+                    lo2[i] = j2[i] + off_lo[kx, u, i]
+                    ex2[i] = ext[kx, u, i]
+                    if not periodic[i] and (lo2[i] < 0 or lo2[i] + ex2[i] > counts[i]):
+                        ok = False
+                    total *= ex2[i]
+                    sc2[i] = 0
+                if not ok:
+                    continue
+                for _ in range(total):
+                    y = 0
+                    for i in range(d):
+                        c = lo2[i] + sc2[i]
+                        if periodic[i]:
+                            c = c % counts[i]
+                        y += c * strides[i]
+                    # an affected or forbidden successor, or one whose value
+                    # already exceeds V(x) - g: the pair cannot attain V(x)
+                    if state[y] == 2 or forbidden[y] or g + V[y] > v:
+                        ok = False
+                        break
+                    if V[y] > mx:
+                        mx = V[y]
+                    for i in range(d - 1, -1, -1):
+                        sc2[i] += 1
+                        if sc2[i] < ex2[i]:
+                            break
+                        sc2[i] = 0
+            else:
+                m2 = succ_cells(kind, nu, counts, periodic, strides, cls_of, off_lo, ext, valid,
+                                succ_ptr, succ, cellco, x, u, out2, j2, lo2, ex2, sc2)
+                if m2 < 0:
+                    continue
+                for b in range(m2):
+                    y = out2[b]
+                    if state[y] == 2 or forbidden[y] or g + V[y] > v:
+                        ok = False
+                        break
+                    if V[y] > mx:
+                        mx = V[y]
             if ok and g + mx == v:
                 keep = u
                 break

@@ -120,15 +120,21 @@ def to_csr(lists):
 
 
 @st.composite
-def box_abstractions(draw, max_dims=3, max_count=6, max_inputs=3):
+def box_abstractions(draw, max_dims=3, max_count=6, max_inputs=3, long_dim=False):
     """Random factored box abstractions: 1-3 dims, counts 2-6, random periodic
     flags, random ``dep_dims`` and ``cost_dims`` subsets, random offset and
     extent tables (ext >= 1, capped at the count in periodic dims; offsets
-    beyond the period in periodic dims), random valid flags and costs."""
+    beyond the period in periodic dims), random valid flags and costs.
+    ``long_dim``: one dimension that ``f`` does not read has 60-150 cells
+    (rows of several 64-bit words for :mod:`symctl.rowsets`)."""
     d = draw(st.integers(1, max_dims))
     counts = [draw(st.integers(2, max_count)) for _ in range(d)]
     periodic = [draw(st.booleans()) for _ in range(d)]
     dep = sorted(draw(st.sets(st.integers(0, d - 1))))
+    if long_dim:
+        i = draw(st.integers(0, d - 1))
+        counts[i] = draw(st.integers(60, 150))
+        dep = [k for k in dep if k != i]
     cdims = sorted(draw(st.sets(st.integers(0, d - 1))))
     nu = draw(st.integers(1, max_inputs))
     max_ext = draw(st.sampled_from([1, 1, 2, 2, 3, 4]))

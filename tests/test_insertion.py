@@ -9,10 +9,12 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from conftest import box_abstractions, brute_costs, brute_successors, prop_settings, to_csr
+from conftest import (box_abstractions, brute_costs, brute_successors, make_grid, prop_settings,
+                      to_csr)
 from hypothesis import given
 from hypothesis import strategies as st
 
+from symctl.abstraction import BoxAbstraction
 from symctl.artifact import Artifact
 from symctl.insertion import insert
 from symctl.reference import value_iteration
@@ -93,6 +95,26 @@ def check_stopgap(art0, art, lists, H):
     assert not (keep & ~W0).any()
 
 
+def check_alg1_inputs(art0, art, lists):
+    """The inputs Alg. 1 gives, whatever the order of its waves: a kept cell
+    keeps its old input when that still steers into kept cells only, else
+    takes the first input (index order) that does.  (Validity only shrinks, so
+    the last time Alg. 1 re-examines a cell it takes the first input valid
+    then, and that one stays valid to the end.)"""
+    nu = art.n_inputs
+    inp = art.controller.input
+    keep = (inp >= 0) | (inp == -2)
+
+    def ok(x, u):
+        s = lists[x * nu + u]
+        return bool(s) and all(keep[y] for y in s)
+
+    for x in np.flatnonzero(inp >= 0):
+        u0 = int(art0.controller.input[x])
+        want = u0 if u0 >= 0 and ok(x, u0) else next(u for u in range(nu) if ok(x, u))
+        assert inp[x] == want, f"cell {x}: input {inp[x]}, Alg. 1 gives {want}"
+
+
 def check_optimal(art, lists, cost, target, obstacle):
     n, nu = art.n_cells, art.n_inputs
     ptr, succ = to_csr(lists)
@@ -148,6 +170,7 @@ def run_all_checks(make, lists, cost, target, obstacle, H1, H2):
     a = make()
     insert(a, H1, "stopgap")
     check_stopgap(a0, a, lists, H1)
+    check_alg1_inputs(a0, a, lists)
     check_stopgap_values(a0, a, lists, cost, target, obstacle, H1, evaluate=False)
     e = make()
     insert(e, H1, "stopgap", evaluate=True)
@@ -160,7 +183,10 @@ def run_all_checks(make, lists, cost, target, obstacle, H1, H2):
     # (d) H1 then H2 equals H1 | H2, in both modes
     s1, s2 = make(), make()
     insert(s1, H1, "stopgap")
+    s1_mid = make()
+    s1_mid.controller = s1.controller.copy()
     insert(s1, H2, "stopgap")
+    check_alg1_inputs(s1_mid, s1, lists)
     insert(s2, H1 | H2, "stopgap")
     assert np.array_equal(s1.controller.input != -1, s2.controller.input != -1)
     check_stopgap(a0, s1, lists, H1 | H2)
@@ -187,7 +213,7 @@ def test_insertion_on_random_finite_systems(case):
 
 
 @pytest.mark.property
-@pytest.mark.parametrize("tables", [None, True, False])
+@pytest.mark.parametrize("tables", [None, "pred", "table", "rows"])
 @prop_settings(60)
 @given(case=box_abstractions(max_dims=3, max_count=5), seed=st.integers(0, 2**32 - 1))
 def test_insertion_on_random_box_abstractions(tables, case, seed):
@@ -195,11 +221,98 @@ def test_insertion_on_random_box_abstractions(tables, case, seed):
     and summed-area-table queries) satisfy every property."""
     import symctl.insertion as ins
 
-    saved, ins.TABLE_WAVES = ins.TABLE_WAVES, tables
+    saved, ins.ENGINE = ins.ENGINE, tables
+    ran, asked = [], []
+    rows, stopgap = ins._stopgap_rows, ins._stopgap
+
+    def spy_rows(*a):
+        ran.append(1)
+        return rows(*a)
+
+    def spy_stopgap(art, system, H, *a):
+        asked.append(H.size > 0)
+        return stopgap(art, system, H, *a)
+
+    ins._stopgap_rows, ins._stopgap = spy_rows, spy_stopgap
     try:
         _box_case(case, seed)
     finally:
-        ins.TABLE_WAVES = saved
+        ins.ENGINE = saved
+        ins._stopgap_rows, ins._stopgap = rows, stopgap
+    ab = case[0]
+    if tables == "rows" and len(ab.dep_dims) < ab.grid.ndim and any(asked):
+        assert ran, "the bit-row engine did not run"
+    if tables in ("pred", "table"):
+        assert not ran
+
+
+@st.composite
+def drifting_rows(draw):
+    """Box abstractions with a long dimension (60-150 cells) that ``f`` does
+    not read, every input a drift (a shift per dimension, jittered per class)
+    with boxes of 1-3 cells along it (one elsewhere), targets scattered over a fifth of the grid: large
+    winning sets, so that an obstacle makes many cells switch."""
+    d = draw(st.integers(1, 3))
+    b = draw(st.integers(0, d - 1))
+    counts = [draw(st.integers(60, 150)) if i == b else draw(st.integers(2, 4))
+              for i in range(d)]
+    periodic = [draw(st.booleans()) for _ in range(d)]
+    dep = sorted(draw(st.sets(st.sampled_from([i for i in range(d) if i != b] or [0]))) - {b})
+    nu = draw(st.integers(2, 5))
+    rng = np.random.default_rng(draw(st.integers(0, 2**32 - 1)))
+    n_class = int(np.prod([counts[i] for i in dep])) if dep else 1
+    off = np.empty((n_class, nu, d), dtype=np.int32)
+    ext = np.empty((n_class, nu, d), dtype=np.int32)
+    for i in range(d):
+        big = 3 if i == b else 1
+        ext[:, :, i] = rng.integers(1, big + 1, size=(n_class, nu))
+        shift = rng.integers(-big, big + 1, size=(1, nu))
+        jitter = rng.choice([-1, 0, 0, 0, 1], size=(n_class, nu)) if i != b else 0
+        off[:, :, i] = shift + jitter - (ext[:, :, i] - 1) // 2
+        if periodic[i]:
+            ext[:, :, i] = np.minimum(ext[:, :, i], counts[i])
+            off[:, :, i] += counts[i] * rng.integers(-1, 2, size=(n_class, nu))
+    grid = make_grid(np.zeros(d), np.ones(d), counts, periodic)
+    ab = BoxAbstraction(grid=grid, inputs=np.arange(nu, dtype=np.float64)[:, None],
+                        dep_dims=np.array(dep, dtype=np.int64), off_lo=off, ext=ext,
+                        valid=rng.random((n_class, nu)) < 0.95,
+                        cost_dims=np.array([], dtype=np.int64),
+                        cost=rng.uniform(0.5, 2.0, size=(1, nu)), radius=np.zeros((nu, d)))
+    N = grid.size
+    target = rng.random(N) < 0.2
+    obstacle = rng.random(N) < 0.02
+    return ab, target, obstacle
+
+
+@pytest.mark.property
+@pytest.mark.parametrize("engine", ["pred", "rows"])
+@prop_settings(40)
+@given(case=drifting_rows(), seed=st.integers(0, 2**32 - 1))
+def test_stopgap_on_long_rows(engine, case, seed):
+    """Grids with a long dimension that ``f`` does not read (rows of several
+    words, shifts across word boundaries, rotations in periodic ones): Theorem
+    III.1, the maximal controlled-invariant set and Alg. 1's inputs."""
+    import symctl.insertion as ins
+
+    ab, target, obstacle = case
+    rng = np.random.default_rng(seed)
+    N = ab.grid.size
+    # a slab and some scattered cells, so that the forbidden set spreads
+    j = ab.grid.unravel(np.arange(N))
+    i = int(rng.integers(ab.grid.ndim))
+    lo = int(rng.integers(ab.grid.counts[i]))
+    H = ((j[i] >= lo) & (j[i] <= lo + int(rng.integers(0, 3)))) | (rng.random(N) < 0.01)
+    lists = brute_successors(ab)
+    saved, ins.ENGINE = ins.ENGINE, engine
+    try:
+        a0 = box_artifact(ab, target, obstacle)
+        a = box_artifact(ab, target, obstacle)
+        rep = insert(a, H, "stopgap")
+    finally:
+        ins.ENGINE = saved
+    check_stopgap(a0, a, lists, H)
+    check_alg1_inputs(a0, a, lists)
+    assert rep.newly_forbidden >= int((H & ~obstacle).sum())
 
 
 def _box_case(case, seed):

@@ -9,7 +9,7 @@ import click
 
 from .. import artifact
 from ..errors import InputError
-from ..insertion import MODES, history_entry, insert, obstacle_cells
+from ..insertion import MODES, history_entry, insert, obstacle_cells, warm_up
 from .boxes import BOX_HELP, load_box_file, parse_box
 from .main import EXIT_CODES, cli, handle_errors
 
@@ -49,6 +49,7 @@ def insert_cmd(controller, boxes, box_file, states, mode, evaluate, dry_run, as_
       symctl insert-obstacle artifacts/fig3.h5 --state 6
     """
     t0 = time.perf_counter()
+    warm_up()  # the JIT cache loads while the file is read
     if not dry_run:
         artifact.check_writable(controller)
     if not (boxes or box_file or states):
