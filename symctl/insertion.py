@@ -60,8 +60,12 @@ ENGINE = None
 
 #: The bit-row fixpoint takes over when a wave would enumerate more than this
 #: many (cell, input, predecessor) triples per grid cell (its fixed cost is a
-#: pass over the grid to build the rows).
-ROWS_FROM = 0.25
+#: pass over the grid to build the rows; a triple costs a few ns).
+ROWS_FROM = 16.0
+
+#: A table-driven wave replaces predecessor enumeration when the triples
+#: exceed this many per cell of the wave's window.
+TABLE_FROM = 40.0
 
 
 @dataclass
@@ -262,18 +266,6 @@ def warm_up():
     return t
 
 
-def _distinct(cells, N):
-    """The distinct values of ``cells`` (int64, in ``0 .. N-1``), sorted: a
-    mask over the grid when they are many (numpy's hash-based unique is slow
-    on millions)."""
-    if cells.size > N // 32:
-        mark = np.zeros(N, dtype=bool)
-        mark[cells] = True
-        return np.flatnonzero(mark)
-    c = np.sort(cells)
-    return c[np.concatenate(([True], c[1:] != c[:-1]))] if c.size else c
-
-
 def _bit_dim(art, force):
     """The bit dimension for the row engine, or -1 (finite systems, or ``f``
     reads every long dimension)."""
@@ -286,10 +278,12 @@ def _bit_dim(art, force):
 def _stopgap_rows(art, b, inp, forbidden, F):
     """Finish Alg. 1 with the bit-row fixpoint (:mod:`symctl.rowsets`) from a
     consistent state: ``F`` are the cells forbidden last, whose predecessors
-    have not been re-examined.  Returns (rounds, rewritten cells)."""
+    have not been re-examined.  Returns (rounds, rewritten cells, the inputs
+    they had before)."""
     ab = art.abstraction
     g = ab.grid
     A, B = _reach(ab)
+    before = inp.copy()  # (this engine is O(N) anyway)
     rounds, cells, bad = R.stopgap_rows(
         inp, forbidden, F.astype(np.int64), g.counts.astype(np.int64),
         g.periodic.astype(np.uint8), g.strides.astype(np.int64), b,
@@ -298,7 +292,7 @@ def _stopgap_rows(art, b, inp, forbidden, F):
         np.ascontiguousarray(ab.valid, dtype=np.uint8), A, B)
     if bad:  # pragma: no cover - V is a fixpoint by construction
         raise AssertionError(f"{bad} kept cells without a valid input")
-    return rounds, cells
+    return rounds, cells, before[cells]
 
 
 def _stopgap(art, system, H, inp, forbidden):
@@ -310,14 +304,17 @@ def _stopgap(art, system, H, inp, forbidden):
     box-meets-set queries (:func:`symctl.kernels.stopgap_wave_sat`) on a
     summed-area table of the invalid cells in a window around the wave do so
     on other grids.  ``system`` builds the kernels' system tuple on demand.
-    Returns (waves, rewritten cells, table-driven waves, row rounds).
+    Returns (waves, rewritten cells, the input each rewrite replaced,
+    table-driven waves, row rounds); a cell may be listed more than once, its
+    first entry holds its input before the insertion.
     """
     nu = art.n_inputs
     N = inp.shape[0]
+    rewritten, was = [H], [inp[H].astype(np.int32)]
     forbidden[H] = 1
     inp[H] = NO_INPUT
     F = H
-    waves, sat_waves, rewritten = 0, 0, [_I64]
+    waves, sat_waves = 0, 0
     box = art.kind == "ode"
     b = _bit_dim(art, ENGINE == "rows")
     dead = None
@@ -332,9 +329,10 @@ def _stopgap(art, system, H, inp, forbidden):
         if box and b >= 0 and ENGINE in (None, "rows"):
             work = F.size * nu * vol
             if ENGINE == "rows" or work > ROWS_FROM * N:
-                rounds, ch = _stopgap_rows(art, b, inp, forbidden, F)
+                rounds, ch, w = _stopgap_rows(art, b, inp, forbidden, F)
                 rewritten.append(ch)
-                return waves, np.concatenate(rewritten), sat_waves, rounds
+                was.append(w.astype(np.int32))
+                return waves, np.concatenate(rewritten), np.concatenate(was), sat_waves, rounds
         S = system()
         if dead is None:
             dead = np.zeros(N * ((nu + 63) // 64), dtype=np.uint64)
@@ -347,7 +345,7 @@ def _stopgap(art, system, H, inp, forbidden):
             wlo, wn = _window(g, co, 2 * Rch)
             # predecessor enumeration costs about |F| * nu * (predecessors per
             # input); a table wave costs a few passes over the window
-            use_sat = F.size * nu * max(1, maxpred // 2) > 8 * int(np.prod(wn))
+            use_sat = F.size * nu * max(1, maxpred // 2) > TABLE_FROM * int(np.prod(wn))
             if ENGINE is not None:
                 use_sat = ENGINE == "table"
         if use_sat:
@@ -365,15 +363,16 @@ def _stopgap(art, system, H, inp, forbidden):
             # threads pay off on large waves only (waking them costs more)
             old_threads = K.set_threads(1) if cand.size < 50_000 else None
             try:
-                F, ch = K.stopgap_wave_sat(S, cand, inp, forbidden, dead, sat, sst,
-                                           wlo.astype(np.int64), wn.astype(np.int64))
+                F, ch, w = K.stopgap_wave_sat(S, cand, inp, forbidden, dead, sat, sst,
+                                              wlo.astype(np.int64), wn.astype(np.int64))
             finally:
                 if old_threads is not None:
                     K.set_threads(old_threads)
         else:
-            F, ch = K.stopgap_wave(S, F, inp, forbidden, dead)
+            F, ch, w = K.stopgap_wave(S, F, inp, forbidden, dead)
         rewritten.append(ch)
-    return waves, np.concatenate(rewritten), sat_waves, 0
+        was.append(w)
+    return waves, np.concatenate(rewritten), np.concatenate(was), sat_waves, 0
 
 
 def insert(art, new_mask, mode="stopgap", evaluate=False):
@@ -381,7 +380,9 @@ def insert(art, new_mask, mode="stopgap", evaluate=False):
 
     Updates ``art.controller``, ``art.obstacle``, ``art.target``,
     ``art.optimal`` and ``art.value_semantics`` (the caller appends the
-    history entry).
+    history entry).  The stopgap patches the controller's arrays in place
+    (copying them would cost more than a small insertion: copy the artifact
+    first to keep the old controller); the optimal mode replaces them.
 
     Parameters
     ----------
@@ -420,8 +421,12 @@ def insert(art, new_mask, mode="stopgap", evaluate=False):
     old = art.controller
     H = np.flatnonzero(new_mask & ~art.obstacle).astype(np.int64)
     rep = InsertionReport(mode=mode, obstacle_cells=int(H.size))
-    inp = old.input.copy()
-    V = old.value.copy()
+    if mode == "stopgap":
+        # patched in place: copying the controller would cost more than a
+        # small insertion (the cells it rewrites keep their old inputs)
+        inp, V = old.input, old.value
+    else:
+        inp, V = old.input.copy(), old.value.copy()
     target = art.target & ~new_mask
     obstacle = art.obstacle | new_mask
     if mode == "stopgap":
@@ -430,12 +435,13 @@ def insert(art, new_mask, mode="stopgap", evaluate=False):
         N = V.shape[0]
         t1 = time.perf_counter()
         p0 = prep[0]
-        rep.waves, rewritten, rep.table_waves, rep.row_rounds = _stopgap(art, system, H, inp,
-                                                                          forbidden)
+        rep.waves, rewritten, was, rep.table_waves, rep.row_rounds = _stopgap(
+            art, system, H, inp, forbidden)
         t2 = time.perf_counter()
         rep.seconds["algorithm1"] = t2 - t1 - (prep[0] - p0)
-        changed = _distinct(np.concatenate([H, rewritten]), N)
-        changed = changed[inp[changed] != old.input[changed]]
+        changed, orig = K.first_values(rewritten, was, N)
+        keep = inp[changed] != orig
+        changed, orig = changed[keep], orig[keep]
         V[changed[inp[changed] == NO_INPUT]] = np.inf
         if evaluate:
             # the worst-case cost of the patched closed loop where it changed
@@ -490,8 +496,12 @@ def insert(art, new_mask, mode="stopgap", evaluate=False):
         semantics = "optimal"
     t3 = time.perf_counter()
     # the cells whose input may differ (O(N) only in the optimal mode)
-    touched = changed if mode == "stopgap" else np.flatnonzero(new_ctrl.input != old.input)
-    o_in, n_in = old.input[touched], new_ctrl.input[touched]
+    if mode == "stopgap":
+        touched, o_in = changed, orig
+    else:
+        touched = np.flatnonzero(new_ctrl.input != old.input)
+        o_in = old.input[touched]
+    n_in = new_ctrl.input[touched]
     had = o_in != NO_INPUT
     has = n_in != NO_INPUT
     lost = had & ~has

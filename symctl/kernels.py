@@ -965,6 +965,25 @@ def _kill(dead, nw, y, u):
     dead[y * nw + u // 64] |= np.uint64(1) << np.uint64(u % 64)
 
 
+@njit(cache=True)
+def first_values(cells, vals, N):
+    """The distinct cells of ``cells`` (int64, in ``0 .. N-1``), in order of
+    first appearance, with the value of ``vals`` (int32) at their first
+    appearance."""
+    seen = np.zeros(N, dtype=np.uint8)
+    oc = np.empty(cells.shape[0], dtype=np.int64)
+    ov = np.empty(cells.shape[0], dtype=np.int32)
+    n = 0
+    for i in range(cells.shape[0]):
+        c = cells[i]
+        if not seen[c]:
+            seen[c] = 1
+            oc[n] = c
+            ov[n] = vals[i]
+            n += 1
+    return oc[:n].copy(), ov[:n].copy()
+
+
 def set_threads(n):
     """Set the number of threads of the parallel kernels; returns the old one."""
     import numba
@@ -988,8 +1007,9 @@ def stopgap_wave(S, F, inp, forbidden, dead):
     forbidden cell; forbidden cells only grow, so a dead pair is never
     scanned again (each pair is scanned at most twice over all waves).
 
-    Returns the cells forbidden in this wave and the cells whose input was
-    rewritten (both int64; the latter may repeat).
+    Returns the cells forbidden in this wave, the cells whose input was
+    rewritten (both int64; the latter may repeat) and, per rewrite, the input
+    it replaced (int32).
     """
     (kind, nu, N, counts, periodic, strides, cls_of, cls_coords, dep_mask, off_lo, ext,
      valid, inv_ptr, inv_k, dptr, delta, ylo, yhi, ccls_of, cost2d, succ_ptr, succ, pred_ptr,
@@ -1000,37 +1020,95 @@ def stopgap_wave(S, F, inp, forbidden, dead):
     Fn = np.empty(16, dtype=np.int64)
     nn = 0
     changed = np.empty(16, dtype=np.int64)
+    was = np.empty(16, dtype=np.int32)
     nch = 0
+    d = counts.shape[0]
     for a in range(F.shape[0]):
         z = F[a]
+        if kind == BOX:
+            decode(z, cellco, j)
+            qz = cls_of[z]
         for u in range(nu):
-            m = pred_cells(kind, nu, counts, periodic, strides, cls_of, cls_coords, dep_mask,
-                           off_lo, ext, inv_ptr, inv_k, dptr, delta, ylo, yhi, pred_ptr, pred_x,
-                           cellco, z, u, buf, j, lo, ex, sc)
+            if kind == BOX:
+                # pred_cells, inlined by hand (a call with this many arrays
+                # costs more than the loop)
+                m = 0
+                for e in range(inv_ptr[qz * nu + u], inv_ptr[qz * nu + u + 1]):
+                    fast = True
+                    for i in range(d):
+                        if j[i] < ylo[e, i] or j[i] > yhi[e, i]:
+                            fast = False
+                            break
+                    if fast:
+                        o = dptr[e]
+                        for t in range(dptr[e + 1] - o):
+                            buf[m] = z + delta[o + t]
+                            m += 1
+                    elif pred_box(j, u, inv_k[e], counts, periodic, dep_mask, cls_coords,
+                                  off_lo, ext, lo, ex):
+                        m += box_cells_s(lo, ex, counts, periodic, strides, buf[m:], sc)
+            else:
+                m = pred_cells(kind, nu, counts, periodic, strides, cls_of, cls_coords,
+                               dep_mask, off_lo, ext, inv_ptr, inv_k, dptr, delta, ylo, yhi,
+                               pred_ptr, pred_x, cellco, z, u, buf, j, lo, ex, sc)
             for t in range(m):
                 y = buf[t]
                 if inp[y] != u or forbidden[y]:
                     continue
                 _kill(dead, nw, y, u)
                 found = False
+                if kind == BOX:
+                    decode(y, cellco, j2)
+                    ky = cls_of[y]
                 for u2 in range(nu):
                     if u2 == u or _is_dead(dead, nw, y, u2):
                         continue
-                    m2 = succ_cells(kind, nu, counts, periodic, strides, cls_of, off_lo, ext,
-                                    valid, succ_ptr, succ, cellco, y, u2, out2, j2, lo2, ex2, sc2)
-                    ok = m2 >= 0
-                    for b in range(max(m2, 0)):
-                        w = out2[b]
-                        if forbidden[w] or inp[w] == -1:
-                            ok = False
-                            break
+                    if kind == BOX:
+                        # the successor box, walked by hand with an early exit
+                        ok = valid[ky, u2] != 0
+                        total = 1
+                        for i in range(d):
+                            lo2[i] = j2[i] + off_lo[ky, u2, i]
+                            ex2[i] = ext[ky, u2, i]
+                            if not periodic[i] and (lo2[i] < 0 or lo2[i] + ex2[i] > counts[i]):
+                                ok = False
+                            total *= ex2[i]
+                            sc2[i] = 0
+                        if ok:
+                            for _ in range(total):
+                                w = 0
+                                for i in range(d):
+                                    c = lo2[i] + sc2[i]
+                                    if periodic[i]:
+                                        c = c % counts[i]
+                                    w += c * strides[i]
+                                if forbidden[w] or inp[w] == -1:
+                                    ok = False
+                                    break
+                                for i in range(d - 1, -1, -1):
+                                    sc2[i] += 1
+                                    if sc2[i] < ex2[i]:
+                                        break
+                                    sc2[i] = 0
+                    else:
+                        m2 = succ_cells(kind, nu, counts, periodic, strides, cls_of, off_lo, ext,
+                                        valid, succ_ptr, succ, cellco, y, u2, out2, j2, lo2, ex2,
+                                        sc2)
+                        ok = m2 >= 0
+                        for b in range(max(m2, 0)):
+                            w = out2[b]
+                            if forbidden[w] or inp[w] == -1:
+                                ok = False
+                                break
                     if ok:
                         inp[y] = u2
                         found = True
                         break
                     _kill(dead, nw, y, u2)
                 changed = _grow(changed, nch)
+                was = _grow(was, nch)
                 changed[nch] = y
+                was[nch] = u
                 nch += 1
                 if not found:
                     inp[y] = -1
@@ -1038,7 +1116,7 @@ def stopgap_wave(S, F, inp, forbidden, dead):
                     Fn = _grow(Fn, nn)
                     Fn[nn] = y
                     nn += 1
-    return Fn[:nn].copy(), changed[:nch].copy()
+    return Fn[:nn].copy(), changed[:nch].copy(), was[:nch].copy()
 
 
 @njit(cache=True, parallel=True)
@@ -1053,7 +1131,8 @@ def stopgap_wave_sat(S, cand, inp, forbidden, dead, sat, sst, wlo, wcounts):
     one, so the waves reach the same fixpoint as :func:`stopgap_wave`.
 
     Each candidate's decision reads only the table, so the candidates are
-    examined in parallel (and the result does not depend on the threads)."""
+    examined in parallel (and the result does not depend on the threads).
+    Returns what :func:`stopgap_wave` returns."""
     (kind, nu, N, counts, periodic, strides, cls_of, cls_coords, dep_mask, off_lo, ext,
      valid, inv_ptr, inv_k, dptr, delta, ylo, yhi, ccls_of, cost2d, succ_ptr, succ, pred_ptr,
      pred_x, cost1d, maxsucc, maxpred, cellco) = S
@@ -1061,6 +1140,7 @@ def stopgap_wave_sat(S, cand, inp, forbidden, dead, sat, sst, wlo, wcounts):
     nw = (nu + 63) // 64
     M = cand.shape[0]
     status = np.zeros(M, dtype=np.int8)  # 1: input rewritten, 2: forbidden
+    old = np.empty(M, dtype=np.int32)
     nchunk = 64
     for ch in prange(nchunk):
         j = np.empty(d, dtype=np.int64)
@@ -1074,6 +1154,7 @@ def stopgap_wave_sat(S, cand, inp, forbidden, dead, sat, sst, wlo, wcounts):
             if forbidden[y] or inp[y] < 0:
                 continue
             u = inp[y]
+            old[a] = u
             decode(y, cellco, j)
             k = cls_of[y]
             for i in range(d):
@@ -1113,6 +1194,7 @@ def stopgap_wave_sat(S, cand, inp, forbidden, dead, sat, sst, wlo, wcounts):
             nch += 1
     Fn = np.empty(nF, dtype=np.int64)
     changed = np.empty(nch, dtype=np.int64)
+    was = np.empty(nch, dtype=np.int32)
     nF = 0
     nch = 0
     for a in range(M):
@@ -1121,5 +1203,6 @@ def stopgap_wave_sat(S, cand, inp, forbidden, dead, sat, sst, wlo, wcounts):
             nF += 1
         if status[a] != 0:
             changed[nch] = cand[a]
+            was[nch] = old[a]
             nch += 1
-    return Fn, changed
+    return Fn, changed, was
