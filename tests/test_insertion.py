@@ -389,3 +389,36 @@ def test_vehicle_h0_h1_keep_the_start_state(reduced_vehicle, name, box, start):
     assert art.controller.input[c] >= 0, f"{name}: the start state lost its symbol"
     rep = verify(art)
     assert rep.ok, rep.violations[:5]
+
+
+@pytest.mark.slow
+def test_vehicle_h1_engines_agree(reduced_vehicle):
+    """On the reduced 4-D vehicle, H1 (tens of thousands of rewrites) gives the
+    same controller, cell by cell, with the bit rows, the table-driven waves
+    and the predecessor waves (docs/insertion.md: Alg. 1's output depends on
+    the kept set only)."""
+    import copy
+
+    import symctl.insertion as ins
+    from symctl.spec import Box
+
+    _, art0 = reduced_vehicle
+    box = Box(((20, 40), (0, 8), (-np.inf, np.inf), (12, 18)))
+    results = {}
+    saved = ins.ENGINE
+    try:
+        for engine in ("rows", "table", "pred"):
+            ins.ENGINE = engine
+            art = copy.deepcopy(art0)
+            rep = insert(art, ins.obstacle_cells(art, [box]), "stopgap")
+            results[engine] = (art.controller.input.copy(), rep)
+    finally:
+        ins.ENGINE = saved
+    ref, rep = results["rows"]
+    assert rep.row_rounds > 0 and rep.switched > 1000
+    for engine in ("table", "pred"):
+        inp, r = results[engine]
+        assert r.row_rounds == 0
+        assert np.array_equal(inp, ref), f"{engine}: {np.count_nonzero(inp != ref)} cells differ"
+        assert (r.newly_forbidden, r.switched, r.lost_symbol) == (
+            rep.newly_forbidden, rep.switched, rep.lost_symbol)
