@@ -326,7 +326,7 @@ def _stopgap(art, system, H, inp, forbidden):
         vol = float(np.prod(ab.ext, axis=2).mean())
         shape = tuple(int(c) for c in g.counts)
     while F.size:
-        if box and b >= 0 and ENGINE in (None, "rows"):
+        if b >= 0 and ENGINE in (None, "rows"):
             work = F.size * nu * vol
             if ENGINE == "rows" or work > ROWS_FROM * N:
                 rounds, ch, w = _stopgap_rows(art, b, inp, forbidden, F)

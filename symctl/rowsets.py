@@ -45,8 +45,10 @@ _ONE = np.uint64(1)
 _ALL = np.uint64(0xFFFFFFFFFFFFFFFF)
 
 
+@njit(cache=True)
 def row_geometry(counts, b):
-    """Row count, words per row and row strides for bit dimension ``b``.
+    """Row count, words per row and row strides for bit dimension ``b``
+    (``counts`` (d,) int64).
 
     Returns
     -------
@@ -54,16 +56,14 @@ def row_geometry(counts, b):
     W : int
     rstrides : ndarray (d,), int64
     """
-    counts = np.asarray(counts, dtype=np.int64)
     d = counts.shape[0]
     rstrides = np.zeros(d, dtype=np.int64)
     acc = 1
     for i in range(d - 1, -1, -1):
-        if i == b:
-            continue
-        rstrides[i] = acc
-        acc *= int(counts[i])
-    return acc, (int(counts[b]) + 63) // 64, rstrides
+        if i != b:
+            rstrides[i] = acc
+            acc *= counts[i]
+    return acc, (counts[b] + 63) // 64, rstrides
 
 
 def pick_bit_dim(counts, dep_dims, min_count=16):
@@ -553,17 +553,9 @@ def stopgap_rows(inp, forbidden, F, counts, periodic, strides, b, cls_stride, of
     (:func:`assign_inputs`).  One entry point, so that a fresh process loads
     one compiled function.  Returns (rounds, rewritten cells int64, number
     of kept cells left without a valid input: 0)."""
-    d = counts.shape[0]
     nb = counts[b]
     sb = strides[b]
-    rstrides = np.zeros(d, dtype=np.int64)
-    acc = 1
-    for i in range(d - 1, -1, -1):
-        if i != b:
-            rstrides[i] = acc
-            acc *= counts[i]
-    R = acc
-    W = (nb + 63) // 64
+    R, W, rstrides = row_geometry(counts, b)
     V = np.empty((R, W), dtype=np.uint64)
     T = np.empty((R, W), dtype=np.uint64)
     wit = np.empty((R, NWIT), dtype=np.int32)
