@@ -4,7 +4,7 @@ Two modes, both local to the neighbourhood of the new obstacle:
 
 ``stopgap``
     Algorithm 1 (restated in ``shared/notes/algorithm-1.md``;
-    :func:`symctl.kernels.stopgap_wave`): every cell whose *current* input may
+    :func:`symctl.kernels.insertion.stopgap_wave`): every cell whose *current* input may
     reach a newly forbidden cell takes another input whose successors are all
     valid, or loses its symbol and is forbidden in turn.  Guarantee: no cell
     with a symbol can reach a forbidden cell (Theorem III.1).  The cells that
@@ -18,7 +18,7 @@ Two modes, both local to the neighbourhood of the new obstacle:
 ``optimal``
     The exact repair.  Obstacles only grow, so the new optimum is ``>=`` the
     old values; a cell keeps its old value exactly when some input attains it
-    through cells that keep theirs (:func:`symctl.kernels.affected_region`
+    through cells that keep theirs (:func:`symctl.kernels.insertion.affected_region`
     decides this in increasing order of value, starting from the
     predecessors of the obstacle).  Re-solving the min-max problem on the
     affected cells alone, with the other values as boundary, gives exactly the
@@ -37,7 +37,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from . import kernels as K
+from .kernels import dijkstra as KD
+from .kernels import insertion as K
 from . import rowsets as R
 from .errors import InputError
 from .solver import NO_INPUT, TARGET, BoxArrays, Controller, solve
@@ -185,7 +186,7 @@ def obstacle_cells(art, boxes=(), states=()):
 
 def summed_area_table(mask, counts):
     """Summed-area table of a cell mask: flat int32 array of the padded shape
-    ``counts + 1`` and its row-major strides, for :func:`kernels.sat_count`."""
+    ``counts + 1`` and its row-major strides, for :func:`kernels.insertion.sat_count`."""
     d = len(counts)
     a = np.pad(mask.reshape(tuple(int(c) for c in counts)).astype(np.int32), [(1, 0)] * d)
     for ax in range(d):
@@ -296,12 +297,12 @@ def _stopgap_rows(art, b, inp, forbidden, F):
 
 
 def _stopgap(art, system, H, inp, forbidden):
-    """Algorithm 1, wave by wave (see :func:`symctl.kernels.stopgap_wave`).
+    """Algorithm 1, wave by wave (see :func:`symctl.kernels.insertion.stopgap_wave`).
 
     A small wave enumerates the predecessors of its cells; once a wave is
     large, the bit-row fixpoint finishes the job on grids that have a
     dimension ``f`` does not read (:func:`_stopgap_rows`), and waves of
-    box-meets-set queries (:func:`symctl.kernels.stopgap_wave_sat`) on a
+    box-meets-set queries (:func:`symctl.kernels.insertion.stopgap_wave_sat`) on a
     summed-area table of the invalid cells in a window around the wave do so
     on other grids.  ``system`` builds the kernels' system tuple on demand.
     Returns (waves, rewritten cells, the input each rewrite replaced,
@@ -453,7 +454,7 @@ def insert(art, new_mask, mode="stopgap", evaluate=False):
             final = np.ones(N, dtype=np.uint8)
             final[region] = 0
             fixed = np.where(inp >= 0, inp, 0).astype(np.int32)
-            K.dijkstra(S, region, final, _I64, V, inp, True, fixed, np.zeros(1, np.int64))
+            KD.dijkstra(S, region, final, _I64, V, inp, True, fixed, np.zeros(1, np.int64))
             rep.affected = int(region.size)
             rep.seconds["evaluate"] = time.perf_counter() - t2
         else:
@@ -487,7 +488,7 @@ def insert(art, new_mask, mode="stopgap", evaluate=False):
             inp[region] = NO_INPUT
             final = np.ones(V.shape[0], dtype=np.uint8)
             final[region] = 0
-            K.dijkstra(S, region, final, _I64, V, inp, True, _I32, np.zeros(1, np.int64))
+            KD.dijkstra(S, region, final, _I64, V, inp, True, _I32, np.zeros(1, np.int64))
             inp[region[~np.isfinite(V[region])]] = NO_INPUT
             rep.affected = int(region.size)
             new_ctrl = Controller(V, inp)

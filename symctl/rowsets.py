@@ -31,7 +31,7 @@ the end and hence is the first input valid in ``S``; a cell whose input stays
 valid in ``S`` is never re-examined.
 
 Conventions: ``counts``, ``periodic``, ``strides`` (d,) as in
-:mod:`symctl.kernels`; ``rstrides`` (d,) int64 are the row-major strides of the
+:mod:`symctl.kernels.boxes`; ``rstrides`` (d,) int64 are the row-major strides of the
 row grid (0 at ``b``); ``cls_stride`` (d,) int64 maps the coordinates of a
 cell to its class (0 outside the dimensions ``f`` reads, so 0 at ``b``).
 """

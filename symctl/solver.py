@@ -11,7 +11,7 @@ where ``T`` is the target, ``H`` the obstacle, and a pair whose successor set
 leaves the domain has value ``inf``.  ``V(x) < inf`` exactly on the cells from
 which some controller reaches ``T`` for every disturbance without touching
 ``H``; ``mu(x)`` is a minimizing input.  Computed by Gallo's hypergraph
-Dijkstra (:mod:`symctl.kernels`): each cell is finalized once, in order of
+Dijkstra (:mod:`symctl.kernels.dijkstra`): each cell is finalized once, in order of
 value, and a pair is evaluated when its last successor is finalized.
 """
 
@@ -21,7 +21,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from . import kernels as K
+# The kernel modules import numba: they are imported where they run, so that
+# reading a controller file (``symctl info``) never loads numba.
 
 #: ``Controller.input`` value of a cell without a control symbol.
 NO_INPUT = -1
@@ -106,20 +107,23 @@ class BoxArrays:
         return int(self.cls_of.shape[0])
 
     def system(self):
-        """The kernels' system tuple (see :mod:`symctl.kernels`), built once:
+        """The kernels' system tuple (see :mod:`symctl.kernels.boxes`), built once:
         it includes the factored predecessors."""
         if self._system is None:
+            from .kernels import boxes as KB
+            from .kernels import inverse as KI
+
             dep = np.flatnonzero(self.dep_mask).astype(np.int64)
-            inv_ptr, inv_k = K.build_inverse(self.counts, self.periodic, dep, self.cls_coords,
+            inv_ptr, inv_k = KI.build_inverse(self.counts, self.periodic, dep, self.cls_coords,
                                              self.off_lo, self.ext, self.valid)
-            dptr, delta, ylo, yhi = K.build_inverse_deltas(
+            dptr, delta, ylo, yhi = KI.build_inverse_deltas(
                 self.counts, self.periodic, self.strides, self.dep_mask, self.cls_coords,
                 self.off_lo, self.ext, inv_ptr, inv_k)
             nu = self.off_lo.shape[1]
             per_qu = dptr[inv_ptr[1:]] - dptr[inv_ptr[:-1]]  # predecessors per (class, input)
             maxpred = int(per_qu.max()) if per_qu.size else 1
-            maxsucc = int(K.max_box_volume(self.ext))
-            self._system = (K.BOX, nu, self.n_cells, self.counts, self.periodic, self.strides,
+            maxsucc = int(KB.max_box_volume(self.ext))
+            self._system = (KB.BOX, nu, self.n_cells, self.counts, self.periodic, self.strides,
                             self.cls_of, self.cls_coords, self.dep_mask, self.off_lo, self.ext,
                             self.valid, inv_ptr, inv_k, dptr, delta, ylo, yhi, self.ccls_of,
                             self.cost, _I64, _I64, _I64, _I64, _F64, maxsucc, maxpred,
@@ -155,6 +159,8 @@ class CsrArrays:
     def system(self):
         """The kernels' system tuple, with predecessor lists per (cell, input)."""
         if self._system is None:
+            from .kernels.boxes import CSR
+
             nu, n = self.n_inputs, self.n_states
             npairs = n * nu
             lens = np.diff(self.succ_ptr)
@@ -167,7 +173,7 @@ class CsrArrays:
             np.cumsum(np.bincount(key, minlength=npairs), out=pred_ptr[1:])
             maxsucc = int(lens.max()) if lens.size else 1
             maxpred = int(np.diff(pred_ptr).max()) if npairs else 1
-            self._system = (K.CSR, nu, n, _I64, _U8, _I64, _I32, _empty(2, np.int64), _U8,
+            self._system = (CSR, nu, n, _I64, _U8, _I64, _I32, _empty(2, np.int64), _U8,
                             _empty(3, np.int32), _empty(3, np.int32), _empty(2, np.uint8),
                             _I64, _I32, _I64, _I64, _empty(2, np.int64), _empty(2, np.int64),
                             _I32, _empty(2, np.float64), self.succ_ptr, self.succ, pred_ptr,
@@ -203,10 +209,12 @@ def solve(arr, target, obstacle, progress=None):
     final_list = np.flatnonzero(tgt).astype(np.int64)
     if final_list.size == 0 or final_list.size > cells.size:
         final_list = _I64
+    from .kernels.dijkstra import dijkstra
+
     S = arr.system()
     prog = np.zeros(1, dtype=np.int64)
     if progress is None:
-        K.dijkstra(S, cells, final, final_list, V, inp, False, _I32, prog)
+        dijkstra(S, cells, final, final_list, V, inp, False, _I32, prog)
     else:
         import threading
 
@@ -214,7 +222,7 @@ def solve(arr, target, obstacle, progress=None):
 
         def work():
             try:
-                K.dijkstra(S, cells, final, final_list, V, inp, False, _I32, prog)
+                dijkstra(S, cells, final, final_list, V, inp, False, _I32, prog)
             except BaseException as e:  # pragma: no cover - re-raised below
                 err.append(e)
 
