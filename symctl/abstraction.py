@@ -164,31 +164,16 @@ def _box_offsets(disp, radius, width, counts, periodic):
     return lo.astype(np.int32), ext.astype(np.int32)
 
 
-def build_abstraction(spec, progress=None, chunk=1 << 18):
-    """Compute the growth-bound abstraction of an :class:`~symctl.spec.OdeSpec`.
+def growth_radii(spec, grid, U):
+    """Growth-bound radius per input, margins included: (nu, d) float64.
 
-    Parameters
-    ----------
-    spec : OdeSpec
-    progress : callable, optional
-        ``progress(done, total)`` called while integrating.
-    chunk : int
-        Number of (class, input) pairs integrated at once.
-
-    Returns
-    -------
-    BoxAbstraction
+    Raises
+    ------
+    SynthesisError
+        When ``L(u)`` is not finite at some input.
     """
-    grid = Grid.from_states(spec.states)
-    U = input_grid(spec.inputs)
     nu, d = U.shape[0], grid.ndim
     width = grid.width
-    dep = np.array(sorted(spec.f_deps), dtype=np.int64)
-    coords = subgrid_coords(grid.counts, dep)
-    n_class = coords.shape[0]
-    centres = grid.lower[None, :] + (coords + 0.5) * width[None, :]  # (n_class, d)
-
-    # growth-bound radius per input (closed form upper bound)
     L = np.asarray(spec.growth_bound(U.T), dtype=np.float64).reshape(nu, d, d)
     if not np.all(np.isfinite(L)):
         bad = int(np.argwhere(~np.isfinite(L))[0][0])
@@ -198,14 +183,45 @@ def build_abstraction(spec, progress=None, chunk=1 << 18):
     radius = np.empty((nu, d))
     for k in range(nu):
         radius[k] = growth_radius(L[k], r0, w, spec.tau) + MARGIN * width
+    return radius
 
+
+def class_boxes(spec, grid, U, radius, coords, progress=None, chunk=1 << 18):
+    """Successor boxes of the classes with the given cell coordinates.
+
+    Every class is computed on its own (elementwise numpy), so a subset of the
+    classes (one block of a decomposed grid, :mod:`symctl.blocks`) gets
+    bit-identical boxes.
+
+    Parameters
+    ----------
+    spec : OdeSpec
+    grid : Grid
+    U : ndarray (nu, m), float64
+        Input values (:func:`input_grid`).
+    radius : ndarray (nu, d), float64
+        :func:`growth_radii`.
+    coords : ndarray (n, d), int64
+        Cell indices of one representative cell per class (zero in the
+        dimensions ``f`` does not read).
+    progress : callable, optional
+        ``progress(done, total)`` over the (class, input) pairs.
+
+    Returns
+    -------
+    off_lo, ext : ndarray (n, nu, d), int32
+    valid : ndarray (n, nu), bool
+    """
+    nu, d = U.shape[0], grid.ndim
+    width = grid.width
+    n_class = coords.shape[0]
+    centres = grid.lower[None, :] + (coords + 0.5) * width[None, :]  # (n_class, d)
     total = n_class * nu
     off_lo = np.empty((n_class, nu, d), dtype=np.int32)
     ext = np.empty((n_class, nu, d), dtype=np.int32)
     valid = np.empty((n_class, nu), dtype=bool)
     pair_cls = np.repeat(np.arange(n_class), nu)
     pair_u = np.tile(np.arange(nu), n_class)
-    done = 0
     with np.errstate(all="ignore"):
         for s in range(0, total, chunk):
             e = min(total, s + chunk)
@@ -223,18 +239,22 @@ def build_abstraction(spec, progress=None, chunk=1 << 18):
             off_lo[kc, ku] = lo
             ext[kc, ku] = ex
             valid[kc, ku] = ok
-            done = e
             if progress:
-                progress(done, total)
+                progress(e, total)
+    return off_lo, ext, valid
 
-    if not valid.any():
-        k, u = 0, 0
-        raise SynthesisError(
-            "the dynamics are not finite at any cell and input (e.g. at state "
-            f"{centres[k].tolist()} and input {U[u].tolist()}): check the dynamics expressions")
-    cost_dims = np.array(sorted(spec.cost_deps), dtype=np.int64)
-    ccoords = subgrid_coords(grid.counts, cost_dims)
-    ccent = grid.lower[None, :] + (ccoords + 0.5) * width[None, :]
+
+def cost_table(spec, grid, U, ccoords):
+    """Running cost at the centres of the cost classes with the given cell
+    coordinates: (n, nu) float64, elementwise (see :func:`class_boxes`).
+
+    Raises
+    ------
+    SynthesisError
+        When the cost is not positive and finite somewhere.
+    """
+    nu = U.shape[0]
+    ccent = grid.lower[None, :] + (ccoords + 0.5) * grid.width[None, :]
     nc = ccent.shape[0]
     xs = np.repeat(ccent, nu, axis=0).T
     us = np.tile(U, (nc, 1)).T
@@ -247,5 +267,36 @@ def build_abstraction(spec, progress=None, chunk=1 << 18):
         raise SynthesisError(
             f"cost is {float(cost[c, u]):g} at state {ccent[c].tolist()} and input {U[u].tolist()}; "
             "the running cost must be positive and finite everywhere")
+    return cost
+
+
+def build_abstraction(spec, progress=None, chunk=1 << 18):
+    """Compute the growth-bound abstraction of an :class:`~symctl.spec.OdeSpec`.
+
+    Parameters
+    ----------
+    spec : OdeSpec
+    progress : callable, optional
+        ``progress(done, total)`` called while integrating.
+    chunk : int
+        Number of (class, input) pairs integrated at once.
+
+    Returns
+    -------
+    BoxAbstraction
+    """
+    grid = Grid.from_states(spec.states)
+    U = input_grid(spec.inputs)
+    dep = np.array(sorted(spec.f_deps), dtype=np.int64)
+    coords = subgrid_coords(grid.counts, dep)
+    radius = growth_radii(spec, grid, U)
+    off_lo, ext, valid = class_boxes(spec, grid, U, radius, coords, progress, chunk)
+    if not valid.any():
+        centres = grid.lower[None, :] + (coords + 0.5) * grid.width[None, :]
+        raise SynthesisError(
+            "the dynamics are not finite at any cell and input (e.g. at state "
+            f"{centres[0].tolist()} and input {U[0].tolist()}): check the dynamics expressions")
+    cost_dims = np.array(sorted(spec.cost_deps), dtype=np.int64)
+    cost = cost_table(spec, grid, U, subgrid_coords(grid.counts, cost_dims))
     return BoxAbstraction(grid=grid, inputs=U, dep_dims=dep, off_lo=off_lo, ext=ext,
                           valid=valid, cost_dims=cost_dims, cost=cost, radius=radius)
