@@ -121,10 +121,33 @@ def _json_default(o):
 _RAW_CHUNK = 1 << 18
 
 
+@dataclass(frozen=True)
+class Deferred:
+    """A dataset of an :class:`Artifact` that is written later, piece by
+    piece (:func:`save_blockwise`): only its shape and dtype."""
+
+    shape: tuple
+    dtype: object
+
+    def astype(self, dtype):
+        return Deferred(tuple(self.shape), np.dtype(dtype))
+
+    @property
+    def size(self):
+        return int(np.prod(self.shape))
+
+    @property
+    def ndim(self):
+        return len(self.shape)
+
+
 def _ds(group, name, data, compress=True):
     """A dataset; large ones chunked with checksums (fletcher32, so that a
-    damaged chunk fails loudly) and, unless ``compress`` is false, gzip."""
-    data = np.asarray(data)
+    damaged chunk fails loudly) and, unless ``compress`` is false, gzip.
+    A :class:`Deferred` ``data`` creates the dataset empty, with the same
+    layout."""
+    if not isinstance(data, Deferred):
+        data = np.asarray(data)
     kw = {}
     if data.size >= _COMPRESS_MIN and data.ndim >= 1:
         if compress:
@@ -132,7 +155,10 @@ def _ds(group, name, data, compress=True):
                       chunks=True)
         else:
             kw = dict(fletcher32=True, chunks=(min(data.shape[0], _RAW_CHUNK),) + data.shape[1:])
-    group.create_dataset(name, data=data, **kw)
+    if isinstance(data, Deferred):
+        group.create_dataset(name, shape=data.shape, dtype=data.dtype, **kw)
+    else:
+        group.create_dataset(name, data=data, **kw)
 
 
 def _input_dtype(n_inputs):
@@ -237,6 +263,21 @@ def save(path, a: Artifact):
     ArtifactWriteError
         When the file cannot be written; ``path`` is then untouched.
     """
+    _save(path, a, None)
+
+
+def save_blockwise(path, a: Artifact, fill):
+    """Write ``a`` atomically, its :class:`Deferred` datasets piece by piece.
+
+    The file is laid out by the same code as :func:`save`; then ``fill(f)``
+    writes the deferred datasets (``f["controller/value"][a:b] = ...``)
+    into the open temp file, which is renamed over ``path`` only when
+    ``fill`` returned.  Any exception leaves ``path`` untouched.
+    """
+    _save(path, a, fill)
+
+
+def _save(path, a, fill):
     path = os.fspath(path)
     d = os.path.dirname(os.path.abspath(path))
     tmp = os.path.join(d, f".{os.path.basename(path)}.tmp-{os.getpid()}")
@@ -244,6 +285,8 @@ def save(path, a: Artifact):
     try:
         with h5py.File(tmp, "w") as f:
             _write(f, a)
+            if fill is not None:
+                fill(f)
         fd = os.open(tmp, os.O_RDONLY)
         try:
             os.fsync(fd)

@@ -533,6 +533,7 @@ def _box_block(spec, plan, b):
     cellco = np.ascontiguousarray(cellco, dtype=np.int32)
     tgt = _window_masks(grid, spec.targets, wg, True)
     obs = _window_masks(grid, spec.obstacles, wg, False)
+    classes_raw_tgt = np.packbits(tgt)
     tgt &= ~obs
     inblock = np.ones(Nw, dtype=bool)
     for i in range(d):
@@ -564,7 +565,8 @@ def _box_block(spec, plan, b):
                  tuple(int(v) for v in bhi), tuple(int(v) for v in lo), tuple(int(v) for v in hi))
     classes = {"gcoords": gcoords, "off_lo": off, "ext": ext, "valid": valid,
                "ccoords": ccoords, "cost": cost, "any_valid": bool(valid.any()),
-               "dep_mask": dep_mask.astype(bool), "cost_mask": cmask}
+               "dep_mask": dep_mask.astype(bool), "cost_mask": cmask,
+               "target_bits": classes_raw_tgt}
     return BlockState(b=b, plan=plan, window=win, L=L, bpos=bpos, V=V, inp=inp,
                       reached=np.zeros(Nw, dtype=np.uint8), counter=counter,
                       gmin=np.full(Mb, np.inf), cellco=cellco, classes=classes,
@@ -596,6 +598,7 @@ def _csr_block(spec, plan, b):
     np.cumsum(np.bincount(key, minlength=Nw * nu), out=pred_ptr[1:])
     tg = np.asarray(spec.targets, bool)[gids]
     ob = np.asarray(spec.obstacles, bool)[gids]
+    raw_tgt = np.packbits(tg)
     tg &= ~ob
     bpos = np.full(Nw, HALO, dtype=np.int32)
     solve = np.zeros(Nw, dtype=bool)
@@ -619,7 +622,8 @@ def _csr_block(spec, plan, b):
     return BlockState(b=b, plan=plan, window=win, L=L, bpos=bpos, V=V,
                       inp=np.full(Nw, -1, dtype=np.int32), reached=np.zeros(Nw, dtype=np.uint8),
                       counter=np.zeros(Mb * nu, dtype=ctype), gmin=np.full(Mb, np.inf),
-                      cellco=np.zeros((Nw, 0), dtype=np.int32), classes={}, n_cells=Mb,
+                      cellco=np.zeros((Nw, 0), dtype=np.int32),
+                      classes={"target_bits": raw_tgt}, n_cells=Mb,
                       n_solve=int(solve.sum()))
 
 
@@ -711,7 +715,8 @@ def block_piece(st, a, z):
     inp = st.inp[cells].copy()
     inp[code == TARGET] = -2
     inp[~np.isfinite(V)] = -1
-    return gid - a, V, inp, code == TARGET, code == OBSTACLE
+    raw = np.unpackbits(st.classes["target_bits"], count=st.V.shape[0]).astype(bool)[cells]
+    return gid - a, V, inp, raw, code == OBSTACLE
 
 
 def class_piece(st, which, a, z):
@@ -870,6 +875,93 @@ def _kw(kw, what, b):
     if out.pop("keys", False):
         out["key"] = f"symctl-{what}-{b}-{uuid.uuid4().hex[:12]}"
     return out
+
+
+def write_blocks(path, spec, plan, sts, ex, meta=None, progress=None):
+    """Write the controller file of a block solve, piece by piece.
+
+    The file has the layout of :func:`symctl.artifact.save` (the same code
+    lays it out); the per-cell datasets are filled in pieces of whole HDF5
+    chunks, each piece gathered from the blocks (so the caller holds one
+    piece at a time), the class tables likewise.  The temp file is renamed
+    over ``path`` at the end: a failure leaves ``path`` untouched.
+
+    Returns
+    -------
+    dict : ``inputs``, ``winning_cells``, ``target_cells``, ``obstacle_cells``.
+    """
+    from .abstraction import BoxAbstraction
+    from .artifact import _RAW_CHUNK, Artifact, Deferred, save_blockwise
+    from .solver import Controller, CsrArrays
+
+    N = int(np.prod(plan.counts))
+    B = len(sts)
+    if spec.kind == "ode":
+        grid = Grid.from_states(spec.states)
+        U = input_grid(spec.inputs)
+        nu, d = U.shape[0], grid.ndim
+        dep = np.array(sorted(spec.f_deps), dtype=np.int64)
+        cdims = np.array(sorted(spec.cost_deps), dtype=np.int64)
+        n_class = int(np.prod([grid.counts[i] for i in dep])) if dep.size else 1
+        ncc = int(np.prod([grid.counts[i] for i in cdims])) if cdims.size else 1
+        ab = BoxAbstraction(grid=grid, inputs=U, dep_dims=dep,
+                            off_lo=Deferred((n_class, nu, d), np.int32),
+                            ext=Deferred((n_class, nu, d), np.int32),
+                            valid=Deferred((n_class, nu), np.uint8), cost_dims=cdims,
+                            cost=Deferred((ncc, nu), np.float64),
+                            radius=growth_radii(spec, grid, U))
+        system = None
+    else:
+        ab, nu = None, spec.n_inputs
+        system = CsrArrays.from_spec(spec)
+    art = Artifact(kind=spec.kind, name=spec.name, spec_text=spec.text, abstraction=ab,
+                   system=system, state_names=tuple(spec.state_names),
+                   input_names=tuple(spec.input_names), target=Deferred((N,), bool),
+                   obstacle=Deferred((N,), bool),
+                   controller=Controller(Deferred((N,), np.float64), Deferred((N,), np.int32)),
+                   meta=dict(meta or {}))
+
+    summ = {"inputs": int(nu), "winning_cells": 0, "target_cells": 0, "obstacle_cells": 0}
+
+    def fill(f):
+        cuts = piece_bounds(N, B, _RAW_CHUNK)
+        for t, (a, z) in enumerate(zip(cuts[:-1], cuts[1:])):
+            V = np.full(z - a, np.inf)
+            inp = np.full(z - a, -1, dtype=np.int32)
+            tgt = np.zeros(z - a, dtype=bool)
+            obs = np.zeros(z - a, dtype=bool)
+            for pos, v, i, tg, ob in ex.gather([ex.submit(block_piece, s, a, z) for s in sts]):
+                V[pos], inp[pos], tgt[pos], obs[pos] = v, i, tg, ob
+            f["controller/value"][a:z] = V
+            f["controller/input"][a:z] = inp.astype(f["controller/input"].dtype)
+            f["sets/target"][a:z] = tgt.astype(np.uint8)
+            f["sets/obstacle"][a:z] = obs.astype(np.uint8)
+            summ["winning_cells"] += int(np.isfinite(V).sum())
+            summ["target_cells"] += int((tgt & ~obs).sum())
+            summ["obstacle_cells"] += int(obs.sum())
+            if progress:
+                progress(z, N)
+        if spec.kind != "ode":
+            return
+        for which, n, names in (("boxes", n_class, ("off_lo", "ext", "valid")),
+                                ("cost", ncc, ("cost",))):
+            cuts = piece_bounds(n, B, 1 << 16)
+            for a, z in zip(cuts[:-1], cuts[1:]):
+                parts = ex.gather([ex.submit(class_piece, s, which, a, z) for s in sts])
+                for nm_i, nm in enumerate(names):
+                    ds = f[f"transitions/{nm}"]
+                    buf = np.zeros((z - a,) + ds.shape[1:], dtype=ds.dtype)
+                    seen = np.zeros(z - a, dtype=bool)
+                    for pos, arrs in parts:
+                        if pos.shape[0]:
+                            buf[pos] = arrs[nm_i]
+                            seen[pos] = True
+                    if not seen.all():  # pragma: no cover - a bug in class ownership
+                        raise RuntimeError(f"class table {nm}: rows {a}..{z} not all owned")
+                    ds[a:z] = buf
+
+    save_blockwise(path, art, fill)
+    return summ
 
 
 def gather_controller(plan, sts, ex, n_cells=None):

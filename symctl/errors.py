@@ -10,6 +10,7 @@ EXIT_CHECK_FAILED = 1      # a check ran and found violations (``verify``)
 EXIT_BAD_INPUT = 2         # a user mistake: spec, options, input files
 EXIT_IO = 3                # an output could not be written
 EXIT_INTERNAL = 4          # a bug in symctl (please report it)
+EXIT_CLUSTER = 5           # the dask cluster failed (scheduler unreachable, workers lost)
 
 
 class SymctlError(Exception):
@@ -65,3 +66,10 @@ class SynthesisError(SymctlError):
 
 class InputError(SymctlError):
     """A command-line value (a box, a state, an option) is malformed."""
+
+
+class ClusterError(SymctlError):
+    """The dask cluster failed: the scheduler cannot be reached, or workers
+    died more often than Dask retries (``--workers``/``--scheduler``)."""
+
+    exit_code = EXIT_CLUSTER

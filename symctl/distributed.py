@@ -1,0 +1,252 @@
+"""symctl on a dask.distributed cluster: block-decomposed synthesis, several
+specs at once, Monte Carlo batches.
+
+Imported only when a distributed option is used (``--workers``,
+``--scheduler``): it imports ``dask.distributed``, an extra
+(``pip install 'symctl[distributed]'``).  See ``docs/distributed.md``.
+
+* :func:`cluster` starts a ``LocalCluster`` of worker processes or connects
+  to a running scheduler, and always closes what it opened.
+* :func:`synthesize_blocks` runs :func:`symctl.blocks.run_rounds` with the
+  client as executor (block states are task results kept on the workers, so
+  Dask recomputes them from their lineage when a worker dies) and writes the
+  controller file piece by piece (:func:`symctl.blocks.write_blocks`).
+* :func:`map_specs` synthesizes whole specs, one task each.
+* :func:`simulate_batches` runs Monte Carlo batches.
+
+Task functions are plain functions of symctl modules (never numba
+dispatchers), so every worker loads the compiled kernels from numba's
+on-disk cache; :func:`warm_kernels` fills that cache from this process first.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import logging
+import os
+import time
+
+from .errors import ClusterError, InputError
+
+
+def _import_distributed():
+    try:
+        import distributed  # noqa: F401
+    except ImportError:
+        raise InputError("the distributed options (--workers, --scheduler) need dask.distributed: "
+                         "pip install 'symctl[distributed]'") from None
+    return distributed
+
+
+@contextlib.contextmanager
+def cluster(workers=None, scheduler=None, timeout=60.0):
+    """A ``dask.distributed.Client``: on a new ``LocalCluster`` of ``workers``
+    processes (one thread each, ``NUMBA_NUM_THREADS=1``, no dashboard), or
+    on the scheduler at ``scheduler`` (an address such as
+    ``tcp://host:8786``, or the path of a scheduler file written by
+    ``dask scheduler --scheduler-file``).  Closes the client (and the
+    cluster it started; never a cluster it did not start).
+
+    Raises
+    ------
+    ClusterError
+        The scheduler cannot be reached, or no worker joined within
+        ``timeout`` seconds.
+    """
+    distributed = _import_distributed()
+    if (workers is None) == (scheduler is None):
+        raise InputError("give exactly one of --workers N and --scheduler ADDRESS")
+    cl = None
+    try:
+        if workers is not None:
+            if workers < 1:
+                raise InputError("--workers must be at least 1")
+            warm_kernels()
+            cl = distributed.LocalCluster(
+                n_workers=int(workers), threads_per_worker=1, processes=True,
+                dashboard_address=None, silence_logs=logging.ERROR, memory_limit=0,
+                env={"NUMBA_NUM_THREADS": "1", "OMP_NUM_THREADS": "1"})
+            client = distributed.Client(cl)
+        else:
+            try:
+                if os.path.isfile(scheduler):
+                    client = distributed.Client(scheduler_file=scheduler, timeout=timeout)
+                else:
+                    client = distributed.Client(scheduler, timeout=timeout)
+            except (OSError, TimeoutError, ValueError) as e:
+                raise ClusterError(f"cannot reach the dask scheduler at {scheduler}: "
+                                   f"{str(e).splitlines()[0] if str(e) else type(e).__name__}"
+                                   ) from None
+        try:
+            client.wait_for_workers(1, timeout=timeout)
+        except (TimeoutError, OSError):
+            client.close()
+            raise ClusterError(f"no dask worker joined the scheduler within {timeout:g} s") from None
+    except BaseException:
+        if cl is not None:
+            cl.close()
+        raise
+    try:
+        yield client
+    finally:
+        with contextlib.suppress(Exception):
+            client.close()
+        if cl is not None:
+            with contextlib.suppress(Exception):
+                cl.close()
+
+
+def n_workers(client):
+    return len(client.scheduler_info().get("workers", {}))
+
+
+def warm_kernels():
+    """Compile (or load) the block kernels once in this process, so that
+    local workers find them in numba's on-disk cache."""
+    from .blocks import LocalExecutor, plan_blocks, run_rounds
+    from .spec import load_spec
+
+    spec = load_spec(_WARM_SPEC, source="(warm-up)")
+    run_rounds(spec.text, plan_blocks(spec, 2), LocalExecutor())
+
+
+_WARM_SPEC = """\
+symctl: 1
+name: warm-up
+states:
+  - {name: x, lower: 0, upper: 1, width: 0.125}
+  - {name: h, lower: 0, upper: 1, cells: 4, periodic: true}
+inputs:
+  - {name: v, values: [-0.25, 0.25]}
+sampling_time: 1
+dynamics: {x: v, h: 0}
+growth_bound: {}
+target:
+  - {x: [0, 0.25]}
+obstacles:
+  - {x: [0.5, 0.6], h: [0, 0.2]}
+"""
+
+
+def _cluster_error(e, what):
+    """A ClusterError for a failure of the cluster (not of symctl)."""
+    name = type(e).__name__
+    msg = str(e).splitlines()[0] if str(e) else name
+    if name == "KilledWorker":
+        return ClusterError(f"{what}: workers died while running a task, more often than "
+                            f"distributed.scheduler.allowed-failures permits ({msg})")
+    return ClusterError(f"{what}: the cluster failed ({name}: {msg})")
+
+
+def _is_cluster_failure(e):
+    names = {c.__name__ for c in type(e).__mro__}
+    return bool(names & {"KilledWorker", "CommClosedError", "CancelledError", "FutureCancelledError",
+                         "TimeoutError", "OSError"})
+
+
+def synthesize_blocks(spec, client, output, n_blocks=None, cut=None, progress=None, ex=None):
+    """Block-decomposed synthesis of ``spec`` into the controller file
+    ``output`` (written piece by piece to a temp file, renamed at the end).
+
+    Parameters
+    ----------
+    spec : OdeSpec or FiniteSpec
+    client : dask.distributed.Client or None
+        ``None`` runs the blocks one after another in this process.
+    n_blocks : int, optional
+        Default: the number of workers.
+    cut : dict, optional
+        :func:`symctl.blocks.parse_cut`.
+    progress : callable, optional
+        ``progress(phase, done, total)``.
+
+    Returns
+    -------
+    dict : the JSON summary (sizes, seconds, the ``distributed`` report).
+    """
+    import numpy as np
+
+    from . import blocks as BL
+
+    t0 = time.perf_counter()
+    if ex is None:
+        ex = client if client is not None else BL.LocalExecutor()
+    workers = n_workers(client) if client is not None else 1
+    B = n_blocks or workers
+    plan = BL.plan_blocks(spec, B, cut)
+    kw = {"pure": False, "keys": True} if client is not None else None
+    cb = (lambda r, ch: progress("rounds", r, None)) if progress else None
+    what = f"{spec.name}: distributed synthesis"
+    try:
+        sts, infos, rr = BL.run_rounds(spec.text, plan, ex, progress=cb, submit_kw=kw)
+        t1 = time.perf_counter()
+        wcb = (lambda done, total: progress("write", done, total)) if progress else None
+        summ = BL.write_blocks(output, spec, plan, sts, ex,
+                               meta={"synthesis_seconds": t1 - t0}, progress=wcb)
+        t2 = time.perf_counter()
+    except Exception as e:
+        if client is not None and _is_cluster_failure(e):
+            raise _cluster_error(e, what) from None
+        raise
+    N = int(np.prod(plan.counts))
+    rep = {"cells": N, "inputs": summ["inputs"], "pairs": N * summ["inputs"],
+           "winning_cells": summ["winning_cells"], "target_cells": summ["target_cells"],
+           "obstacle_cells": summ["obstacle_cells"],
+           "seconds": {"solve": round(t1 - t0, 6), "write": round(t2 - t1, 6)},
+           "workers": workers, "distributed": rr.as_dict()}
+    return rep
+
+
+def _synth_task(spec_text, source):
+    from .spec import load_spec
+    from .synthesis import synthesize
+
+    spec = load_spec(spec_text, source=source)
+    return synthesize(spec)
+
+
+def map_specs(client, specs, on_result):
+    """Synthesize several specs in-process on the workers, one task each;
+    ``on_result(i, artifact, report)`` on the client as each finishes (the
+    client writes the files)."""
+    distributed = _import_distributed()
+    futs = {client.submit(_synth_task, s.text, s.source or s.name, pure=False): i
+            for i, s in enumerate(specs)}
+    try:
+        for fut in distributed.as_completed(list(futs)):
+            art, rep = fut.result()
+            on_result(futs[fut], art, rep)
+            fut.release()
+    except Exception as e:
+        if _is_cluster_failure(e):
+            raise _cluster_error(e, "synthesis") from None
+        raise
+
+
+def _sim_task(path, x0, steps, disturbance, seed, injections, substeps):
+    from . import artifact
+    from .simulation import simulate
+    from .spec import load_spec
+
+    art = artifact.load(path)
+    spec = load_spec(art.spec_text, source=f"{path} (embedded spec)")
+    return simulate(art, spec, x0, steps=steps, disturbance=disturbance, seed=seed,
+                    injections=injections, substeps=substeps)
+
+
+def simulate_batches(client, path, batches, steps, disturbance, injections, substeps):
+    """Run Monte Carlo batches ``[(x0, seed), ...]`` of the controller file
+    ``path`` (which every worker must be able to read) on the cluster;
+    returns their :class:`~symctl.simulation.Trajectories` in order."""
+    import copy
+
+    path = os.path.abspath(path)
+    futs = [client.submit(_sim_task, path, x0, steps, disturbance, seed,
+                          copy.deepcopy(list(injections)), substeps, pure=False)
+            for x0, seed in batches]
+    try:
+        return client.gather(futs)
+    except Exception as e:
+        if _is_cluster_failure(e):
+            raise _cluster_error(e, "simulate") from None
+        raise
