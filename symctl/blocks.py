@@ -563,7 +563,22 @@ def _box_block(spec, plan, b):
     win = Window("ode", tuple(int(v) for v in wlo), tuple(int(v) for v in wn),
                  tuple(int(v) for v in wper), tuple(int(v) for v in blo),
                  tuple(int(v) for v in bhi), tuple(int(v) for v in lo), tuple(int(v) for v in hi))
-    classes = {"gcoords": gcoords, "off_lo": off, "ext": ext, "valid": valid,
+    # transitions of the block's cells (as synthesis.count_transitions counts them)
+    o64, e64 = off.astype(np.int64), ext.astype(np.int64)
+    ok = np.ones(off.shape[:2], dtype=np.int64) * valid
+    for i in range(d):
+        if per[i]:
+            nn = 1 if dep_mask[i] else int(hi[i] - lo[i])
+        elif dep_mask[i]:
+            c = gcoords[:, i][:, None]
+            nn = ((c + o64[..., i] >= 0) & (c + o64[..., i] + e64[..., i] <= counts[i]))
+        else:
+            a_ = np.maximum(lo[i], -o64[..., i])
+            z_ = np.minimum(hi[i], counts[i] - o64[..., i] - e64[..., i] + 1)
+            nn = np.clip(z_ - a_, 0, None)
+        ok = ok * nn
+    n_trans = int((ok * np.prod(e64, axis=2)).sum())
+    classes = {"gcoords": gcoords, "off_lo": off, "ext": ext, "valid": valid, "transitions": n_trans,
                "ccoords": ccoords, "cost": cost, "any_valid": bool(valid.any()),
                "dep_mask": dep_mask.astype(bool), "cost_mask": cmask,
                "target_bits": classes_raw_tgt}
@@ -623,7 +638,8 @@ def _csr_block(spec, plan, b):
                       inp=np.full(Nw, -1, dtype=np.int32), reached=np.zeros(Nw, dtype=np.uint8),
                       counter=np.zeros(Mb * nu, dtype=ctype), gmin=np.full(Mb, np.inf),
                       cellco=np.zeros((Nw, 0), dtype=np.int32),
-                      classes={"target_bits": raw_tgt}, n_cells=Mb,
+                      classes={"target_bits": raw_tgt, "transitions": int(lptr[-1])},
+                      n_cells=Mb,
                       n_solve=int(solve.sum()))
 
 
@@ -657,7 +673,8 @@ def block_info(st):
             "rounds": st.rounds, "work": st.work.tolist(), "cells": st.n_cells,
             "solve_cells": st.n_solve, "window_cells": int(st.V.shape[0]),
             "received_bytes": st.received_bytes, "received_cells": st.received_cells,
-            "seconds": st.seconds, "any_valid": st.classes.get("any_valid", True)}
+            "seconds": st.seconds, "any_valid": st.classes.get("any_valid", True),
+            "transitions": st.classes.get("transitions", 0)}
 
 
 def outbox(st, win):
@@ -779,6 +796,7 @@ class RoundReport:
 
     blocks: int
     cut: str
+    transitions: int
     rounds: int
     block_rounds: int
     boundary_cells: int
@@ -794,7 +812,8 @@ class RoundReport:
                 "block_rounds": self.block_rounds, "boundary_cells": self.boundary_cells,
                 "bytes_exchanged": self.bytes_exchanged, "cells_exchanged": self.cells_exchanged,
                 "window_cells": self.window_cells, "halo_ratio": self.window_cells / max(self.cells, 1),
-                "work": self.work, "per_round": self.per_round}
+                "work": self.work, "work_per_transition": self.work["pred_entries"]
+                / max(self.transitions, 1), "per_round": self.per_round}
 
 
 def run_rounds(spec_text, plan, ex, progress=None, submit_kw=None):
@@ -856,7 +875,8 @@ def run_rounds(spec_text, plan, ex, progress=None, submit_kw=None):
             progress(rounds, per_round[-1]["changed"])
     work = np.sum([i["work"] for i in last], axis=0).tolist()
     rep = RoundReport(
-        blocks=B, cut=plan.describe(), rounds=rounds, block_rounds=block_rounds,
+        blocks=B, cut=plan.describe(), transitions=int(sum(i["transitions"] for i in infos)),
+        rounds=rounds, block_rounds=block_rounds,
         boundary_cells=bcells, bytes_exchanged=int(sum(i["received_bytes"] for i in last)),
         cells_exchanged=int(sum(i["received_cells"] for i in last)),
         window_cells=int(sum(i["window_cells"] for i in last)),

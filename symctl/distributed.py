@@ -39,7 +39,7 @@ def _import_distributed():
 
 
 @contextlib.contextmanager
-def cluster(workers=None, scheduler=None, timeout=60.0):
+def cluster(workers=None, scheduler=None, timeout=60.0, connect_timeout=10.0):
     """A ``dask.distributed.Client``: on a new ``LocalCluster`` of ``workers``
     processes (one thread each, ``NUMBA_NUM_THREADS=1``, no dashboard), or
     on the scheduler at ``scheduler`` (an address such as
@@ -70,9 +70,9 @@ def cluster(workers=None, scheduler=None, timeout=60.0):
         else:
             try:
                 if os.path.isfile(scheduler):
-                    client = distributed.Client(scheduler_file=scheduler, timeout=timeout)
+                    client = distributed.Client(scheduler_file=scheduler, timeout=connect_timeout)
                 else:
-                    client = distributed.Client(scheduler, timeout=timeout)
+                    client = distributed.Client(scheduler, timeout=connect_timeout)
             except (OSError, TimeoutError, ValueError) as e:
                 raise ClusterError(f"cannot reach the dask scheduler at {scheduler}: "
                                    f"{str(e).splitlines()[0] if str(e) else type(e).__name__}"
@@ -190,6 +190,7 @@ def synthesize_blocks(spec, client, output, n_blocks=None, cut=None, progress=No
         raise
     N = int(np.prod(plan.counts))
     rep = {"cells": N, "inputs": summ["inputs"], "pairs": N * summ["inputs"],
+           "transitions": rr.transitions,
            "winning_cells": summ["winning_cells"], "target_cells": summ["target_cells"],
            "obstacle_cells": summ["obstacle_cells"],
            "seconds": {"solve": round(t1 - t0, 6), "write": round(t2 - t1, 6)},
