@@ -283,3 +283,36 @@ def summary(tr):
         "cost_within_bound": (None if tr.injections else
                               bool(np.all(tr.cost[ok] <= tr.bound[ok] * (1 + 1e-9) + 1e-9))),
     }
+
+
+def batches(x0, size, seed=None):
+    """Split Monte Carlo start states into batches of ``size`` runs, each with
+    its own seed drawn from ``seed`` (``numpy.random.SeedSequence.spawn``):
+    the results depend on ``seed`` and ``size`` only, not on where the
+    batches run.  Returns ``[(x0 (m, d), seed_i), ...]``."""
+    x0 = np.atleast_2d(np.asarray(x0, dtype=np.float64))
+    n = x0.shape[0]
+    k = max(1, -(-n // int(size)))
+    seeds = np.random.SeedSequence(seed).spawn(k)
+    return [(x0[i * size:(i + 1) * size], int(s.generate_state(1)[0])) for i, s in enumerate(seeds)]
+
+
+def concat(trs):
+    """One :class:`Trajectories` from batches (runs in batch order; time axes
+    padded with nan / -1 to the longest batch)."""
+    T = max(t.states.shape[0] for t in trs)
+
+    def pad(a, fill, length):
+        if a.shape[0] == length:
+            return a
+        out = np.full((length,) + a.shape[1:], fill, dtype=a.dtype)
+        out[:a.shape[0]] = a
+        return out
+
+    return Trajectories(
+        states=np.concatenate([pad(t.states, np.nan, T) for t in trs], axis=1),
+        inputs=np.concatenate([pad(t.inputs, np.nan, T - 1) for t in trs], axis=1),
+        cells=np.concatenate([pad(t.cells, -1, T) for t in trs], axis=1),
+        outcome=[o for t in trs for o in t.outcome],
+        steps=np.concatenate([t.steps for t in trs]), cost=np.concatenate([t.cost for t in trs]),
+        bound=np.concatenate([t.bound for t in trs]), injections=list(trs[0].injections))

@@ -108,9 +108,18 @@ def write_csv(fh, art, tr, runs):
 @click.option("-o", "--output", default=None, metavar="FILE|-",
               help="CSV of the trajectory (default: stdout, or nothing with --json).")
 @click.option("--json", "as_json", is_flag=True, help="Print a JSON summary on stdout.")
+@click.option("--batch-size", type=click.IntRange(1), metavar="M",
+              help="With --runs: simulate in batches of M runs, each with its own random "
+                   "stream drawn from --seed (the same result in-process and on any cluster; "
+                   "default 250 with --workers/--scheduler).")
+@click.option("--workers", type=click.IntRange(1), metavar="N",
+              help="With --runs: run the batches on a local Dask cluster of N worker processes.")
+@click.option("--scheduler", metavar="ADDRESS|FILE",
+              help="With --runs: run the batches on this Dask scheduler's cluster (its workers "
+                   "must be able to read CONTROLLER).")
 @handle_errors
 def simulate_cmd(controller, start, runs, steps, disturbance, seed, injects, inject_mode,
-                 persist, substeps, output, as_json):
+                 persist, substeps, output, as_json, batch_size, workers, scheduler):
     """Simulate the closed loop of CONTROLLER on the real ODE of its spec.
 
     At each sampling instant the state's cell gives the input, held for tau
@@ -130,9 +139,17 @@ def simulate_cmd(controller, start, runs, steps, disturbance, seed, injects, inj
       symctl simulate artifacts/vehicle.h5 --from 2,2,0,10 --inject 3:x1=20:40,x2=0:4 --json
       echo 2,2,0,10 | symctl simulate artifacts/vehicle.h5 --from - | tail -1
       symctl simulate artifacts/uav-a1.h5 --runs 1000 --seed 1 --json
+      symctl simulate artifacts/vehicle.h5 --runs 100000 --seed 1 --workers 2 --json
     """
     if (start is None) == (runs is None):
         raise InputError("give exactly one of --from X1,X2,... and --runs N")
+    distributed = workers is not None or scheduler is not None
+    if (distributed or batch_size) and runs is None:
+        raise InputError("--workers, --scheduler and --batch-size apply to --runs N")
+    if workers is not None and scheduler is not None:
+        raise InputError("give either --workers N or --scheduler ADDRESS, not both")
+    if distributed and batch_size is None:
+        batch_size = 250
     if as_json and output == "-":
         raise InputError("--json prints the summary on stdout: write the CSV to a file "
                          "with -o FILE")
@@ -162,9 +179,30 @@ def simulate_cmd(controller, start, runs, steps, disturbance, seed, injects, inj
             disk.history.append(history_entry(rep, ij.boxes, (), names))
             artifact.save(controller, disk)
 
-    tr = simulate(art, spec, X0, steps=steps, disturbance=disturbance, seed=seed,
-                  injections=injections, substeps=substeps,
-                  on_injection=persist_cb if persist else None)
+    if batch_size:
+        from ..simulation import batches, concat
+
+        parts = batches(X0, batch_size, seed)
+        if distributed:
+            from ..distributed import cluster, simulate_batches
+
+            with cluster(workers=workers, scheduler=scheduler) as client:
+                trs = simulate_batches(client, controller, parts, steps, disturbance,
+                                       injections, substeps)
+        else:
+            import copy
+
+            trs = [simulate(art, spec, x, steps=steps, disturbance=disturbance, seed=sd,
+                            injections=copy.deepcopy(injections), substeps=substeps)
+                   for x, sd in parts]
+        tr = concat(trs)
+        if persist:
+            for ij in tr.injections:
+                persist_cb(ij, None)
+    else:
+        tr = simulate(art, spec, X0, steps=steps, disturbance=disturbance, seed=seed,
+                      injections=injections, substeps=substeps,
+                      on_injection=persist_cb if persist else None)
     if output is not None and output != "-":
         try:
             with open(output, "w") as fh:
