@@ -1,0 +1,251 @@
+"""Block-decomposed synthesis (symctl.blocks), run in this process.
+
+Oracles: the in-process solver for the values (bit for bit), and a
+brute-force numpy evaluation of the documented input rule (the smallest
+input attaining ``min_u g + max V`` over the final values).  Random ODE and
+finite specs, block counts 1..8, periodic dimensions, obstacles on block
+borders.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from conftest import prop_settings
+from hypothesis import given
+from hypothesis import strategies as st
+
+from symctl import blocks as BL
+from symctl.errors import InputError
+from symctl.spec import load_spec
+from symctl.synthesis import synthesize
+
+
+# ------------------------------------------------------------------ oracles
+def rule_inputs_boxes(ab, target, obstacle, V):
+    """Smallest u attaining min_u [g + max_{y in box} V(y)], failing pairs
+    excluded; -2 on targets, -1 where V = inf.  Plain numpy over the grid."""
+    g = ab.grid
+    N, nu, d = g.size, ab.n_inputs, g.ndim
+    idx = g.unravel(np.arange(N))
+    cls = (idx * ab.cls_stride[:, None]).sum(0)
+    ccls = (idx * ab.cost_stride[:, None]).sum(0)
+    best = np.full(N, np.inf)
+    arg = np.full(N, -1)
+    for k in np.unique(cls):
+        cells = np.flatnonzero(cls == k)
+        j = idx[:, cells]
+        for u in range(nu):
+            if not ab.valid[k, u]:
+                continue
+            lo = j + ab.off_lo[k, u][:, None]
+            e = ab.ext[k, u]
+            ok = np.ones(cells.size, bool)
+            for i in range(d):
+                if not g.periodic[i]:
+                    ok &= (lo[i] >= 0) & (lo[i] + e[i] <= g.counts[i])
+            mx = np.full(cells.size, -np.inf)
+            for t in np.ndindex(*e):
+                c = lo + np.array(t)[:, None]
+                for i in range(d):
+                    c[i] = (np.mod(c[i], g.counts[i]) if g.periodic[i]
+                            else np.clip(c[i], 0, g.counts[i] - 1))
+                mx = np.maximum(mx, V[(c * g.strides[:, None]).sum(0)])
+            cand = np.where(ok, ab.cost[ccls[cells], u] + mx, np.inf)
+            better = cand < best[cells]
+            best[cells[better]] = cand[better]
+            arg[cells[better]] = u
+    arg[target & ~obstacle] = -2
+    arg[~np.isfinite(V)] = -1
+    return arg
+
+
+def rule_inputs_finite(spec, V):
+    nu = spec.n_inputs
+    arg = np.full(spec.n_states, -1)
+    for x in range(spec.n_states):
+        best = np.inf
+        for u in range(nu):
+            a, b = spec.succ_ptr[x * nu + u], spec.succ_ptr[x * nu + u + 1]
+            if b > a:
+                c = spec.cost[x * nu + u] + V[spec.succ[a:b]].max()
+                if c < best:
+                    best, arg[x] = c, u
+    tgt = spec.targets & ~spec.obstacles
+    arg[tgt] = -2
+    arg[~np.isfinite(V)] = -1
+    return arg
+
+
+def block_solve(spec, n_blocks, cut=None):
+    plan = BL.plan_blocks(spec, n_blocks, cut)
+    ex = BL.LocalExecutor()
+    sts, _, rep = BL.run_rounds(spec.text, plan, ex)
+    return BL.gather_controller(plan, sts, ex) + (rep, plan)
+
+
+def check_against_inprocess(spec, n_blocks, cut=None):
+    art, srep = synthesize(spec)
+    V, inp, tgt, obs, rep, plan = block_solve(spec, n_blocks, cut)
+    assert plan.n_blocks == n_blocks or spec.kind == "finite"
+    np.testing.assert_array_equal(V, art.controller.value)  # bit for bit (inf included)
+    assert np.array_equal(tgt, art.target)
+    assert np.array_equal(obs, art.obstacle)
+    if spec.kind == "ode":
+        rule = rule_inputs_boxes(art.abstraction, art.target, art.obstacle, art.controller.value)
+    else:
+        rule = rule_inputs_finite(spec, art.controller.value)
+    np.testing.assert_array_equal(inp, rule)
+    assert rep.transitions == srep.transitions
+    return rep
+
+
+# ------------------------------------------------------------------ random specs
+@st.composite
+def ode_specs(draw):
+    d = draw(st.integers(1, 3))
+    counts = [draw(st.integers(2, 7)) for _ in range(d)]
+    periodic = [draw(st.booleans()) for _ in range(d)]
+    states = []
+    for i in range(d):
+        p = ", periodic: true" if periodic[i] else ""
+        states.append(f"  - {{name: x{i}, lower: 0, upper: {counts[i]}, cells: {counts[i]}{p}}}")
+    vals = draw(st.lists(st.sampled_from([-1.5, -1, -0.5, 0, 0.5, 1, 1.5]), min_size=1,
+                         max_size=3, unique=True))
+    coup = [draw(st.sampled_from([0, 0, 0.2, -0.3])) for _ in range(d)]
+    dyn, gb = [], []
+    for i in range(d):
+        j = (i + 1) % d
+        term = f" + {coup[i]} * x{j}" if coup[i] and d > 1 else ""
+        scale = draw(st.sampled_from([1, 0.7]))
+        dyn.append(f"  x{i}: {scale} * v{term}")
+        if coup[i] and d > 1:
+            gb.append(f"  x{i}: {{x{j}: {abs(coup[i])}}}")
+    w = draw(st.sampled_from([0, 0.05, 0.3]))
+    tg = []
+    for i in range(d):
+        a = draw(st.integers(0, counts[i] - 1))
+        b = draw(st.integers(a + 1, counts[i]))
+        tg.append(f"x{i}: [{a}, {b}]")
+    obs = []
+    for _ in range(draw(st.integers(0, 2))):
+        box = []
+        for i in range(d):
+            # faces on the middle index, where cuts fall
+            m = counts[i] // 2
+            a = draw(st.sampled_from([m - 1, m, m - 0.5]))
+            box.append(f"x{i}: [{a}, {a + draw(st.sampled_from([0, 0.5, 1]))}]")
+        obs.append("  - {" + ", ".join(box) + "}")
+    cost = draw(st.sampled_from(["1", "0.5 + v**2", "1 + 0.1 * x0"]))
+    if cost == "1 + 0.1 * x0" and periodic[0]:
+        cost = "1 + 0.1 * abs(sin(x0))"
+    text = "\n".join([
+        "symctl: 1", "name: random", "states:", *states,
+        "inputs:", f"  - {{name: v, values: [{', '.join(map(str, vals))}]}}",
+        "sampling_time: 1", "integration: {substeps: 2}", "dynamics:", *dyn,
+        "disturbance: {" + ", ".join(f"x{i}: {w}" for i in range(d)) + "}",
+        "growth_bound:" + ("" if gb else " {}"), *gb,
+        "target:", "  - {" + ", ".join(tg) + "}",
+        *(["obstacles:", *obs] if obs else []),
+        f"cost: {cost}", ""])
+    nb = draw(st.integers(1, 8))
+    return text, nb
+
+
+@pytest.mark.property
+@prop_settings(60)
+@given(ode_specs())
+def test_random_ode_specs_equal_inprocess(case):
+    text, nb = case
+    spec = load_spec(text)
+    try:
+        plan = BL.plan_blocks(spec, nb)
+    except InputError:
+        return  # the grid is too small for nb blocks (a clear error, tested below)
+    check_against_inprocess(spec, plan.n_blocks)
+
+
+@st.composite
+def finite_specs(draw):
+    n = draw(st.integers(1, 16))
+    nu = draw(st.integers(1, 3))
+    lines = []
+    for x in range(n):
+        ent = []
+        for u in range(nu):
+            if draw(st.floats(0, 1)) < 0.2:
+                continue
+            succ = sorted(set(draw(st.lists(st.integers(0, n - 1), min_size=1, max_size=4))))
+            ent.append(f"{u}: [{', '.join(map(str, succ))}]")
+        lines.append(f"  {x}: {{{', '.join(ent)}}}" if ent else f"  {x}:")
+    costs = []
+    for x in range(n):
+        ent = [f"{u}: {draw(st.sampled_from([1, 2, 0.5, 7.25]))}" for u in range(nu)
+               if draw(st.booleans())]
+        if ent:
+            costs.append(f"  {x}: {{{', '.join(ent)}}}")
+    tg = sorted(set(draw(st.lists(st.integers(0, n - 1), min_size=1, max_size=3))))
+    ob = sorted(set(draw(st.lists(st.integers(0, n - 1), max_size=2))) - set(tg))
+    text = "\n".join(["symctl: 1", "name: rnd", "kind: finite", f"states: {n}", f"inputs: {nu}",
+                      "transitions:", *lines, f"targets: [{', '.join(map(str, tg))}]",
+                      *([f"obstacles: [{', '.join(map(str, ob))}]"] if ob else []),
+                      *(["cost:", *costs] if costs else []), ""])
+    return text, draw(st.integers(1, 8))
+
+
+@pytest.mark.property
+@prop_settings(80)
+@given(finite_specs())
+def test_random_finite_specs_equal_inprocess(case):
+    text, nb = case
+    check_against_inprocess(load_spec(text), nb)
+
+
+# ------------------------------------------------------------------ fixed cases
+def test_demo_all_block_counts():
+    spec = load_spec("specs/tiny/demo.yaml")
+    for nb in (1, 2, 3, 8):
+        rep = check_against_inprocess(spec, nb)
+        assert rep.blocks == nb
+
+
+def test_cut_override_and_errors():
+    spec = load_spec("specs/tiny/uav-small.yaml")
+    plan = BL.plan_blocks(spec, 4, BL.parse_cut("px", spec.state_names))
+    assert plan.pieces[0] == 4 and plan.n_blocks == 4
+    plan = BL.plan_blocks(spec, 1, BL.parse_cut("px:2,pz:2", spec.state_names))
+    assert plan.n_blocks == 4 and plan.describe() == "px:2,pz:2"
+    with pytest.raises(InputError, match="unknown state 'q'"):
+        BL.parse_cut("q", spec.state_names)
+    with pytest.raises(InputError, match="cannot cut"):
+        BL.plan_blocks(spec, 1024, BL.parse_cut("px", spec.state_names))
+
+
+def test_heuristic_cuts_where_the_target_extends():
+    # the vehicle's target spans every heading and speed: cut those, not x1
+    spec = load_spec("specs/tiny/vehicle-reduced.yaml")
+    plan = BL.plan_blocks(spec, 4)
+    assert set(plan.cut_dims) <= {2, 3}
+
+
+def test_block_window_reach_covers_every_successor():
+    # every successor box of a block's pair lies in the block's window
+    spec = load_spec("specs/tiny/bicycle-small.yaml")
+    art, _ = synthesize(spec)
+    ab = art.abstraction
+    plan = BL.plan_blocks(spec, 4)
+    for b in range(plan.n_blocks):
+        st_ = BL._box_block(spec, plan, b)
+        w = st_.window
+        cells = st_.global_ids(st_.block_cells())
+        for x in cells[:: max(1, cells.size // 200)]:
+            for u in range(ab.n_inputs):
+                lo, ext, ok = ab.successor_box(int(x), u)
+                if not ok:
+                    continue
+                box = np.array(np.meshgrid(*[np.arange(lo[i], lo[i] + ext[i])
+                                             for i in range(len(lo))], indexing="ij"))
+                gco = box.reshape(len(lo), -1)
+                gco = np.where(ab.grid.periodic[:, None], np.mod(gco, ab.grid.counts[:, None]),
+                               gco)
+                assert (w.local_of_global(gco, plan.counts, plan.periodic) >= 0).all()
