@@ -41,7 +41,7 @@ def _import_distributed():
 @contextlib.contextmanager
 def cluster(workers=None, scheduler=None, timeout=60.0, connect_timeout=10.0):
     """A ``dask.distributed.Client``: on a new ``LocalCluster`` of ``workers``
-    processes (one thread each, ``NUMBA_NUM_THREADS=1``, no dashboard), or
+    processes (one thread each, ``NUMBA_NUM_THREADS=1``, dashboard on a random port), or
     on the scheduler at ``scheduler`` (an address such as
     ``tcp://host:8786``, or the path of a scheduler file written by
     ``dask scheduler --scheduler-file``).  Closes the client (and the
@@ -64,7 +64,7 @@ def cluster(workers=None, scheduler=None, timeout=60.0, connect_timeout=10.0):
             warm_kernels()
             cl = distributed.LocalCluster(
                 n_workers=int(workers), threads_per_worker=1, processes=True,
-                dashboard_address=None, silence_logs=logging.ERROR, memory_limit=0,
+                dashboard_address=":0", silence_logs=logging.ERROR, memory_limit=0,
                 env={"NUMBA_NUM_THREADS": "1", "OMP_NUM_THREADS": "1"})
             client = distributed.Client(cl)
         else:

@@ -1,0 +1,268 @@
+"""Synthesis and Monte Carlo on a real dask.distributed LocalCluster of two
+worker processes (started and stopped by this module).
+
+Oracles: the in-process solver (values bit for bit), the input rule
+evaluated by brute force (tests/test_blocks.py), the one-block local solve
+(a decomposition must not change a single input), ``symctl verify``.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import os
+import signal
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+distributed = pytest.importorskip("distributed")
+
+from test_blocks import block_solve, rule_inputs_boxes  # noqa: E402
+
+from symctl import artifact  # noqa: E402
+from symctl import distributed as SD  # noqa: E402
+from symctl.errors import ClusterError  # noqa: E402
+from symctl.insertion import insert, obstacle_cells  # noqa: E402
+from symctl.spec import load_spec, parse_boxes  # noqa: E402
+from symctl.synthesis import synthesize  # noqa: E402
+from symctl.verification import verify  # noqa: E402
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+SYMCTL = os.path.join(os.path.dirname(sys.executable), "symctl")
+SCOTS = os.path.join(ROOT, "tests", "specs", "scots-vehicle.yaml")
+TIMEOUT = 600
+
+
+@pytest.fixture(scope="module")
+def client():
+    SD.warm_kernels()
+    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
+                                  dashboard_address=":0", silence_logs=logging.ERROR,
+                                  memory_limit=0, env={"NUMBA_NUM_THREADS": "1"}) as cl, \
+            distributed.Client(cl) as c:
+        c.wait_for_workers(2, timeout=120)
+        pids = c.run(os.getpid)
+        assert len(set(pids.values())) == 2  # two worker processes
+        yield c
+
+
+def _inprocess(path, tmp_path):
+    spec = load_spec(path)
+    art, rep = synthesize(spec)
+    return spec, art, rep
+
+
+def _check_file(out, art, rule=True):
+    got = artifact.load(out)
+    np.testing.assert_array_equal(got.controller.value, art.controller.value)
+    assert np.array_equal(got.target, art.target) and np.array_equal(got.obstacle, art.obstacle)
+    if art.abstraction is not None:
+        for k in ("off_lo", "ext", "valid", "cost", "radius", "inputs", "dep_dims", "cost_dims"):
+            np.testing.assert_array_equal(getattr(got.abstraction, k), getattr(art.abstraction, k))
+    if rule:
+        np.testing.assert_array_equal(
+            got.controller.input,
+            rule_inputs_boxes(art.abstraction, art.target, art.obstacle, art.controller.value))
+    rep = verify(got)
+    assert rep.ok
+    return got
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("nb", [2, 4])
+def test_scots_maze_equals_inprocess(client, tmp_path, nb):
+    spec, art, srep = _inprocess(SCOTS, tmp_path)
+    out = str(tmp_path / "maze.h5")
+    d = SD.synthesize_blocks(spec, client, out, n_blocks=nb)
+    assert d["winning_cells"] == srep.winning_cells and d["transitions"] == srep.transitions
+    r = d["distributed"]
+    assert r["blocks"] == nb and r["rounds"] >= 1 and r["boundary_cells"] > 0
+    assert r["bytes_exchanged"] > 0
+    got = _check_file(out, art)
+    # insert-obstacle works on the distributed file, and verify passes after it
+    boxes = parse_boxes([{"x1": [5, 5.4], "x2": [5, 5.4]}], list(art.state_names))
+    for mode in ("stopgap", "optimal"):
+        a = artifact.load(out)
+        insert(a, obstacle_cells(a, boxes), mode)
+        assert verify(a).ok
+    assert got.n_cells == 91035
+
+
+@pytest.mark.slow
+def test_uav_spec_equals_inprocess(client, tmp_path):
+    spec, art, _ = _inprocess(os.path.join(ROOT, "specs", "uav", "a3.yaml"), tmp_path)
+    out = str(tmp_path / "a3.h5")
+    SD.synthesize_blocks(spec, client, out, n_blocks=2)
+    _check_file(out, art)
+
+
+@pytest.mark.slow
+def test_vehicle_reduced_equals_inprocess(client, tmp_path):
+    path = os.path.join(ROOT, "specs", "tiny", "vehicle-reduced.yaml")
+    spec, art, _ = _inprocess(path, tmp_path)
+    out = str(tmp_path / "vr.h5")
+    SD.synthesize_blocks(spec, client, out, n_blocks=2)
+    got = _check_file(out, art, rule=False)
+    # the inputs of the one-block solve (the same rule, no decomposition)
+    V1, inp1, _, _, _, _ = block_solve(spec, 1)
+    np.testing.assert_array_equal(V1, art.controller.value)
+    np.testing.assert_array_equal(got.controller.input, inp1)
+
+
+def test_finite_spec_on_the_cluster(client, tmp_path):
+    spec = load_spec(os.path.join(ROOT, "specs", "fig3.yaml"))
+    art, _ = synthesize(spec)
+    out = str(tmp_path / "fig3.h5")
+    SD.synthesize_blocks(spec, client, out, n_blocks=3)
+    got = artifact.load(out)
+    np.testing.assert_array_equal(got.controller.value, art.controller.value)
+    np.testing.assert_array_equal(got.controller.input, art.controller.input)
+    assert verify(got).ok
+
+
+def test_worker_killed_mid_solve_gives_the_same_controller(client, tmp_path):
+    spec = load_spec(os.path.join(ROOT, "specs", "tiny", "demo.yaml"))
+    art, _ = synthesize(spec)
+    out = str(tmp_path / "demo.h5")
+    killed = []
+
+    def progress(phase, done, total):
+        # SIGKILL one worker process after round 3 (the nanny restarts it;
+        # Dask recomputes the lost block states from their lineage)
+        if phase == "rounds" and done == 3 and not killed:
+            pid = next(iter(client.run(os.getpid).values()))
+            os.kill(pid, signal.SIGKILL)
+            killed.append(pid)
+
+    d = SD.synthesize_blocks(spec, client, out, n_blocks=4, progress=progress)
+    assert killed and d["distributed"]["rounds"] > 3
+    got = artifact.load(out)
+    np.testing.assert_array_equal(got.controller.value, art.controller.value)
+    V1, inp1, *_ = block_solve(spec, 1)
+    np.testing.assert_array_equal(got.controller.input, inp1)
+    client.wait_for_workers(2, timeout=120)
+
+
+def test_lost_cluster_leaves_the_output_untouched(tmp_path):
+    import dask
+
+    spec = load_spec(os.path.join(ROOT, "specs", "tiny", "demo.yaml"))
+    out = tmp_path / "demo.h5"
+    out.write_bytes(b"the old controller")
+    with dask.config.set({"distributed.scheduler.allowed-failures": 0}):
+        with SD.cluster(workers=2) as c:
+            def progress(phase, done, total):
+                if phase == "rounds" and done == 2:
+                    for pid in c.run(os.getpid).values():
+                        os.kill(pid, signal.SIGKILL)
+
+            with pytest.raises(ClusterError, match="workers died|cluster failed"):
+                SD.synthesize_blocks(spec, c, str(out), n_blocks=4, progress=progress)
+    assert out.read_bytes() == b"the old controller"
+    assert [p.name for p in tmp_path.iterdir()] == ["demo.h5"]
+
+
+def test_unreachable_scheduler_is_a_clear_error():
+    with pytest.raises(ClusterError, match="cannot reach the dask scheduler"):
+        with SD.cluster(scheduler="tcp://127.0.0.1:9", connect_timeout=2):
+            pass
+
+
+# ------------------------------------------------------------------ the CLI
+def _run(*args, timeout=TIMEOUT):
+    return subprocess.run([SYMCTL, *map(str, args)], capture_output=True, text=True,
+                          timeout=timeout, cwd=ROOT)
+
+
+@pytest.mark.cli
+def test_cli_several_specs_on_a_cluster(tmp_path):
+    specs = [os.path.join(ROOT, "specs", "uav", f"{t}.yaml") for t in ("a1", "a2")]
+    specs.append(os.path.join(ROOT, "specs", "fig3.yaml"))
+    r = _run("synthesize", *specs, "-o", f"{tmp_path}/out/", "--workers", "2", "--json", "-q")
+    assert r.returncode == 0, r.stderr
+    lines = [json.loads(x) for x in r.stdout.splitlines()]
+    assert sorted(d["spec"] for d in lines) == ["fig3", "uav-a1", "uav-a2"]
+    for name in ("a1", "a2", "fig3"):
+        p = tmp_path / "out" / f"{name}.h5"
+        a = artifact.load(p)
+        ref, _ = synthesize(load_spec(specs[("a1", "a2", "fig3").index(name)]))
+        np.testing.assert_array_equal(a.controller.value, ref.controller.value)
+        np.testing.assert_array_equal(a.controller.input, ref.controller.input)  # in-process
+    assert _run("verify", tmp_path / "out" / "a1.h5", "-q").returncode == 0
+
+
+@pytest.mark.cli
+def test_cli_blocks_json_and_verify(tmp_path):
+    out = tmp_path / "m.h5"
+    r = _run("synthesize", "specs/tiny/demo.yaml", "-o", out, "--workers", "2", "--cut", "x3",
+             "--json", "-q")
+    assert r.returncode == 0, r.stderr
+    d = json.loads(r.stdout)
+    assert d["distributed"]["cut"] == "x3:2" and d["workers"] == 2
+    for k in ("rounds", "boundary_cells", "bytes_exchanged", "work"):
+        assert k in d["distributed"]
+    assert _run("verify", out, "-q").returncode == 0
+    r = _run("insert-obstacle", out, "--box", "x1=3:3.4,x2=3:3.4", "-q")
+    assert r.returncode == 0, r.stderr
+    assert _run("verify", out, "-q").returncode == 0
+
+
+@pytest.mark.cli
+def test_cli_bad_distributed_options(tmp_path):
+    r = _run("synthesize", "specs/tiny/demo.yaml", "-o", tmp_path / "x.h5", "--cut", "q9",
+             "--blocks", "2")
+    assert r.returncode == 2 and r.stderr.count("\n") == 1 and "unknown state 'q9'" in r.stderr
+    r = _run("synthesize", "specs/tiny/demo.yaml", "-o", tmp_path / "x.h5", "--workers", "2",
+             "--scheduler", "tcp://127.0.0.1:9")
+    assert r.returncode == 2 and "not both" in r.stderr
+    r = _run("simulate", "x.h5", "--from", "1,1", "--workers", "2")
+    assert r.returncode == 2 and "apply to --runs" in r.stderr
+    assert not list(tmp_path.iterdir())
+
+
+@pytest.mark.cli
+def test_cli_simulate_batches_equal_in_process(tmp_path):
+    out = tmp_path / "a1.h5"
+    assert _run("synthesize", "specs/uav/a1.yaml", "-o", out, "-q").returncode == 0
+    args = ["simulate", out, "--runs", "300", "--seed", "7", "--batch-size", "100"]
+    a = _run(*args, "-o", tmp_path / "a.csv")
+    b = _run(*args, "--workers", "2", "-o", tmp_path / "b.csv")
+    assert a.returncode == 0 and b.returncode == 0, b.stderr
+    assert (tmp_path / "a.csv").read_text() == (tmp_path / "b.csv").read_text()
+    j = _run(*args, "--workers", "2", "--json")
+    assert json.loads(j.stdout)["runs"] == 300
+
+
+def test_simulate_batches_function(client, tmp_path):
+    from symctl.simulation import batches, concat, simulate, winning_starts
+
+    spec = load_spec(os.path.join(ROOT, "specs", "tiny", "uav-small.yaml"))
+    art, _ = synthesize(spec)
+    p = str(tmp_path / "u.h5")
+    artifact.save(p, art)
+    X0 = winning_starts(art, 50, seed=1)
+    parts = batches(X0, 16, seed=5)
+    assert [x.shape[0] for x, _ in parts] == [16, 16, 16, 2]
+    trs = SD.simulate_batches(client, p, parts, 100, "random", (), None)
+    loc = [simulate(art, spec, x, steps=100, seed=s) for x, s in parts]
+    a, b = concat(trs), concat(loc)
+    np.testing.assert_array_equal(a.states, b.states)
+    assert a.outcome == b.outcome
+
+
+def test_no_dask_import_without_distributed_options():
+    code = ("import sys; from symctl.cli import main; "
+            "import symctl.blocks, symctl.synthesis; "
+            "assert 'distributed' not in sys.modules and 'dask' not in sys.modules")
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
+    for args in (["--help"], ["--version"], ["synthesize", "--help"]):
+        r = subprocess.run([SYMCTL, *args], capture_output=True, text=True,
+                           env=dict(os.environ, PYTHONPROFILEIMPORTTIME="1"))
+        assert r.returncode == 0
+        assert "distributed" not in {ln.split("|")[-1].strip().split(".")[0]
+                                     for ln in r.stderr.splitlines() if "|" in ln}
+
