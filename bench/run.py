@@ -639,6 +639,10 @@ def bench_mission(ctx: Context) -> Section:
     return sec
 
 
+import dist_bench  # noqa: E402  (bench/dist_bench.py: block-decomposed synthesis on Dask)
+dist_bench.register(sys.modules[__name__])
+
+
 # --------------------------------------------------------------------------- output
 
 def render_table(columns, records):

@@ -189,13 +189,23 @@ def synthesize_blocks(spec, client, output, n_blocks=None, cut=None, progress=No
             raise _cluster_error(e, what) from None
         raise
     N = int(np.prod(plan.counts))
+    peaks = None
+    if client is not None:
+        with contextlib.suppress(Exception):
+            peaks = sorted(round(v / 1024, 1) for v in client.run(_peak_rss_kib).values())
     rep = {"cells": N, "inputs": summ["inputs"], "pairs": N * summ["inputs"],
            "transitions": rr.transitions,
            "winning_cells": summ["winning_cells"], "target_cells": summ["target_cells"],
            "obstacle_cells": summ["obstacle_cells"],
            "seconds": {"solve": round(t1 - t0, 6), "write": round(t2 - t1, 6)},
-           "workers": workers, "distributed": rr.as_dict()}
+           "workers": workers, "worker_peak_rss_mb": peaks, "distributed": rr.as_dict()}
     return rep
+
+
+def _peak_rss_kib():
+    import resource
+
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
 
 
 def _synth_task(spec_text, source):

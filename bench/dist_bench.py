@@ -1,0 +1,110 @@
+"""Benchmark ``distributed``: block-decomposed synthesis on a local Dask
+cluster against the in-process solve, in the same run.
+
+(Not named ``distributed.py``: ``bench/`` is the first entry of ``sys.path``
+when ``bench/run.py`` runs, and a module of that name would shadow the
+``distributed`` package.)
+
+Registered by ``bench/run.py`` through :func:`register`.  Per spec:
+
+* the in-process baseline, ``symctl synthesize SPEC`` (whole process wall
+  time and peak RSS);
+* ``symctl synthesize SPEC --workers 2`` (one block per worker, the cut of
+  the heuristic): whole process wall time, the client's peak RSS, every
+  worker's peak RSS (from the JSON summary), rounds, boundary cells, bytes
+  exchanged, work;
+* on the reduced vehicle, a table for 1, 2, 4 and 8 blocks on 2 workers.
+
+Goals (issue 10): the 4-D vehicle with 2 workers at <= 0.65x the in-process
+wall time, and each worker's peak RSS <= (1/B + 15 %) of the in-process
+peak; the aircraft likewise when its spec exists.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+
+
+def register(run):
+    """Register the benchmark with ``bench/run.py``'s decorator (``run`` is
+    that module)."""
+    Column, Section, Check = run.Column, run.Section, run.Check
+
+    columns = [
+        Column("spec", "spec"), Column("how", "how"), Column("blocks", "blocks"),
+        Column("cut", "cut"), Column("rounds", "rounds"),
+        Column("boundary", "boundary_cells", "{:,}"), Column("MB sent", "mb_exchanged", "{:.1f}"),
+        Column("work", "work_ratio", "{:.2f}"), Column("wall s", "wall_s", "{:.2f}"),
+        Column("ratio", "wall_ratio", "{:.2f}"), Column("peak MB", "peak_rss_mb", "{:.0f}"),
+        Column("worker MB", "worker_peak_mb", "{:.0f}"),
+    ]
+
+    def synth(ctx, path, *args):
+        out = os.path.join(ctx.out_dir, "bench-distributed.h5")
+        r = run.run_child([ctx.symctl, "synthesize", path, "-o", out, "--json", "-q", *args])
+        if r.returncode != 0:
+            raise RuntimeError((r.stderr.strip().splitlines() or ["?"])[-1])
+        return r, json.loads(r.stdout.splitlines()[-1])
+
+    def record(name, how, r, d, base):
+        dist = d.get("distributed") or {}
+        rec = {"spec": name, "how": how, "blocks": dist.get("blocks", 1),
+               "cut": dist.get("cut", "-"), "rounds": dist.get("rounds", 1),
+               "boundary_cells": dist.get("boundary_cells", 0),
+               "mb_exchanged": dist.get("bytes_exchanged", 0) / 1e6,
+               "work_ratio": dist.get("work_per_transition"),
+               "wall_s": r.wall_s, "peak_rss_mb": r.peak_rss_mb,
+               "worker_peak_mb": max(d["worker_peak_rss_mb"]) if d.get("worker_peak_rss_mb")
+               else None, "summary": d}
+        if base is not None:
+            rec["wall_ratio"] = r.wall_s / base.wall_s
+        return rec
+
+    @run.benchmark("distributed")
+    def bench_distributed(ctx) -> Section:
+        """block-decomposed synthesis on 2 local Dask workers vs. the in-process solve"""
+        sec = Section("distributed", "symctl synthesize --workers 2 against the in-process "
+                      "solve, same run (work = predecessor entries per transition)", columns, [])
+        try:
+            import distributed  # noqa: F401
+        except ImportError:
+            sec.errors.append("dask.distributed is not installed (pip install "
+                              "'symctl[distributed]')")
+            return sec
+        cases = [("specs/tiny/vehicle-reduced.yaml", False)]
+        for p in ("specs/vehicle.yaml", "specs/scots/aircraft.yaml", "specs/bench/aircraft-box.yaml"):
+            if os.path.exists(os.path.join(run.ROOT, p)):
+                cases.append((p, True))
+        for path, heavy in cases:
+            if heavy and not ctx.full:
+                continue
+            name = os.path.splitext(os.path.basename(path))[0]
+            try:
+                if ctx.warmup:
+                    synth(ctx, path, "--workers", "2")
+                base_r, base_d = synth(ctx, path)
+                sec.records.append(record(name, "in-process", base_r, base_d, None))
+                r, d = synth(ctx, path, "--workers", "2")
+                rec = record(name, "2 workers", r, d, base_r)
+                sec.records.append(rec)
+                B = rec["blocks"]
+                if heavy:
+                    sec.checks.append(Check(subject=name, goal="2 workers: wall <= 0.65x in-process",
+                                            measured=rec["wall_ratio"], limit=0.65, unit="x",
+                                            passed=rec["wall_ratio"] <= 0.65))
+                if rec["worker_peak_mb"] and base_r.peak_rss_mb:
+                    lim = (1.0 / B + 0.15) * base_r.peak_rss_mb
+                    sec.checks.append(Check(
+                        subject=name, goal=f"worker peak RSS <= (1/{B} + 15 %) of in-process",
+                        measured=rec["worker_peak_mb"], limit=lim, unit="MB",
+                        passed=rec["worker_peak_mb"] <= lim))
+                if not heavy:
+                    for nb in (1, 4, 8):
+                        r2, d2 = synth(ctx, path, "--workers", "2", "--blocks", str(nb))
+                        sec.records.append(record(name, "2 workers", r2, d2, base_r))
+            except RuntimeError as e:
+                sec.errors.append(f"{path}: {e}")
+        return sec
+
+    return bench_distributed
