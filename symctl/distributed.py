@@ -261,3 +261,12 @@ def simulate_batches(client, path, batches, steps, disturbance, injections, subs
         if _is_cluster_failure(e):
             raise _cluster_error(e, "simulate") from None
         raise
+
+
+if __name__ == "__main__":  # python -m symctl.distributed --warm
+    import sys
+
+    if sys.argv[1:] != ["--warm"]:
+        sys.exit("usage: python -m symctl.distributed --warm   (fill numba's cache for the "
+                 "block kernels)")
+    warm_kernels()

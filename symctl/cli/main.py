@@ -18,6 +18,7 @@ Exit codes:
   2  bad input: spec, options, or input file (missing, foreign, newer format)
   3  an output could not be written
   4  internal error (a bug in symctl: please report it)
+  5  the Dask cluster failed (--workers/--scheduler)
   130 interrupted (Ctrl-C)
 """
 
