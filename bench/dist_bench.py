@@ -10,9 +10,10 @@ Registered by ``bench/run.py`` through :func:`register`.  Per spec:
 * the in-process baseline, ``symctl synthesize SPEC`` (whole process wall
   time and peak RSS);
 * ``symctl synthesize SPEC --workers 2`` (one block per worker, the cut of
-  the heuristic): whole process wall time, the client's peak RSS, every
-  worker's peak RSS (from the JSON summary), rounds, boundary cells, bytes
-  exchanged, work;
+  the heuristic): whole process wall time, peak RSS (``os.wait4`` of the
+  command: the largest of the client and its worker processes), the
+  client's and every worker's own peak RSS (from the JSON summary), rounds,
+  boundary cells, bytes exchanged, work;
 * on the reduced vehicle, a table for 1, 2, 4 and 8 blocks on 2 workers.
 
 Goals (issue 10): the 4-D vehicle with 2 workers at <= 0.65x the in-process
@@ -37,7 +38,7 @@ def register(run):
         Column("boundary", "boundary_cells", "{:,}"), Column("MB sent", "mb_exchanged", "{:.1f}"),
         Column("work", "work_ratio", "{:.2f}"), Column("wall s", "wall_s", "{:.2f}"),
         Column("ratio", "wall_ratio", "{:.2f}"), Column("peak MB", "peak_rss_mb", "{:.0f}"),
-        Column("worker MB", "worker_peak_mb", "{:.0f}"),
+        Column("client MB", "client_peak_mb", "{:.0f}"), Column("worker MB", "worker_peak_mb", "{:.0f}"),
     ]
 
     def synth(ctx, path, *args):
@@ -56,7 +57,7 @@ def register(run):
                "work_ratio": dist.get("work_per_transition"),
                "wall_s": r.wall_s, "peak_rss_mb": r.peak_rss_mb,
                "worker_peak_mb": max(d["worker_peak_rss_mb"]) if d.get("worker_peak_rss_mb")
-               else None, "summary": d}
+               else None, "client_peak_mb": d.get("client_peak_rss_mb"), "summary": d}
         if base is not None:
             rec["wall_ratio"] = r.wall_s / base.wall_s
         return rec

@@ -98,17 +98,37 @@ class BlockPlan:
         return lo, hi
 
     def describe(self):
-        """``'x3:2,x4:2'``-style text of the cut (``'none'`` for one block)."""
-        parts = [f"{self.names[i] if self.names else i}:{self.pieces[i]}" for i in self.cut_dims]
+        """``'x3:2,x4:2'``-style text of the cut (``'none'`` for one block);
+        uneven pieces show their boundary indices, ``'x4:2@39'``."""
+        parts = []
+        for i in self.cut_dims:
+            t = f"{self.names[i] if self.names else i}:{self.pieces[i]}"
+            if tuple(self.bounds[i]) != _even_bounds(self.counts[i], self.pieces[i]):
+                t += "@" + "/".join(str(b) for b in self.bounds[i][1:-1])
+            parts.append(t)
         return ",".join(parts) or "none"
 
 
 def parse_cut(text, names):
-    """``--cut`` text -> {dim: pieces or None}: ``'x3,x4'`` (pieces chosen to
-    reach the block count) or ``'x3:2,x4:4'``."""
+    """``--cut`` text -> {dim: pieces, None or tuple of floats}: ``'x3,x4'``
+    (pieces chosen to reach the block count), ``'x3:2,x4:4'`` (pieces), or
+    ``'x4=13'`` / ``'x4=9/13'`` (cuts at these state values, snapped to the
+    nearest cell face)."""
     out = {}
     for part in text.replace(" ", "").split(","):
         if not part:
+            continue
+        if "=" in part:
+            name, _, vals = part.partition("=")
+            if name not in names:
+                raise InputError(f"--cut {text!r}: unknown state {name!r}; the states are "
+                                 + ", ".join(names))
+            try:
+                at = tuple(float(v) for v in vals.split("/"))
+            except ValueError:
+                raise InputError(f"--cut {text!r}: {name}=V1/V2/...: the values must be "
+                                 "numbers") from None
+            out[names.index(name)] = at
             continue
         name, sep, p = part.partition(":")
         if name not in names:
@@ -221,7 +241,18 @@ def plan_blocks(spec, n_blocks, cut=None):
     cov = target_coverage(grid, spec.targets)
     reach = estimate_reach(spec, grid)
     allowed = list(range(d))
+    at = {}
     if cut:
+        for i, p in list(cut.items()):
+            if isinstance(p, tuple):
+                idx = sorted({int(round((v - grid.lower[i]) / grid.width[i])) for v in p})
+                idx = [j for j in idx if 0 < j < counts[i]]
+                if not idx:
+                    raise InputError(f"--cut: {grid.names[i]}={'/'.join(f'{v:g}' for v in p)} "
+                                     f"does not cut the grid (it spans [{grid.lower[i]:g}, "
+                                     f"{grid.upper[i]:g}])")
+                at[i] = (0, *idx, counts[i])
+                cut = {**cut, i: len(idx) + 1}
         allowed = sorted(cut)
         fixed = {i: p for i, p in cut.items() if p is not None}
         for i, p in fixed.items():
@@ -255,7 +286,7 @@ def plan_blocks(spec, n_blocks, cut=None):
                              f"{n_blocks} blocks along "
                              + ", ".join(grid.names[i] for i in allowed))
         pieces[best] *= f
-    bounds = tuple(_even_bounds(counts[i], pieces[i]) for i in range(d))
+    bounds = tuple(at[i] if i in at else _even_bounds(counts[i], pieces[i]) for i in range(d))
     return BlockPlan("ode", tuple(counts), tuple(bool(p) for p in grid.periodic), bounds,
                      tuple(grid.names))
 
@@ -685,10 +716,14 @@ def outbox(st, win):
         return _I64, _F64
     gid = st.global_ids(ch)
     if win.kind == "finite":
-        pos = np.searchsorted(win.gids, gid)
-        pos = np.minimum(pos, win.gids.shape[0] - 1)
-        ok = win.gids[pos] == gid
-        return pos[ok].astype(np.int64), st.V[ch[ok]].copy()
+        # the receiver's window: its own states, then its halo (sorted)
+        mb = win.hi[0] - win.lo[0]
+        halo = win.gids[mb:]
+        if halo.shape[0] == 0:
+            return _I64, _F64
+        pos = np.minimum(np.searchsorted(halo, gid), halo.shape[0] - 1)
+        ok = halo[pos] == gid
+        return (mb + pos[ok]).astype(np.int64), st.V[ch[ok]].copy()
     gco = np.array(np.unravel_index(gid, st.plan.counts))
     loc = win.local_of_global(gco, st.plan.counts, st.plan.periodic)
     ok = loc >= 0

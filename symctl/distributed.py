@@ -198,7 +198,8 @@ def synthesize_blocks(spec, client, output, n_blocks=None, cut=None, progress=No
            "winning_cells": summ["winning_cells"], "target_cells": summ["target_cells"],
            "obstacle_cells": summ["obstacle_cells"],
            "seconds": {"solve": round(t1 - t0, 6), "write": round(t2 - t1, 6)},
-           "workers": workers, "worker_peak_rss_mb": peaks, "distributed": rr.as_dict()}
+           "workers": workers, "worker_peak_rss_mb": peaks,
+           "client_peak_rss_mb": round(_peak_rss_kib() / 1024, 1), "distributed": rr.as_dict()}
     return rep
 
 

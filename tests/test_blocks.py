@@ -12,7 +12,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 from conftest import prop_settings
-from hypothesis import given
+from hypothesis import example, given
 from hypothesis import strategies as st
 
 from symctl import blocks as BL
@@ -196,6 +196,9 @@ def finite_specs(draw):
 @pytest.mark.property
 @prop_settings(80)
 @given(finite_specs())
+@example(("symctl: 1\nname: rnd\nkind: finite\nstates: 15\ninputs: 3\ntransitions:\n"
+          + "".join(f"  {x}:\n" if x not in (6, 12) else "" for x in range(15))
+          + "  6: {1: [3]}\n  12: {2: [6]}\ntargets: [3]\n", 2))  # a halo behind the block
 def test_random_finite_specs_equal_inprocess(case):
     text, nb = case
     check_against_inprocess(load_spec(text), nb)
