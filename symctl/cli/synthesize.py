@@ -20,7 +20,10 @@ from .main import EXIT_CODES, cli, handle_errors
 def _outputs(specs, output):
     """Output file per spec: OUTPUT itself for one spec (unless it is a
     directory), DIR/<spec file stem>.h5 for several."""
-    as_dir = len(specs) > 1 or output.endswith(os.sep) or os.path.isdir(output)
+    as_dir = len(specs) > 1 or output.endswith(os.sep)
+    if not as_dir and os.path.isdir(output):
+        raise InputError(f"-o {output} is a directory; give the controller file's name, or "
+                         f"end it with {os.sep} to write {os.path.join(output, '')}<spec>.h5")
     if not as_dir:
         out_dir = os.path.dirname(os.path.abspath(output))
         if not os.path.isdir(out_dir):
@@ -48,7 +51,7 @@ def _outputs(specs, output):
                 type=click.Path(dir_okay=False, path_type=str))
 @click.option("-o", "--output", "output", required=True, type=click.Path(path_type=str),
               help="Controller file to write (HDF5; replaced atomically); with several "
-                   "SPECs a directory: DIR/<spec name>.h5 each.")
+                   "SPECs (or ending in /) a directory: DIR/<spec file name>.h5 each.")
 @click.option("--workers", type=click.IntRange(1), metavar="N",
               help="Run on a local Dask cluster of N worker processes (docs/distributed.md).")
 @click.option("--scheduler", metavar="ADDRESS|FILE",
