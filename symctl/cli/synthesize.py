@@ -89,7 +89,7 @@ def synthesize_cmd(specs, output, workers, scheduler, blocks, cut, quiet, as_jso
     Examples:
       symctl synthesize specs/tiny/demo.yaml -o artifacts/demo.h5
       symctl synthesize specs/vehicle.yaml -o artifacts/vehicle.h5 --json | jq .seconds
-      symctl synthesize specs/vehicle.yaml -o artifacts/vehicle.h5 --workers 2 --cut x3,x4
+      symctl synthesize specs/vehicle.yaml -o artifacts/vehicle.h5 --workers 2 --cut x4=13
       symctl synthesize specs/uav/*.yaml -o artifacts/uav/ --workers 2
       symctl synthesize specs/vehicle.yaml -o v.h5 --scheduler tcp://head:8786 --blocks 64
     """
