@@ -439,13 +439,13 @@ class BlockState:
         if w.kind == "finite":
             return w.gids[local]
         counts = self.plan.counts
-        co = self.cellco[local].T.astype(np.int64)  # (d, M)
         flat = np.zeros(local.shape[0], dtype=np.int64)
-        for i in range(len(counts)):
-            gi = co[i] + w.wlo[i]
+        for i in range(len(counts)):  # one column at a time (memory)
+            gi = self.cellco[local, i].astype(np.int64) + w.wlo[i]
             if self.plan.periodic[i]:
                 gi = np.mod(gi, counts[i])
-            flat = flat * counts[i] + gi
+            flat *= counts[i]
+            flat += gi
         return flat
 
     def block_cells(self):
@@ -453,11 +453,14 @@ class BlockState:
         w = self.window
         if w.kind == "finite":
             return np.arange(self.n_cells, dtype=np.int64)
-        rng = [np.arange(w.blo[i], w.bhi[i]) for i in range(len(w.wn))]
-        mesh = np.meshgrid(*rng, indexing="ij")
-        flat = np.zeros(mesh[0].shape, dtype=np.int64)
-        for i in range(len(w.wn)):
-            flat = flat * w.wn[i] + mesh[i]
+        d = len(w.wn)
+        flat = np.zeros((1,) * d, dtype=np.int64)
+        stride = 1
+        for i in range(d - 1, -1, -1):
+            shape = [1] * d
+            shape[i] = w.bhi[i] - w.blo[i]
+            flat = flat + (np.arange(w.blo[i], w.bhi[i], dtype=np.int64) * stride).reshape(shape)
+            stride *= w.wn[i]
         return flat.reshape(-1)
 
 
@@ -559,9 +562,8 @@ def _box_block(spec, plan, b):
     for i in range(d):
         g = wlo[i] + np.arange(wn[i])
         wg.append(np.mod(g, counts[i]) if per[i] else g)
-    cellco = np.stack([m.reshape(-1) for m in np.meshgrid(*[np.arange(n) for n in wn],
-                                                           indexing="ij")], axis=1)
-    cellco = np.ascontiguousarray(cellco, dtype=np.int32)
+    cellco = np.ascontiguousarray(np.indices(tuple(int(n) for n in wn), dtype=np.int32)
+                                  .reshape(d, -1).T)
     tgt = _window_masks(grid, spec.targets, wg, True)
     obs = _window_masks(grid, spec.obstacles, wg, False)
     classes_raw_tgt = np.packbits(tgt)
@@ -758,9 +760,16 @@ def step_block(st, *msgs):
 def block_piece(st, a, z):
     """The block's results on the global cells ``a <= id < z``: (positions
     relative to ``a``, value, input, target, obstacle)."""
-    cells = st.block_cells()
-    gid = st.global_ids(cells)
-    sel = (gid >= a) & (gid < z)
+    cache = st.classes.get("_piece_ids")
+    if cache is None:  # the block's cells sorted by global id, kept while the file is written
+        cells = st.block_cells()
+        gid = st.global_ids(cells)
+        order = np.argsort(gid, kind="stable")
+        cache = st.classes["_piece_ids"] = (cells[order], gid[order])
+    cells, gid = cache
+    lo_, hi_ = np.searchsorted(gid, a), np.searchsorted(gid, z)
+    cells, gid = cells[lo_:hi_], gid[lo_:hi_]
+    sel = np.ones(cells.shape[0], dtype=bool)
     cells, gid = cells[sel], gid[sel]
     code = st.bpos[cells]
     V = st.V[cells].copy()
