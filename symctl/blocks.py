@@ -676,17 +676,41 @@ def _csr_block(spec, plan, b):
                       n_solve=int(solve.sum()))
 
 
+#: A later round that does more work than this fraction of the block's round 1
+#: (predecessor entries plus scanned box cells) stops, and the block is solved
+#: afresh with its current halo: a round of decreases costs at most about
+#: (1 + REDO_AFTER) times a fresh solve.
+REDO_AFTER = 1.0
+#: ... but never below this much work.
+REDO_MIN = 1 << 16
+
+
 def _round(st, first, seeds):
     import time
 
     from .kernels.blocks import block_round
 
     t0 = time.perf_counter()
-    stats = np.zeros(4, dtype=np.int64)
+    stats = np.zeros(5, dtype=np.int64)
+    budget = -1 if first else max(int(REDO_AFTER * st.classes.get("first_work", 0)), REDO_MIN)
     ch = block_round(st.L, first, st.bpos, st.V, st.inp, st.reached, st.counter, st.gmin,
-                     np.ascontiguousarray(seeds, dtype=np.int64), stats)
+                     np.ascontiguousarray(seeds, dtype=np.int64), stats, budget)
+    if stats[4]:
+        # too many decreases: solve the block afresh, given the current halo
+        solve = st.bpos >= 0
+        st.V[solve] = np.inf
+        st.inp[solve] = -1
+        st.reached[:] = 0
+        st.counter[:] = 0
+        st.classes["redos"] = st.classes.get("redos", 0) + 1
+        s2 = np.zeros(5, dtype=np.int64)
+        ch = block_round(st.L, True, st.bpos, st.V, st.inp, st.reached, st.counter, st.gmin,
+                         _I64, s2, -1)
+        stats[:4] += s2[:4]
+    elif first:
+        st.classes["first_work"] = int(stats[0] + stats[1])
     st.changed = ch
-    st.work = st.work + stats
+    st.work = st.work + stats[:4]
     st.rounds += 1
     st.seconds += time.perf_counter() - t0
     return st
@@ -707,7 +731,7 @@ def block_info(st):
             "solve_cells": st.n_solve, "window_cells": int(st.V.shape[0]),
             "received_bytes": st.received_bytes, "received_cells": st.received_cells,
             "seconds": st.seconds, "any_valid": st.classes.get("any_valid", True),
-            "transitions": st.classes.get("transitions", 0)}
+            "transitions": st.classes.get("transitions", 0), "redos": st.classes.get("redos", 0)}
 
 
 def outbox(st, win):
@@ -926,7 +950,7 @@ def run_rounds(spec_text, plan, ex, progress=None, submit_kw=None):
         window_cells=int(sum(i["window_cells"] for i in last)),
         cells=int(sum(i["cells"] for i in last)),
         work={"pred_entries": work[0], "box_cells_scanned": work[1], "pops": work[2],
-              "pair_evaluations": work[3],
+              "pair_evaluations": work[3], "fresh_solves": int(sum(i["redos"] for i in last)),
               "block_seconds": float(sum(i["seconds"] for i in last))},
         per_round=per_round)
     return sts, last, rep

@@ -252,3 +252,30 @@ def test_block_window_reach_covers_every_successor():
                 gco = np.where(ab.grid.periodic[:, None], np.mod(gco, ab.grid.counts[:, None]),
                                gco)
                 assert (w.local_of_global(gco, plan.counts, plan.periodic) >= 0).all()
+
+
+def test_rounds_that_solve_afresh_give_the_same_controller(monkeypatch):
+    # every later round stops at once and the block is solved afresh with its
+    # current halo: still the least fixpoint, and the same inputs
+    monkeypatch.setattr(BL, "REDO_AFTER", 0.0)
+    monkeypatch.setattr(BL, "REDO_MIN", 0)
+    for path, nb in (("specs/tiny/demo.yaml", 4), ("specs/fig3.yaml", 3)):
+        rep = check_against_inprocess(load_spec(path), nb)
+        assert rep.rounds > 1 and rep.work["fresh_solves"] > 0
+
+
+@pytest.mark.property
+@prop_settings(25)
+@given(ode_specs())
+def test_random_ode_specs_solved_afresh(case):
+    text, nb = case
+    spec = load_spec(text)
+    try:
+        plan = BL.plan_blocks(spec, nb)
+    except InputError:
+        return
+    BL.REDO_AFTER, BL.REDO_MIN = 0.0, 0
+    try:
+        check_against_inprocess(spec, plan.n_blocks)
+    finally:
+        BL.REDO_AFTER, BL.REDO_MIN = 1.0, 1 << 16

@@ -49,8 +49,9 @@ NEVER = -1
 
 INF = np.inf
 
-#: ``stats`` entries written by :func:`block_round`.
-ST_PRED, ST_SCAN, ST_POP, ST_EVAL = 0, 1, 2, 3
+#: ``stats`` entries written by :func:`block_round` (``ST_ABORT``: 1 when the
+#: round stopped at its work budget).
+ST_PRED, ST_SCAN, ST_POP, ST_EVAL, ST_ABORT = 0, 1, 2, 3, 4
 
 
 @njit(cache=True, nogil=True, inline='always')
@@ -135,7 +136,7 @@ def _preds(kind, nu, y, u, j, q, wn, wper, wstr, dep_mask, cls_coords, off_lo, e
 
 
 @njit(cache=True, nogil=True)
-def block_round(L, first, bpos, V, inp, reached, counter, gmin, seeds, stats):
+def block_round(L, first, bpos, V, inp, reached, counter, gmin, seeds, stats, budget):
     """One exact local solve of a block, given the values of its halo.
 
     Computes, on the block's cells ``x`` (``bpos[x] >= 0``),
@@ -172,9 +173,14 @@ def block_round(L, first, bpos, V, inp, reached, counter, gmin, seeds, stats):
     gmin : (Mb,) float64, in/out (set in round 1)
     seeds : (S,) int64
         Window cells whose value decreased since the last round (halo).
-    stats : (4,) int64, in/out
+    stats : (5,) int64, in/out
         Work: predecessor entries, box cells scanned, cells popped, pairs
-        evaluated.
+        evaluated; abort flag.
+    budget : int
+        A later round stops (``stats[ST_ABORT] = 1``, the block's values
+        partly updated) once its predecessor entries plus scanned cells
+        exceed ``budget`` (< 0: no limit); the caller then solves the block
+        afresh (a round 1 with the current halo), which is exact too.
 
     Returns
     -------
@@ -316,7 +322,11 @@ def block_round(L, first, bpos, V, inp, reached, counter, gmin, seeds, stats):
     done = np.zeros(Nw, dtype=np.uint8)
     changed = np.empty(16, dtype=np.int64)
     nch = 0
+    w0 = stats[ST_PRED] + stats[ST_SCAN]
     while n > 0:
+        if budget >= 0 and stats[ST_PRED] + stats[ST_SCAN] - w0 > budget:
+            stats[ST_ABORT] = 1
+            break
         v, y, n = heap_pop(hv, hx, n)
         if done[y] or v > V[y]:
             continue
