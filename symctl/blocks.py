@@ -680,7 +680,7 @@ def _csr_block(spec, plan, b):
 #: (predecessor entries plus scanned box cells) stops, and the block is solved
 #: afresh with its current halo: a round of decreases costs at most about
 #: (1 + REDO_AFTER) times a fresh solve.
-REDO_AFTER = 1.0
+REDO_AFTER = 0.25
 #: ... but never below this much work.
 REDO_MIN = 1 << 16
 

@@ -274,8 +274,9 @@ def test_random_ode_specs_solved_afresh(case):
         plan = BL.plan_blocks(spec, nb)
     except InputError:
         return
+    saved = BL.REDO_AFTER, BL.REDO_MIN
     BL.REDO_AFTER, BL.REDO_MIN = 0.0, 0
     try:
         check_against_inprocess(spec, plan.n_blocks)
     finally:
-        BL.REDO_AFTER, BL.REDO_MIN = 1.0, 1 << 16
+        BL.REDO_AFTER, BL.REDO_MIN = saved
