@@ -51,7 +51,7 @@ fig5: artifacts/vehicle.h5
 	$(PY) scripts/vehicle_figs.py 5 --controller artifacts/vehicle.h5 -o artifacts/fig5.png
 
 ## the five UAV controllers of Section V (one per target; about 10 s)
-UAV_TARGETS := a1 a2 a3 a4 base
+UAV_TARGETS := a1 a2 a3 a4 base base1 base2
 UAV_H5 := $(UAV_TARGETS:%=artifacts/uav-%.h5)
 artifacts/uav-%.h5: specs/uav/%.yaml $(STAMP)
 	$(SYMCTL) synthesize $< -o $@ -q

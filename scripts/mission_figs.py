@@ -4,8 +4,9 @@ the event log and the trajectories this script draws.
 
 Fig. 7: timeline of the runtime-assurance interventions per UAV (plan
 recognition monitoring, mission planning, collision avoidance).  Fig. 8: six
-3-D scenes of the mission: areas, obstacles, flown trajectories (UAV1 red,
-UAV2 blue) and the teammates' predicted (virtual) trajectories.
+3-D scenes of the mission: areas, pads, obstacles, flown trajectories (UAV1
+red, UAV2 blue), the teammates' predicted (virtual) trajectories and the
+collision-avoidance trajectory computed when H_dyn appears.
 """
 
 from __future__ import annotations
@@ -92,13 +93,15 @@ def draw_box(ax, b, color, alpha):
 def fig8(scenario, events, flown, predicted, summary, out):
     spec_dir = ROOT / "specs" / "uav"
     areas, obstacles = [], []
-    for t in ("a1", "a2", "a3", "a4", "base"):
+    # the release areas and the hover boxes above the pads (each UAV's base)
+    for t in ("a1", "a2", "a3", "a4", "base1", "base2"):
         sp = yaml.safe_load((spec_dir / f"{t}.yaml").read_text())
         tg = sp["target"]
         areas.append(tg[0] if isinstance(tg, list) else tg)
-        if t == "base":
-            obstacles = sp.get("obstacles", [])
+        obstacles = sp.get("obstacles", [])
     dyn = scenario.get("dynamic_obstacle")
+    pads = {u["name"]: u["start"] for u in scenario.get("uavs", [])}
+    ca = [e for e in events if e["component"] == "CA" and e.get("trajectory")]
     T = summary["steps"]
     marks = sorted({e["step"] for e in events if e["component"] in ("PR", "CA", "MP")})
     picks = np.linspace(0, len(marks) - 1, 6).astype(int) if marks else []
@@ -116,6 +119,14 @@ def fig8(scenario, events, flown, predicted, summary, out):
             Y = X[: s + 1]
             ax.plot(Y[:, 0], Y[:, 1], Y[:, 2], color=COLORS[u], lw=1.8, label=u)
             ax.scatter(*Y[-1], color=COLORS[u], s=18)
+        for u, pad in pads.items():
+            ax.scatter(*pad, marker="s", color=COLORS.get(u, "k"), s=14)
+        for e in ca:
+            if e["step"] <= s:
+                # the collision-avoidance trajectory computed at the insertion
+                P = np.asarray(e["trajectory"])
+                ax.plot(P[:, 0], P[:, 1], P[:, 2], color="k", ls="--", lw=0.9)
+                ax.scatter(*P[0], marker="^", color="k", s=30)
         for p in predicted:
             if p["step"] <= s and p["step"] >= s - 40:
                 for name, path in p["paths"].items():
@@ -132,8 +143,10 @@ def fig8(scenario, events, flown, predicted, summary, out):
         ax.set_title(f"({'abcdef'[k]}) step {s}", fontsize=10)
         if k == 0:
             ax.legend(fontsize=7, loc="upper left")
-    fig.suptitle("Fig. 8: mission scenes (green: release areas and base, grey: hill and fires, "
-                 "red box: H_dyn; dotted: predicted trajectories of the teammate)")
+    fig.suptitle("Fig. 8: mission scenes (green: release areas and the hover boxes above the "
+                 "pads (squares), grey: hill and fires, red box: H_dyn; dotted: predicted "
+                 "trajectories of the teammate; black dashed from the triangle: the "
+                 "collision-avoidance trajectory)", fontsize=10)
     fig.savefig(out, dpi=110, bbox_inches="tight")
     print(f"wrote {out}")
 

@@ -27,7 +27,8 @@ Groups (:data:`GROUPS`):
 ``python -m symctl.warmup [GROUP ...]`` warms the named groups (default: all)
 and prints one line per group to stderr; ``make install`` runs it to fill
 numba's cache.  Long-running commands (``mission-run``, ``simulate
---inject``) call :func:`warm` before their first step.
+--inject``) call :func:`prepare` before their first step: :func:`warm`, and
+the kernel arrays (predecessor index) of their controllers.
 
 :func:`dispatchers` and :func:`signatures` list the compiled functions and
 their loaded specializations, to check that nothing is compiled or loaded
@@ -40,7 +41,6 @@ from __future__ import annotations
 import copy
 import sys
 import time
-
 
 from .errors import InputError
 
@@ -203,6 +203,32 @@ def warm(groups=None, progress=None):
         if progress is not None:
             progress(g, out[g])
     return out
+
+
+def prepare(artifacts, groups=("insertion",)):
+    """Warm ``groups`` (:func:`warm`) and build the kernel arrays of each
+    artifact (its predecessor index, cached on it), so that an insertion
+    into them later pays neither: what an operating controller does before
+    it may need to react.
+
+    Parameters
+    ----------
+    artifacts : iterable of Artifact
+    groups : iterable of str
+
+    Returns
+    -------
+    (float, float)
+        Seconds spent loading the kernels, and building the arrays.
+    """
+    from .insertion import system_arrays
+
+    t0 = time.perf_counter()
+    warm(groups)
+    t1 = time.perf_counter()
+    for art in artifacts:
+        system_arrays(art).system()
+    return t1 - t0, time.perf_counter() - t1
 
 
 def dispatchers():

@@ -172,6 +172,21 @@ def test_injection_through_the_command_line(vehicle, tmp_path):
 
 
 @pytest.mark.cli
+def test_inject_warms_up_before_step_0(uav):
+    path, _ = uav
+    r = run("simulate", str(path), "--runs", "5", "--seed", "1", "--json",
+            "--inject", "2:x=0.22:0.5,y=0.55:0.58,z=0.5:0.85")
+    assert r.returncode == 0, r.stderr
+    w = json.loads(r.stdout)["warm_up_s"]
+    assert w["total"] == pytest.approx(w["kernels"] + w["controller"]) and w["kernels"] > 0
+    (line,) = [ln for ln in r.stderr.splitlines() if "warm-up" in ln]
+    assert line.startswith("symctl: warm-up before step 0: ")
+    # nothing to insert: no warm-up
+    r = run("simulate", str(path), "--runs", "5", "--seed", "1", "--json")
+    assert "warm_up_s" not in json.loads(r.stdout) and "warm-up" not in r.stderr
+
+
+@pytest.mark.cli
 @pytest.mark.parametrize("args, needle", [
     (["--from", "100,2,0,10"], "outside the domain"),
     (["--from", "2,2,0"], "coordinates"),

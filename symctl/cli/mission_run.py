@@ -16,6 +16,7 @@ from .main import EXIT_CODES, cli, handle_errors
 
 _KEYS = {"controllers", "targets", "end", "uavs", "dynamic_obstacle", "hold", "steps", "seed",
          "observation", "kappa", "initial_plan"}
+_UAV_KEYS = {"name", "start", "takeoff", "base"}
 
 
 def load_scenario(path):
@@ -29,6 +30,35 @@ def load_scenario(path):
     for k in ("controllers", "targets", "uavs"):
         if k not in sc:
             raise InputError(f"{path}: missing key {k!r}")
+    if not isinstance(sc["controllers"], dict):
+        raise InputError(f"{path}: controllers: expected a mapping name -> controller file")
+    if not isinstance(sc["uavs"], list) or not 1 <= len(sc["uavs"]) <= 2:
+        raise InputError(f"{path}: uavs: expected a list of one or two UAVs")
+    for i, u in enumerate(sc["uavs"]):
+        where = f"{path}: uavs[{i}]"
+        if not isinstance(u, dict):
+            raise InputError(f"{where}: expected a mapping {{name, start, takeoff, base}}")
+        bad = set(u) - _UAV_KEYS
+        if bad:
+            raise InputError(f"{where}: unknown key(s) {', '.join(sorted(map(str, bad)))}; "
+                             f"expected: {', '.join(sorted(_UAV_KEYS))}")
+        for k in ("name", "start", "takeoff"):
+            if k not in u:
+                raise InputError(f"{where}: missing key {k!r}")
+        try:
+            start = [float(v) for v in u["start"]]
+        except (TypeError, ValueError):
+            start = None
+        if start is None or len(start) != 3 or not all(np.isfinite(start)):
+            raise InputError(f"{where}.start: expected [x, y, z] (the UAV's pad), got "
+                             f"{u['start']!r}")
+        if isinstance(u["takeoff"], bool) or not isinstance(u["takeoff"], int) \
+                or u["takeoff"] < 0:
+            raise InputError(f"{where}.takeoff: expected a step >= 0, got {u['takeoff']!r}")
+        base = u.get("base", sc.get("end", "base"))
+        if base not in sc["controllers"]:
+            raise InputError(f"{where}.base: {base!r} is not one of the controllers "
+                             f"({', '.join(map(str, sc['controllers']))})")
     return sc
 
 
@@ -37,13 +67,24 @@ def load_scenario(path):
 @click.option("-o", "--output", "out_dir", type=click.Path(file_okay=False),
               help="Directory for events.jsonl, flown-<UAV>.csv, predicted.json, summary.json.")
 @click.option("-q", "--quiet", is_flag=True, help="Only the final summary line on stdout.")
+@click.option("--no-warm-up", "no_warm_up", is_flag=True,
+              help="Do not load the kernels before step 0 (the first insertion pays for it; to "
+                   "measure what the warm-up saves).")
 @handle_errors
-def mission_run_cmd(scenario, out_dir, quiet):
+def mission_run_cmd(scenario, out_dir, quiet, no_warm_up):
     """Run the two-UAV firefighting SCENARIO (YAML, e.g.
     specs/mission/firefighting.yaml): each UAV with its own runtime-assurance
     stack (input manager, plan recognition of the teammate, mission
     replanning, emergency monitor with collision avoidance by obstacle
     insertion, mode switch, waypoint manager), without communication.
+
+    Before step 0 each UAV loads the insertion kernels and builds its
+    controllers' kernel arrays (event "warm-up", with its duration), so the
+    collision avoidance at the dynamic obstacle is timed without them: its
+    CA event gives latency_s per controller (insertion + new trajectory to
+    the target), insertion_s per controller and total_s.  Each UAV lands on
+    its own pad (its start); the separation monitor keeps kappa between
+    flying UAVs and the pads' distance to a UAV on the ground.
 
     Prints the event log as JSON Lines (step, uav, component, event, ...)
     and a final summary line.
@@ -52,6 +93,8 @@ def mission_run_cmd(scenario, out_dir, quiet):
     Examples:
       make uav-controllers
       symctl mission-run specs/mission/firefighting.yaml -o artifacts/mission -q
+      symctl mission-run specs/mission/firefighting.yaml | jq -c 'select(.component == "CA")
+        | {total_s, latency_s}'
     """
     sc = load_scenario(scenario)
     named = {}
@@ -76,7 +119,8 @@ def mission_run_cmd(scenario, out_dir, quiet):
                       hold=int(sc.get("hold", 4)), steps=int(sc.get("steps", 600)),
                       seed=int(sc.get("seed", 1)), noise=float(obs.get("noise", 0.02)),
                       drop=float(obs.get("drop", 0.1)), kappa=float(sc.get("kappa", 0.15)),
-                      dynamic=dyn, initial_plan=sc.get("initial_plan"))
+                      dynamic=dyn, initial_plan=sc.get("initial_plan"),
+                      warm_up=not no_warm_up)
     if not quiet:
         for e in res["events"]:
             click.echo(json.dumps(e))

@@ -11,7 +11,7 @@ import sys
 import click
 import numpy as np
 
-from .. import artifact
+from .. import artifact, warmup
 from ..errors import InputError, OutputError
 from ..insertion import MODES, history_entry, insert, obstacle_cells
 from ..simulation import (DISTURBANCES, RUNNING, Injection, check_start, simulate, summary,
@@ -118,6 +118,10 @@ def simulate_cmd(controller, start, runs, steps, disturbance, seed, injects, inj
     A run stops at the target, at a cell without a symbol, outside the
     domain, in an obstacle, or after --steps.
 
+    With --inject the insertion kernels are loaded and the controller's
+    kernel arrays built before step 0 (a line on stderr says how long), so
+    that each injection's latency counts the insertion alone.
+
     \b
     CSV columns: step,t,<states>,<inputs>,cell,mode  (mode: running, injected,
     target, no-symbol, lost-symbol, domain-exit, obstacle-hit, max-steps);
@@ -162,6 +166,14 @@ def simulate_cmd(controller, start, runs, steps, disturbance, seed, injects, inj
             disk.history.append(history_entry(rep, ij.boxes, (), names))
             artifact.save(controller, disk)
 
+    warm_s = None
+    if injections:
+        # load the insertion kernels and build the controller's kernel arrays
+        # now, so that each injection is timed without them
+        tk, ta = warmup.prepare([art])
+        warm_s = {"kernels": tk, "controller": ta, "total": tk + ta}
+        click.echo(f"symctl: warm-up before step 0: {tk + ta:.2f} s (insertion kernels "
+                   f"{tk:.2f} s, controller arrays {ta:.2f} s)", err=True)
     tr = simulate(art, spec, X0, steps=steps, disturbance=disturbance, seed=seed,
                   injections=injections, substeps=substeps,
                   on_injection=persist_cb if persist else None)
@@ -183,4 +195,6 @@ def simulate_cmd(controller, start, runs, steps, disturbance, seed, injects, inj
                  "value_bound": float(tr.bound[0]), "insertions": inj}
         else:
             d = dict(summary(tr), insertions=inj)
+        if warm_s is not None:
+            d["warm_up_s"] = warm_s
         click.echo(json.dumps(d))
