@@ -605,14 +605,14 @@ def bench_mission(ctx: Context) -> Section:
             sec.checks.append(Check(subject="mission-plan", goal="<= 50 ms for 8 targets",
                                     measured=ms, limit=50.0, unit="ms", passed=ms <= 50.0))
     names = ["a1", "a2", "a3", "a4", "base"]
-    paths = {t: os.path.join(ctx.out_dir, f"uav-{t}.h5") for t in names}
+    paths = {t: os.path.join(ctx.out_dir, f"uav-{t}.h5") for t in names + ["base1", "base2"]}
     for t, p in paths.items():
         if not os.path.exists(p):
             r = run_child([ctx.symctl, "synthesize", f"specs/uav/{t}.yaml", "-o", p, "-q"])
             if r.returncode != 0:
                 sec.errors.append(f"specs/uav/{t}.yaml: {r.stderr.strip()}")
                 return sec
-    named = {t: artifact.load(p) for t, p in paths.items()}
+    named = {t: artifact.load(paths[t]) for t in names}
     specs = {t: load_spec(a.spec_text) for t, a in named.items()}
     x0 = winning_starts(named["a3"], 1, seed=3)
     tr = simulate(named["a3"], specs["a3"], x0, steps=400, seed=4)
@@ -637,6 +637,12 @@ def bench_mission(ctx: Context) -> Section:
     else:
         sec.errors.append(f"mission-run: {r.stderr.strip()}")
     return sec
+
+
+# benchmarks in modules of their own (bench/*.py), registered here
+import ca  # noqa: E402
+
+ca.register(benchmark, Section, Column, Check, run_child)
 
 
 # --------------------------------------------------------------------------- output
