@@ -79,13 +79,23 @@ def test_the_check_sees_a_missing_group():
 
 
 def test_dispatchers_found():
+    # oracle: the functions decorated with @njit in the kernel modules' source
+    import re
+
     from symctl import warmup
 
-    d = warmup.dispatchers()
-    assert {"symctl.kernels.dijkstra.dijkstra", "symctl.kernels.insertion.stopgap_wave",
-            "symctl.rowsets.stopgap_rows"} <= set(d)
-    assert all(k.split(".")[-1] in dir(__import__(k.rsplit(".", 1)[0], fromlist=["x"]))
-               for k in d)
+    expected = set()
+    for mod in warmup.KERNEL_MODULES:
+        path = ROOT / (mod.replace(".", "/") + ".py")
+        for name in re.findall(r"^@njit[^\n]*\ndef (\w+)", path.read_text(), flags=re.M):
+            expected.add(f"{mod}.{name}")
+    assert len(expected) > 20
+    assert set(warmup.dispatchers()) == expected
+    # every module with kernels is listed
+    with_kernels = {str(p.relative_to(ROOT).with_suffix("")).replace("/", ".")
+                    for p in (ROOT / "symctl").rglob("*.py")
+                    if re.search(r"^@(njit|numba\.njit|jit)\b", p.read_text(), flags=re.M)}
+    assert with_kernels <= set(warmup.KERNEL_MODULES)
 
 
 def test_unknown_group():
