@@ -310,3 +310,20 @@ def test_doc_vehicle_example_matches():
     (fig3,) = [b for b in _doc_examples() if "fig3" in b]
     f = load_spec(fig3)
     assert f.n_states == 6 and f.succ_ptr[2 * 2 + 1] == f.succ_ptr[2 * 2 + 2]  # (2, b) unavailable
+
+
+def test_objective_defaults_to_reach_avoid():
+    assert load_spec(VEHICLE).objective == "reach-avoid"
+    assert load_spec(FINITE).objective == "reach-avoid"
+    assert load_spec(VEHICLE.replace("kind: ode\n", "kind: ode\nobjective: reach-avoid\n")).objective \
+        == "reach-avoid"
+
+
+@pytest.mark.parametrize("value", ["safety-game", "reach", "3", "[reach-avoid]"])
+def test_unknown_objective_names_the_allowed_values(value):
+    for text in (VEHICLE.replace("kind: ode\n", f"kind: ode\nobjective: {value}\n"),
+                 FINITE.replace("kind: finite\n", f"kind: finite\nobjective: {value}\n")):
+        with pytest.raises(SpecError) as ei:
+            load_spec(text, source="s.yaml")
+        assert ei.value.key == "objective"
+        assert "expected one of: reach-avoid" in str(ei.value)
