@@ -33,7 +33,12 @@ from .errors import ExpressionError
 
 __all__ = [
     "Expr",
+    "Node",
+    "Predicate",
     "compile_expr",
+    "compile_predicate",
+    "eval_tree",
+    "substitute",
     "eval_constant",
     "FUNCTIONS",
     "CONSTANTS",
@@ -108,6 +113,78 @@ _UNARYOPS = {
 
 _MAX_TEXT = 10_000
 
+#: Comparison operators of predicates (``where:``), by AST node type.
+_CMPOPS = {
+    ast.Lt: "<", ast.LtE: "<=", ast.Gt: ">", ast.GtE: ">=", ast.Eq: "==", ast.NotEq: "!=",
+}
+
+
+class Node:
+    """A node of an expression tree (what :mod:`symctl.intervals` and
+    :mod:`symctl.derivative` work on).
+
+    Attributes
+    ----------
+    op : str
+        ``"num"`` (a literal: ``value``, ``exact`` tells whether the double
+        equals the literal written, ``name`` is the literal's text), ``"const"`` (``name`` in pi, e, inf),
+        ``"var"`` (``name``), a binary operator ``+ - * / ** %``, ``"neg"``,
+        ``"pos"``, a function name of :data:`FUNCTIONS`; in predicates also a
+        comparison ``< <= > >= == !=`` and ``and``, ``or``, ``not``.
+    args : tuple of Node
+    """
+
+    __slots__ = ("op", "args", "value", "exact", "name")
+
+    def __init__(self, op, args=(), value=None, exact=True, name=None):
+        self.op = op
+        self.args = tuple(args)
+        self.value = value
+        self.exact = exact
+        self.name = name
+
+    def __repr__(self):
+        if self.op == "num":
+            return repr(self.value)
+        if self.op in ("var", "const"):
+            return self.name
+        if self.op in ("neg", "pos", "not"):
+            return f"{ {'neg': '-', 'pos': '+', 'not': 'not '}[self.op]}({self.args[0]!r})"
+        if self.op in _INFIX:
+            return "(" + f" {self.op} ".join(repr(a) for a in self.args) + ")"
+        return f"{self.op}(" + ", ".join(repr(a) for a in self.args) + ")"
+
+    def names(self):
+        """Names of the ``var`` leaves: set of str."""
+        out = set()
+        stack = [self]
+        while stack:
+            n = stack.pop()
+            if n.op == "var":
+                out.add(n.name)
+            stack.extend(n.args)
+        return out
+
+
+_INFIX = ("+", "-", "*", "/", "**", "%", "<", "<=", ">", ">=", "==", "!=", "and", "or")
+
+
+def exact_literal(text, value):
+    """Whether the double ``value`` equals the decimal literal ``text``."""
+    from fractions import Fraction
+
+    try:
+        return Fraction(str(text).replace("_", "")) == Fraction(value)
+    except (ValueError, ZeroDivisionError, OverflowError):
+        return False
+
+
+def num_node(v):
+    """A literal read as a YAML number: exact when it is an integer or when
+    its shortest decimal form equals the double (``0.5`` yes, ``0.1`` no)."""
+    v = float(v)
+    return Node("num", value=v, exact=(not math.isfinite(v)) or exact_literal(repr(v), v), name=repr(v))
+
 _ALLOWED_HELP = (
     "allowed: numbers, pi, e, inf, declared names, + - * / ** %, unary + -, "
     "and calls " + ", ".join(sorted(FUNCTIONS)) + " with positional arguments"
@@ -139,19 +216,24 @@ class Expr:
     is_constant : bool
         True when the expression uses no declared name.
 
+    tree : Node
+        The expression tree (for interval evaluation and differentiation).
+
     Calling ``expr(env)`` with ``env`` a mapping name -> float or ndarray
     returns a float or an ndarray (numpy broadcasting of the inputs).  Floating
     point warnings are suppressed: a division by zero gives ``inf``/``nan``,
     which callers check where it matters.
     """
 
-    __slots__ = ("text", "names", "_fn", "_const")
+    __slots__ = ("text", "names", "_fn", "_const", "tree")
 
-    def __init__(self, text: str, names: frozenset, fn: Callable, const: Optional[float]):
+    def __init__(self, text: str, names: frozenset, fn: Callable, const: Optional[float],
+                 tree: Optional[Node] = None):
         self.text = text
         self.names = names
         self._fn = fn
         self._const = const
+        self.tree = tree if tree is not None else num_node(const)
 
     @property
     def is_constant(self) -> bool:
@@ -200,7 +282,7 @@ class _Compiler:
             return "no names may be used here, only numbers and pi, e, inf"
         return "declared names: " + ", ".join(sorted(self.names))
 
-    # Each visit returns (closure, constant-or-None).
+    # Each visit returns (closure, constant-or-None, Node).
     def visit(self, node):
         if isinstance(node, ast.Constant):
             v = node.value
@@ -213,15 +295,18 @@ class _Compiler:
                 c = float(v)
             except OverflowError:
                 self.fail(f"number {self.seg(node)} is too large in {self.text!r}")
-            return None, c
+            seg = ast.get_source_segment(self.text, node)
+            lit = (seg if seg is not None else repr(v)).replace("_", "")
+            exact = exact_literal(lit, c) if not isinstance(v, int) else float(c) == v
+            return None, c, Node("num", value=c, exact=exact, name=lit if not isinstance(v, int) else str(v))
 
         if isinstance(node, ast.Name):
             n = node.id
             if n in self.names:
                 self.used.add(n)
-                return (lambda env, n=n: env[n]), None
+                return (lambda env, n=n: env[n]), None, Node("var", name=n)
             if n in CONSTANTS:
-                return None, CONSTANTS[n]
+                return None, CONSTANTS[n], Node("const", name=n, value=CONSTANTS[n])
             if n in FUNCTIONS:
                 self.fail(f"function '{n}' used without a call in {self.text!r}")
             self.fail(f"unknown name '{n}' in {self.text!r}; {self.declared_text()}")
@@ -234,7 +319,7 @@ class _Compiler:
                     "allowed operators: + - * / ** %"
                 )
             fn = op[0]
-            return self.combine(fn, [node.left, node.right])
+            return self.combine(fn, [node.left, node.right], op[1])
 
         if isinstance(node, ast.UnaryOp):
             op = _UNARYOPS.get(type(node.op))
@@ -243,7 +328,7 @@ class _Compiler:
                     f"unary operator in '{self.seg(node)}' is not allowed in {self.text!r}; "
                     "allowed: unary + and -"
                 )
-            return self.combine(op[0], [node.operand])
+            return self.combine(op[0], [node.operand], "neg" if op[1] == "-" else "pos")
 
         if isinstance(node, ast.Call):
             if not isinstance(node.func, ast.Name):
@@ -271,7 +356,7 @@ class _Compiler:
                     f"function '{fname}' takes {_arity_text(lo, hi)}, got {nargs} "
                     f"in '{self.seg(node)}' (in {self.text!r})"
                 )
-            return self.combine(impl, node.args)
+            return self.combine(impl, node.args, fname)
 
         what = {
             ast.Attribute: "attribute access",
@@ -289,28 +374,52 @@ class _Compiler:
         }.get(type(node), type(node).__name__)
         self.fail(f"{what} not allowed: '{self.seg(node)}' in {self.text!r}; {_ALLOWED_HELP}")
 
-    def combine(self, fn, children):
+    def combine(self, fn, children, op):
         parts = [self.visit(c) for c in children]
-        if all(c is not None for _, c in parts):
+        tree = Node(op, [t for _, _, t in parts])
+        if all(c is not None for _, c, _ in parts):
             with np.errstate(all="ignore"):
-                val = fn(*[c for _, c in parts])
-            return None, float(val)
+                val = fn(*[c for _, c, _ in parts])
+            return None, float(val), tree
         closures = [
-            (f if f is not None else (lambda env, c=c: c)) for f, c in parts
+            (f if f is not None else (lambda env, c=c: c)) for f, c, _ in parts
         ]
         if len(closures) == 1:
             (a,) = closures
-            return (lambda env: fn(a(env))), None
+            return (lambda env: fn(a(env))), None, tree
         if len(closures) == 2:
             a, b = closures
-            return (lambda env: fn(a(env), b(env))), None
+            return (lambda env: fn(a(env), b(env))), None, tree
         if len(closures) == 3:
             a, b, c = closures
-            return (lambda env: fn(a(env), b(env), c(env))), None
-        return (lambda env: fn(*[g(env) for g in closures])), None
+            return (lambda env: fn(a(env), b(env), c(env))), None, tree
+        return (lambda env: fn(*[g(env) for g in closures])), None, tree
+
+    # -- predicates (``where:``) ---------------------------------------------
+    def visit_bool(self, node):
+        """A predicate: comparisons of expressions joined by and/or/not."""
+        if isinstance(node, ast.BoolOp):
+            op = "and" if isinstance(node.op, ast.And) else "or"
+            return Node(op, [self.visit_bool(v) for v in node.values])
+        if isinstance(node, ast.UnaryOp) and isinstance(node.op, ast.Not):
+            return Node("not", [self.visit_bool(node.operand)])
+        if isinstance(node, ast.Compare):
+            sides = [node.left] + list(node.comparators)
+            trees = [self.visit(x)[2] for x in sides]
+            cmps = []
+            for k, op in enumerate(node.ops):
+                sym = _CMPOPS.get(type(op))
+                if sym is None:
+                    self.fail(f"comparison in '{self.seg(node)}' is not allowed in {self.text!r}; "
+                              "allowed: < <= > >= == !=")
+                cmps.append(Node(sym, [trees[k], trees[k + 1]]))
+            return cmps[0] if len(cmps) == 1 else Node("and", cmps)
+        self.fail(f"expected a condition (a comparison such as 'x1*sin(x2) >= -0.91', "
+                  f"joined by and, or, not), got '{self.seg(node)}' in {self.text!r}")
 
 
-def compile_expr(text, names: Iterable[str] = (), key: str = "", source: Optional[str] = None) -> Expr:
+def compile_expr(text, names: Iterable[str] = (), key: str = "", source: Optional[str] = None,
+                 predicate: bool = False) -> Expr:
     """Compile an expression.
 
     Parameters
@@ -323,6 +432,8 @@ def compile_expr(text, names: Iterable[str] = (), key: str = "", source: Optiona
         Key path for error messages (e.g. ``"dynamics.x1"``).
     source : str, optional
         Spec file name for error messages.
+    predicate : bool
+        Internal: parse a condition (see :func:`compile_predicate`).
 
     Raises
     ------
@@ -339,7 +450,9 @@ def compile_expr(text, names: Iterable[str] = (), key: str = "", source: Optiona
             c = float(text)
         except OverflowError:
             raise ExpressionError(key, f"number {_short(text)} is too large", source) from None
-        return Expr(repr(text), frozenset(), None, c)
+        tree = Node("num", value=c, exact=True, name=str(int(text))) \
+            if isinstance(text, (int, np.integer)) and float(c) == text else num_node(c)
+        return Expr(repr(text), frozenset(), None, c, tree)
     if not isinstance(text, str):
         raise ExpressionError(
             key, f"expected a number or an expression string, got {_short(text)}", source
@@ -360,10 +473,116 @@ def compile_expr(text, names: Iterable[str] = (), key: str = "", source: Optiona
         raise ExpressionError(key, f"cannot parse expression {_short(text)}", source) from None
     comp = _Compiler(clean, names, key, source)
     try:
-        fn, const = comp.visit(tree.body)
+        if predicate:
+            return comp, comp.visit_bool(tree.body)
+        fn, const, node = comp.visit(tree.body)
     except RecursionError:
         raise ExpressionError(key, f"expression is nested too deeply: {_short(text)}", source) from None
-    return Expr(text, frozenset(comp.used), fn, const)
+    return Expr(text, frozenset(comp.used), fn, const, node)
+
+
+class Predicate:
+    """A compiled condition of a set entry (``where: x1*sin(x2) >= -0.91``).
+
+    Attributes
+    ----------
+    text : str
+    names : frozenset of str
+        Declared names it reads.
+    tree : Node
+        Comparisons (``< <= > >= == !=``) of expression trees, joined by
+        ``and``, ``or``, ``not``.
+
+    Calling ``pred(env)`` evaluates it pointwise in float64 (``bool`` array);
+    a comparison with an undefined (``nan``) side is false there.  Sound
+    per-cell decisions use :func:`symctl.intervals.decide` instead.
+    """
+
+    __slots__ = ("text", "names", "tree")
+
+    def __init__(self, text, names, tree):
+        self.text = text
+        self.names = names
+        self.tree = tree
+
+    def __call__(self, env):
+        with np.errstate(all="ignore"):
+            return np.asarray(eval_tree(self.tree, env), dtype=bool)
+
+    def __repr__(self):
+        return f"Predicate({self.text!r})"
+
+
+def compile_predicate(text, names: Iterable[str] = (), key: str = "",
+                      source: Optional[str] = None) -> Predicate:
+    """Compile a condition: comparisons of expressions of the expression
+    language, joined by ``and``, ``or``, ``not`` (chains ``0 <= x <= 1`` mean
+    ``and``).
+
+    Raises
+    ------
+    ExpressionError
+        On a syntax error, a construct outside the whitelist, or a top level
+        that is not a condition.
+    """
+    if not isinstance(text, str):
+        raise ExpressionError(key, f"expected a condition (a string such as 'x1 >= 0'), got "
+                              f"{_short(text)}", source)
+    comp, tree = compile_expr(text, names, key, source, predicate=True)
+    return Predicate(text, frozenset(comp.used), tree)
+
+
+_TREE_FUNCS = {
+    "+": np.add, "-": np.subtract, "*": np.multiply, "/": np.divide, "**": np.power,
+    "%": np.mod, "neg": np.negative, "pos": np.positive,
+    "<": np.less, "<=": np.less_equal, ">": np.greater, ">=": np.greater_equal,
+    "==": np.equal, "!=": np.not_equal,
+}
+
+
+def eval_tree(node, env):
+    """Evaluate an expression or predicate tree pointwise in float64.
+
+    ``env`` maps the ``var`` names to floats or arrays (numpy broadcasting).
+    Nodes made by :mod:`symctl.derivative` (``dmax``, ``dmin``) are
+    understood too.
+    """
+    op = node.op
+    if op == "num" or op == "const":
+        return node.value
+    if op == "var":
+        return env[node.name]
+    args = [eval_tree(a, env) for a in node.args]
+    if op == "and":
+        out = args[0]
+        for a in args[1:]:
+            out = np.logical_and(out, a)
+        return out
+    if op == "or":
+        out = args[0]
+        for a in args[1:]:
+            out = np.logical_or(out, a)
+        return out
+    if op == "not":
+        return np.logical_not(args[0])
+    if op == "dmax":  # derivative of max(a, b): da where a >= b, else db
+        return np.where(args[0] >= args[1], args[2], args[3])
+    if op == "dmin":
+        return np.where(args[0] <= args[1], args[2], args[3])
+    fn = _TREE_FUNCS.get(op)
+    if fn is None:
+        fn = FUNCTIONS[op][0]
+    return fn(*args)
+
+
+def substitute(node, trees):
+    """``node`` with every ``var`` leaf named in ``trees`` replaced by its
+    tree (definitions inlined): Node."""
+    if node.op == "var" and node.name in trees:
+        return trees[node.name]
+    if not node.args:
+        return node
+    return Node(node.op, [substitute(a, trees) for a in node.args], node.value, node.exact, node.name)
 
 
 def eval_constant(value, key: str = "", source: Optional[str] = None) -> float:

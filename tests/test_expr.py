@@ -230,3 +230,55 @@ def test_no_eval_in_module():
     tree = ast.parse(inspect.getsource(m))
     called = {n.func.id for n in ast.walk(tree) if isinstance(n, ast.Call) and isinstance(n.func, ast.Name)}
     assert not called & {"eval", "exec", "compile", "__import__"}
+
+
+# -- trees and predicates -----------------------------------------------------
+
+from symctl.expr import compile_predicate, eval_tree  # noqa: E402
+
+
+@pytest.mark.parametrize("text,ref", CASES, ids=[c[0] for c in CASES])
+def test_tree_evaluates_like_the_closures(text, ref):
+    rng = np.random.default_rng(3)
+    a = rng.uniform(-5, 5, (3, 50))
+    env = dict(zip(NAMES, a))
+    ex = compile_expr(text, NAMES, "k")
+    with np.errstate(all="ignore"):
+        np.testing.assert_array_equal(np.broadcast_to(eval_tree(ex.tree, env), (50,)),
+                                      np.broadcast_to(ex(env), (50,)))
+
+
+def test_literals_know_whether_they_are_doubles():
+    t = compile_expr("0.5 + 0.91 + 3 + 1e-3 + 0.25", NAMES).tree
+    lits = []
+    stack = [t]
+    while stack:
+        n = stack.pop()
+        if n.op == "num":
+            lits.append((n.name, n.exact))
+        stack.extend(n.args)
+    assert dict(lits) == {"0.5": True, "0.91": False, "3": True, "1e-3": False, "0.25": True}
+
+
+def test_predicates_pointwise():
+    p = compile_predicate("0 <= x < 1 and not y > 2 or z == 5", NAMES)
+    env = {"x": np.array([0.5, 1.0, 0.5, 7.0]), "y": np.array([1.0, 1.0, 3.0, 9.0]),
+           "z": np.array([0.0, 0.0, 0.0, 5.0])}
+    assert p(env).tolist() == [True, False, False, True]
+    assert p.names == frozenset(NAMES)
+
+
+@pytest.mark.parametrize("text,needle", [
+    ("x + 1", "expected a condition"),
+    ("x > 1 and y", "expected a condition"),
+    ("(x > 1) + 2 > 0", "comparisons not allowed"),
+    ("x is y", "not allowed"),
+    ("x in y", "not allowed"),
+    ("w > 0", "unknown name 'w'"),
+    ("x >", "cannot parse"),
+])
+def test_bad_predicates(text, needle):
+    with pytest.raises(ExpressionError) as ei:
+        compile_predicate(text, NAMES, "target[0].where")
+    assert needle in str(ei.value)
+    assert ei.value.key == "target[0].where"
