@@ -21,6 +21,10 @@ the abstraction stores, per class and input, the box offset ``off_lo``
 dimensions, failing when it leaves a non-periodic one.  When ``f`` reads every
 dimension each cell is its own class: the ordinary per-pair table.
 
+With a measurement error ``z`` (SCOTS's ``set_measurement_error_bound``) the
+initial radius is ``width/2 + z`` and the box is inflated by ``z`` at the end:
+the controller sees a measurement within ``z`` of the true state.
+
 Beyond SCOTS, the radius is inflated by an estimate of the RK4 truncation
 error (twice the difference between ``substeps`` and ``2*substeps``), and the
 growth bound is integrated by an upper-bounding matrix exponential.
@@ -86,7 +90,11 @@ class BoxAbstraction:
     cost : ndarray (n_cost_class, nu), float64
         Running cost per step, evaluated at the cell centre, > 0.
     radius : ndarray (nu, d), float64
-        Growth-bound radius per input (for reports and tests).
+        Growth-bound radius per input (for reports and tests); with a
+        measurement error ``z`` it includes the initial ``+ z`` and the final
+        ``+ z`` (SCOTS's semantics).
+    measurement_error : ndarray (d,), float64
+        The bound ``z`` of the measurement error (zeros: exact state).
     """
 
     grid: Grid
@@ -98,6 +106,12 @@ class BoxAbstraction:
     cost_dims: np.ndarray
     cost: np.ndarray
     radius: np.ndarray
+    measurement_error: np.ndarray = None
+
+    def __post_init__(self):
+        if self.measurement_error is None:
+            self.measurement_error = np.zeros(self.grid.ndim)
+        self.measurement_error = np.asarray(self.measurement_error, dtype=np.float64)
 
     @property
     def n_inputs(self) -> int:
@@ -193,11 +207,15 @@ def build_abstraction(spec, progress=None, chunk=1 << 18):
     if not np.all(np.isfinite(L)):
         bad = int(np.argwhere(~np.isfinite(L))[0][0])
         raise SynthesisError(f"growth_bound is not finite at input {U[bad].tolist()}")
-    r0 = width / 2 + MARGIN * width
+    # measurement error z (SCOTS): the true state of a measurement in the cell
+    # lies within width/2 + z of its centre, and the next measurement within
+    # the reachable box inflated by z
+    z = np.asarray(getattr(spec, "measurement_error", np.zeros(d)), dtype=np.float64)
+    r0 = width / 2 + MARGIN * width + z
     w = np.asarray(spec.disturbance, dtype=np.float64)
     radius = np.empty((nu, d))
     for k in range(nu):
-        radius[k] = growth_radius(L[k], r0, w, spec.tau) + MARGIN * width
+        radius[k] = growth_radius(L[k], r0, w, spec.tau) + MARGIN * width + z
 
     total = n_class * nu
     off_lo = np.empty((n_class, nu, d), dtype=np.int32)
@@ -248,4 +266,5 @@ def build_abstraction(spec, progress=None, chunk=1 << 18):
             f"cost is {float(cost[c, u]):g} at state {ccent[c].tolist()} and input {U[u].tolist()}; "
             "the running cost must be positive and finite everywhere")
     return BoxAbstraction(grid=grid, inputs=U, dep_dims=dep, off_lo=off_lo, ext=ext,
-                          valid=valid, cost_dims=cost_dims, cost=cost, radius=radius)
+                          valid=valid, cost_dims=cost_dims, cost=cost, radius=radius,
+                          measurement_error=z)

@@ -176,6 +176,8 @@ def _write(f, a: Artifact):
         _ds(t, "cost_dims", ab.cost_dims)
         _ds(t, "cost", ab.cost)
         _ds(t, "radius", ab.radius)
+        if np.any(ab.measurement_error):  # optional: absent means z = 0
+            _ds(t, "measurement_error", ab.measurement_error)
     else:
         s = a.system
         t = f.create_group("transitions")
@@ -321,11 +323,15 @@ def _read(f, path):
                             valid=arrays["transitions/valid"].astype(bool),
                             cost_dims=arrays["transitions/cost_dims"].astype(np.int64),
                             cost=arrays["transitions/cost"].astype(np.float64),
-                            radius=arrays["transitions/radius"].astype(np.float64))
+                            radius=arrays["transitions/radius"].astype(np.float64),
+                            measurement_error=(f["transitions/measurement_error"][()].astype(np.float64)
+                                               if "measurement_error" in f["transitions"] else None))
         N, nu, d = grid.size, ab.inputs.shape[0], grid.ndim
         n_class = int(np.prod([counts[i] for i in ab.dep_dims])) if len(ab.dep_dims) else 1
         if ab.off_lo.shape != (n_class, nu, d) or ab.ext.shape != (n_class, nu, d):
             raise damaged("transition tables do not match the grid")
+        if ab.measurement_error.shape != (d,) or not np.all(ab.measurement_error >= 0):
+            raise damaged("dataset /transitions/measurement_error does not match the grid")
         system = None
     else:
         n, nu = int(f["transitions"].attrs["n_states"]), int(f["transitions"].attrs["n_inputs"])

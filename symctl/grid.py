@@ -106,32 +106,38 @@ class Grid:
         return flat
 
     # ------------------------------------------------------------------ sets
-    def _interval_cells(self, i, lo, hi, inner):
+    def _interval_cells(self, i, lo, hi, inner, margin=0.0):
         """Indices along dimension ``i`` of the cells inside (inner) or
         meeting (outer) the closed interval [lo, hi]; int64, sorted, unique.
 
         In cell units ``a = (lo - lower)/width``, ``b = (hi - lower)/width``,
         the closed cell ``[j, j+1]`` lies inside ``[a, b]`` iff ``ceil(a) <= j
         <= floor(b) - 1`` and meets it iff ``ceil(a) - 1 <= j <= floor(b)``
-        (touching included).  Faces within :data:`SNAP` cells of a grid face
-        are snapped onto it, towards more cells: decimal input such as
-        ``0.3`` on cells of width ``0.1`` is read as the face it names.
+        (touching included).  With a ``margin`` ``m`` (in state units; the
+        measurement error) the cell is inflated to ``[j - m/w, j + 1 + m/w]``:
+        inside iff ``ceil(a + m/w) <= j <= floor(b - m/w) - 1``, meeting iff
+        ``ceil(a - m/w) - 1 <= j <= floor(b + m/w)``.  Faces within
+        :data:`SNAP` cells of a grid face are snapped onto it, towards more
+        cells: decimal input such as ``0.3`` on cells of width ``0.1`` is read
+        as the face it names.
         """
         n = int(self.counts[i])
         if lo == -np.inf and hi == np.inf:
             return np.arange(n)
         w = self.width[i]
+        mz = float(margin) / w
         a = (lo - self.lower[i]) / w
         b = (hi - self.lower[i]) / w
         if inner:
-            j0 = np.ceil(a - SNAP) if np.isfinite(a) else -np.inf
-            j1 = np.floor(b + SNAP) - 1 if np.isfinite(b) else np.inf
+            j0 = np.ceil(a + mz - SNAP) if np.isfinite(a) else -np.inf
+            j1 = np.floor(b - mz + SNAP) - 1 if np.isfinite(b) else np.inf
         else:
-            j0 = np.ceil(a - SNAP) - 1 if np.isfinite(a) else -np.inf
-            j1 = np.floor(b + SNAP) if np.isfinite(b) else np.inf
+            j0 = np.ceil(a - mz - SNAP) - 1 if np.isfinite(a) else -np.inf
+            j1 = np.floor(b + mz + SNAP) if np.isfinite(b) else np.inf
         if self.periodic[i]:
-            if not (np.isfinite(j0) and np.isfinite(j1)):
-                return np.arange(n)
+            if not (np.isfinite(j0) and np.isfinite(j1)) or \
+                    (mz > 0 and hi - lo >= self.upper[i] - self.lower[i]):
+                return np.arange(n)  # (an inflated cell lies in the whole circle)
             j0, j1 = int(j0), int(j1)
             if j1 < j0:
                 return np.zeros(0, dtype=np.int64)
@@ -142,8 +148,9 @@ class Grid:
         j1 = int(min(j1, n - 1))
         return np.arange(j0, j1 + 1) if j1 >= j0 else np.zeros(0, dtype=np.int64)
 
-    def box_mask(self, box, inner):
-        """Cells of a :class:`~symctl.spec.Box`.
+    def box_mask(self, box, inner, margin=None):
+        """Cells of a :class:`~symctl.spec.Box` (its bounds only; a box with a
+        ``where`` condition goes through :func:`symctl.sets.region_mask`).
 
         Parameters
         ----------
@@ -152,23 +159,30 @@ class Grid:
             ``True``: cells contained in the box (inner approximation, for
             targets).  ``False``: cells meeting the closed box, touching
             included (outer approximation, for obstacles).
+        margin : array_like (d,), optional
+            Inflate every cell by this much per dimension first (the
+            measurement error ``z``): inner cells lie inside the box with
+            their margin, outer cells meet it within their margin.
 
         Returns
         -------
         ndarray (N,), bool
         """
+        if getattr(box, "where", None) is not None:
+            raise ValueError("box_mask: this box has a 'where' condition; use symctl.sets.region_mask")
         bounds = box.bounds if hasattr(box, "bounds") else box
-        per_dim = [self._interval_cells(i, lo, hi, inner) for i, (lo, hi) in enumerate(bounds)]
+        m = np.zeros(self.ndim) if margin is None else np.broadcast_to(np.asarray(margin, float), (self.ndim,))
+        per_dim = [self._interval_cells(i, lo, hi, inner, m[i]) for i, (lo, hi) in enumerate(bounds)]
         mask = np.zeros(tuple(self.counts), dtype=bool)
         if all(len(ix) for ix in per_dim):
             mask[np.ix_(*per_dim)] = True
         return mask.reshape(-1)
 
-    def union_mask(self, boxes, inner):
+    def union_mask(self, boxes, inner, margin=None):
         """Union of :meth:`box_mask` over ``boxes``: (N,) bool."""
         mask = np.zeros(self.size, dtype=bool)
         for b in boxes:
-            mask |= self.box_mask(b, inner)
+            mask |= self.box_mask(b, inner, margin)
         return mask
 
     def box_inside_domain(self, box):

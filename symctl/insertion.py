@@ -165,7 +165,8 @@ def obstacle_cells(art, boxes=(), states=()):
                 dom = ", ".join(f"{n} [{a:g}, {c:g}]" for n, a, c in
                                 zip(art.state_names, g.lower, g.upper))
                 raise InputError(f"box {i + 1} lies outside the domain ({dom})")
-            mask |= g.box_mask(bounds, inner=False)
+            # grown by the measurement error, as the spec's obstacles
+            mask |= g.box_mask(bounds, inner=False, margin=art.abstraction.measurement_error)
     else:
         if boxes:
             raise InputError("boxes (--box, --boxes) are for grid controllers; this one is a "

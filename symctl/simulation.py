@@ -7,6 +7,16 @@ target cell, at a cell without a control symbol, when it leaves the domain,
 when it enters an obstacle cell, or after ``steps`` steps.  Obstacles can be
 inserted into the operating controller at given steps.
 
+With a measurement error ``z`` (the spec's ``measurement_error``) the
+controller does not see the state ``x`` but a measurement ``x + e`` with
+``|e_i| <= z_i`` (drawn per sampling instant: uniform, a random corner of the
+error box, or none): the input, the target test and the cost follow the
+measured cell, while obstacle hits and domain exits are judged on the true
+state.  The abstraction accounts for ``z`` (initial radius ``width/2 + z``,
+successor boxes inflated by ``z``, targets shrunk and obstacles grown by
+``z``), so the guarantee holds for every such measurement: the true state's
+cell is always a successor of the measured cell's pair.
+
 Many runs are simulated at once (vectorized over runs).  The cost of a run is
 the running cost of the abstraction (the cost of each visited cell and
 applied input), so the controller's guarantee reads: a run from cell ``c``
@@ -25,6 +35,9 @@ from .insertion import insert, obstacle_cells
 from .solver import NO_INPUT, TARGET
 
 DISTURBANCES = ("random", "none", "worst-corner")
+
+#: Measurement noise models (used when the controller has a measurement error).
+MEASUREMENTS = ("random", "worst-corner", "none")
 
 #: Outcomes of a run and the ``mode`` column of the CSV.
 RUNNING, REACHED, NO_SYMBOL, LOST, EXITED, HIT, MAX_STEPS = (
@@ -49,7 +62,9 @@ class Trajectories:
     Attributes
     ----------
     states : ndarray (T + 1, M, d), float64
-        ``nan`` after a run stopped.
+        The true states; ``nan`` after a run stopped.
+    measured : ndarray (T + 1, M, d), float64
+        What the controller saw (``states`` plus the measurement error).
     inputs : ndarray (T, M, m), float64
     cells : ndarray (T + 1, M), int64 (-1 outside the domain or after the stop)
     outcome : list of str, length M
@@ -70,6 +85,7 @@ class Trajectories:
     cost: np.ndarray
     bound: np.ndarray
     injections: list = field(default_factory=list)
+    measured: np.ndarray = None
 
 
 def _disturbance(kind, w, shape, rng):
@@ -81,8 +97,17 @@ def _disturbance(kind, w, shape, rng):
     return np.where(rng.random(shape) < 0.5, -1.0, 1.0) * w[:, None]
 
 
+def _noise(kind, z, shape, rng):
+    """Measurement errors ``e`` with ``|e_i| <= z_i``: (M, d)."""
+    if kind == "none" or not np.any(z):
+        return np.zeros(shape)
+    if kind == "random":
+        return rng.uniform(-1.0, 1.0, size=shape) * z[None, :]
+    return np.where(rng.random(shape) < 0.5, -1.0, 1.0) * z[None, :]
+
+
 def simulate(art, spec, x0, steps=300, disturbance="random", seed=None, injections=(),
-             substeps=None, on_injection=None):
+             substeps=None, on_injection=None, measurement="random"):
     """Simulate the closed loop from the initial states ``x0``.
 
     Parameters
@@ -103,6 +128,10 @@ def simulate(art, spec, x0, steps=300, disturbance="random", seed=None, injectio
         RK4 substeps per sampling period (default: twice the spec's).
     on_injection : callable, optional
         ``on_injection(injection, art)`` after each insertion (``--persist``).
+    measurement : {"random", "worst-corner", "none"}
+        The measurement error the controller sees when the artifact has one
+        (``z > 0``): uniform in ``[-z, z]``, a random corner ``±z``, or 0;
+        drawn anew at every sampling instant.
 
     Returns
     -------
@@ -113,6 +142,9 @@ def simulate(art, spec, x0, steps=300, disturbance="random", seed=None, injectio
     if disturbance not in DISTURBANCES:
         raise InputError(f"unknown disturbance {disturbance!r}; expected one of: "
                          + ", ".join(DISTURBANCES))
+    if measurement not in MEASUREMENTS:
+        raise InputError(f"unknown measurement noise {measurement!r}; expected one of: "
+                         + ", ".join(MEASUREMENTS))
     rng = np.random.default_rng(seed)
     g = art.grid
     ab = art.abstraction
@@ -126,20 +158,21 @@ def simulate(art, spec, x0, steps=300, disturbance="random", seed=None, injectio
     n_sub = int(substeps or 2 * spec.substeps)
     h = spec.tau / n_sub
     w = np.asarray(spec.disturbance, dtype=np.float64)
+    z = np.asarray(ab.measurement_error, dtype=np.float64)
     per = g.periodic
     period = g.upper - g.lower
     ccls_stride = ab.cost_stride
     inj = sorted(injections, key=lambda i: i.step)
 
     states = np.full((steps + 1, M, d), np.nan)
+    measured = np.full((steps + 1, M, d), np.nan)
     inputs = np.full((steps, M, m), np.nan)
     cells = np.full((steps + 1, M), -1, dtype=np.int64)
     outcome = np.array([RUNNING] * M, dtype=object)
     nsteps = np.zeros(M, dtype=np.int64)
     cost = np.zeros(M)
     active = np.ones(M, dtype=bool)
-    c0 = g.locate(X)
-    bound = np.where(c0 >= 0, art.controller.value[np.maximum(c0, 0)], np.inf)
+    bound = np.full(M, np.inf)
     states[0] = X
     next_inj = 0
     for t in range(steps + 1):
@@ -159,16 +192,25 @@ def simulate(art, spec, x0, steps=300, disturbance="random", seed=None, injectio
         c = g.locate(X)
         c_safe = np.maximum(c, 0)
         cells[t, active] = c[active]
+        # what the controller sees
+        Xm = X + _noise(measurement, z, X.shape, rng)
+        if per.any():
+            Xm[:, per] = g.lower[per] + np.mod(Xm[:, per] - g.lower[per], period[per])
+        measured[t, active] = Xm[active]
+        cm = g.locate(Xm) if np.any(z) else c
+        cm_safe = np.maximum(cm, 0)
+        if t == 0:
+            bound = np.where(cm >= 0, art.controller.value[cm_safe], np.inf)
         if injected:
             # runs whose cell lost its symbol (or lies in the new obstacle):
             # the patch gives them no guarantee; they are counted, not hidden
-            lost = active & (c >= 0) & (inp[c_safe] == NO_INPUT)
+            lost = active & (cm >= 0) & (inp[cm_safe] == NO_INPUT)
             outcome[lost] = LOST
             active &= ~lost
         exited = active & (c < 0)
         hit = active & ~exited & art.obstacle[c_safe]
-        reached = active & ~exited & ~hit & (inp[c_safe] == TARGET)
-        nosym = active & ~exited & ~hit & ~reached & (inp[c_safe] == NO_INPUT)
+        reached = active & ~exited & ~hit & (cm >= 0) & (inp[cm_safe] == TARGET)
+        nosym = active & ~exited & ~hit & ~reached & ((cm < 0) | (inp[cm_safe] == NO_INPUT))
         outcome[exited] = EXITED
         outcome[hit] = HIT
         outcome[reached] = REACHED
@@ -178,10 +220,10 @@ def simulate(art, spec, x0, steps=300, disturbance="random", seed=None, injectio
             outcome[active] = MAX_STEPS
             break
         idx = np.flatnonzero(active)
-        cu = inp[c[idx]]
+        cu = inp[cm[idx]]
         u = U[cu]  # (A, m)
         inputs[t, idx] = u
-        j = g.unravel(c[idx])
+        j = g.unravel(cm[idx])
         cost[idx] += ab.cost[(j * ccls_stride[:, None]).sum(axis=0), cu]
         nsteps[idx] += 1
         x = X[idx].T.copy()
@@ -202,11 +244,36 @@ def simulate(art, spec, x0, steps=300, disturbance="random", seed=None, injectio
     T = int(nsteps.max()) if M else 0
     return Trajectories(states=states[:T + 1], inputs=inputs[:T], cells=cells[:T + 1],
                         outcome=list(outcome), steps=nsteps, cost=cost, bound=bound,
-                        injections=list(inj))
+                        injections=list(inj), measured=measured[:T + 1])
+
+
+def _measurable(art, X, z):
+    """Whether every cell that meets the box ``X ± z`` has a control symbol
+    (or is a target): every measurement of ``X`` is then usable.  (M,) bool."""
+    g = art.grid
+    inp = art.controller.input
+    rel_lo = (X - z - g.lower) / g.width
+    rel_hi = (X + z - g.lower) / g.width
+    lo = np.floor(rel_lo).astype(np.int64)
+    hi = np.floor(rel_hi).astype(np.int64)
+    per = g.periodic
+    ok = np.all(per | ((lo >= 0) & (hi < g.counts) & (X - z >= g.lower) & (X + z <= g.upper)), axis=1)
+    span = np.where(ok[:, None], hi - lo, 0).max(axis=0) + 1 if len(X) else np.ones(g.ndim, int)
+    for off in np.ndindex(*[int(s) for s in span]):
+        idx = lo + np.asarray(off)
+        inside = np.all(idx <= hi, axis=1)
+        idx = np.where(per, np.mod(idx, g.counts), np.clip(idx, 0, g.counts - 1))
+        flat = (idx * g.strides).sum(axis=1)
+        ok &= ~inside | (inp[flat] != NO_INPUT)
+    return ok
 
 
 def winning_starts(art, n, seed=None):
     """``n`` random initial states: uniform in random winning non-target cells.
+
+    With a measurement error ``z``, only states whose every measurement
+    ``x + e`` (``|e| <= z``) lies in a cell with a symbol are kept (drawn
+    again otherwise), so that the first measurement is usable.
 
     Returns (n, d) float64.
     """
@@ -215,10 +282,24 @@ def winning_starts(art, n, seed=None):
     cand = np.flatnonzero(inp >= 0)
     if cand.size == 0:
         raise InputError("the controller has no winning cell outside the target")
-    cells = cand[rng.integers(0, cand.size, n)]
     g = art.grid
-    lo = g.lower[:, None] + g.unravel(cells) * g.width[:, None]
-    return (lo + rng.random(lo.shape) * g.width[:, None]).T
+    z = np.asarray(art.abstraction.measurement_error, dtype=np.float64)
+
+    def draw(k):
+        cells = cand[rng.integers(0, cand.size, k)]
+        lo = g.lower[:, None] + g.unravel(cells) * g.width[:, None]
+        return (lo + rng.random(lo.shape) * g.width[:, None]).T
+
+    X = draw(n)
+    if not np.any(z):
+        return X
+    for _ in range(200):
+        bad = ~_measurable(art, X, z)
+        if not bad.any():
+            return X
+        X[bad] = draw(int(bad.sum()))
+    raise InputError("cannot find start states whose measurements (within the measurement error) "
+                     "all lie in winning cells; the winning domain is too thin for this error")
 
 
 def check_start(art, x):

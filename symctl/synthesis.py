@@ -14,6 +14,7 @@ import numpy as np
 from .abstraction import build_abstraction
 from .artifact import Artifact
 from .grid import Grid
+from .sets import region_mask
 from .solver import BoxArrays, CsrArrays, solve_boxes, solve_finite
 
 
@@ -86,8 +87,9 @@ def synthesize(spec, progress=None):
         t["abstraction"] = time.perf_counter() - t0
         t1 = time.perf_counter()
         grid: Grid = ab.grid
-        target = grid.union_mask(spec.targets, inner=True)
-        obstacle = grid.union_mask(spec.obstacles, inner=False)
+        z = spec.measurement_error
+        target = region_mask(grid, spec.targets, inner=True, margin=z)
+        obstacle = region_mask(grid, spec.obstacles, inner=False, margin=z)
         t["sets"] = time.perf_counter() - t1
         t1 = time.perf_counter()
         arr = BoxArrays.from_abstraction(ab)

@@ -14,8 +14,8 @@ import numpy as np
 from .. import artifact
 from ..errors import InputError, OutputError
 from ..insertion import MODES, history_entry, insert, obstacle_cells
-from ..simulation import (DISTURBANCES, RUNNING, Injection, check_start, simulate, summary,
-                          winning_starts)
+from ..simulation import (DISTURBANCES, MEASUREMENTS, RUNNING, Injection, check_start, simulate,
+                          summary, winning_starts)
 from ..spec import load_spec
 from .boxes import BOX_HELP, parse_box
 from .main import EXIT_CODES, cli, handle_errors
@@ -62,8 +62,10 @@ def parse_inject(text, names, mode):
 
 def write_csv(fh, art, tr, runs):
     names, inames = list(art.state_names), list(art.input_names)
+    noisy = bool(np.any(art.abstraction.measurement_error))
     w = csv.writer(fh, lineterminator="\n")
-    w.writerow((["run"] if runs else []) + ["step", "t"] + names + inames + ["cell", "mode"])
+    w.writerow((["run"] if runs else []) + ["step", "t"] + names
+               + ([f"measured_{n}" for n in names] if noisy else []) + inames + ["cell", "mode"])
     tau = art.meta.get("tau")
     inj_steps = {i.step for i in tr.injections}
     T, M = tr.cells.shape
@@ -79,7 +81,10 @@ def write_csv(fh, art, tr, runs):
                 mode = tr.outcome[r]
                 ucols = [""] * len(inames)
             row = ([r] if runs else []) + [t, f"{t * tau:.10g}" if tau else ""]
-            row += [f"{v:.10g}" for v in x] + ucols + [int(tr.cells[t, r]), mode]
+            row += [f"{v:.10g}" for v in x]
+            if noisy:
+                row += [f"{v:.10g}" for v in tr.measured[t, r]]
+            row += ucols + [int(tr.cells[t, r]), mode]
             w.writerow(row)
 
 
@@ -95,6 +100,10 @@ def write_csv(fh, art, tr, runs):
 @click.option("--disturbance", type=click.Choice(DISTURBANCES), default="random",
               show_default=True, help="random: uniform in W per integration substep; "
                                       "worst-corner: a random corner of W per period; none.")
+@click.option("--measurement-noise", "measurement", type=click.Choice(MEASUREMENTS),
+              default="random", show_default=True,
+              help="For a controller with a measurement error z: what it sees is x + e with "
+                   "|e| <= z, e uniform, a random corner of the error box, or 0, per period.")
 @click.option("--seed", type=int, help="Seed of the disturbance and of the --runs start states.")
 @click.option("--inject", "injects", multiple=True, metavar="STEP:BOX",
               help="Insert an obstacle into the operating controller before STEP (repeatable). "
@@ -109,14 +118,16 @@ def write_csv(fh, art, tr, runs):
               help="CSV of the trajectory (default: stdout, or nothing with --json).")
 @click.option("--json", "as_json", is_flag=True, help="Print a JSON summary on stdout.")
 @handle_errors
-def simulate_cmd(controller, start, runs, steps, disturbance, seed, injects, inject_mode,
-                 persist, substeps, output, as_json):
+def simulate_cmd(controller, start, runs, steps, disturbance, measurement, seed, injects,
+                 inject_mode, persist, substeps, output, as_json):
     """Simulate the closed loop of CONTROLLER on the real ODE of its spec.
 
     At each sampling instant the state's cell gives the input, held for tau
     while the ODE is integrated with a fine RK4 and an admissible disturbance.
     A run stops at the target, at a cell without a symbol, outside the
-    domain, in an obstacle, or after --steps.
+    domain, in an obstacle, or after --steps.  With a measurement error z in
+    the spec, the controller sees x + e (--measurement-noise) and the CSV
+    adds the measured state (measured_<state> columns).
 
     \b
     CSV columns: step,t,<states>,<inputs>,cell,mode  (mode: running, injected,
@@ -130,6 +141,7 @@ def simulate_cmd(controller, start, runs, steps, disturbance, seed, injects, inj
       symctl simulate artifacts/vehicle.h5 --from 2,2,0,10 --inject 3:x1=20:40,x2=0:4 --json
       echo 2,2,0,10 | symctl simulate artifacts/vehicle.h5 --from - | tail -1
       symctl simulate artifacts/uav-a1.h5 --runs 1000 --seed 1 --json
+      symctl simulate noisy.h5 --runs 1000 --measurement-noise worst-corner --json
     """
     if (start is None) == (runs is None):
         raise InputError("give exactly one of --from X1,X2,... and --runs N")
@@ -164,7 +176,7 @@ def simulate_cmd(controller, start, runs, steps, disturbance, seed, injects, inj
 
     tr = simulate(art, spec, X0, steps=steps, disturbance=disturbance, seed=seed,
                   injections=injections, substeps=substeps,
-                  on_injection=persist_cb if persist else None)
+                  on_injection=persist_cb if persist else None, measurement=measurement)
     if output is not None and output != "-":
         try:
             with open(output, "w") as fh:

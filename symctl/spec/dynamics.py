@@ -9,6 +9,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..expr import substitute
 from .common import MAX_CELLS, show
 
 #: Largest number of input grid points on which growth-bound signs are checked.
@@ -221,6 +222,28 @@ class Model:
             frozenset(self.sidx[n] for n in deps),
             tuple((k, ex) for k, ex in self.defines if k in need),
         )
+
+    def def_uses_input(self, name):
+        """Whether definition ``name`` reads an input (directly or through
+        other definitions)."""
+        exprs = dict(self.defines)
+        todo, seen = [name], set()
+        while todo:
+            n = todo.pop()
+            if n in seen or n not in exprs:
+                continue
+            seen.add(n)
+            if any(v in self.input_names for v in exprs[n].names):
+                return True
+            todo.extend(exprs[n].names)
+        return False
+
+    def inlined_trees(self):
+        """Every definition's tree with earlier definitions inlined: dict."""
+        out = {}
+        for k, ex in self.defines:
+            out[k] = substitute(ex.tree, out)
+        return out
 
     def make_env(self, x, u, defs):
         env = {}

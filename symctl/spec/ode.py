@@ -16,8 +16,8 @@ from .sets import parse_sets, target_key
 
 ODE_KEYS = (
     "symctl", "name", "description", "kind", "objective", "states", "inputs", "sampling_time",
-    "integration", "define", "dynamics", "disturbance", "growth_bound", "target",
-    "targets", "obstacles", "cost",
+    "integration", "define", "dynamics", "disturbance", "measurement_error", "growth_bound",
+    "target", "targets", "obstacles", "cost",
 )
 
 
@@ -43,6 +43,10 @@ class OdeSpec:
     cost_constant : float or None
         The cost's value when it is a constant expression (then ``cost`` is
         still callable), else ``None``.
+    targets, obstacles : tuple of Box
+        Entries of the sets (boxes, possibly with a ``where`` condition).
+    measurement_error : ndarray (d,), float64
+        Bound ``z`` of the measurement error per state (0: exact state).
     """
 
     name: str
@@ -63,7 +67,12 @@ class OdeSpec:
     obstacles: tuple
     description: str = ""
     objective: str = "reach-avoid"
+    measurement_error: Optional[np.ndarray] = None
     kind: str = field(default="ode", init=False)
+
+    def __post_init__(self):
+        if self.measurement_error is None:
+            self.measurement_error = np.zeros(len(self.states))
 
     @property
     def state_names(self):
@@ -87,6 +96,7 @@ def load_ode(ctx, data, text, objective="reach-avoid"):
     state_names = model.state_names
     dyn, f, f_deps = parse_dynamics(ctx, data, model)
     dist = ctx.per_state(data.get("disturbance"), "disturbance", state_names, "half-width")
+    z = ctx.per_state(data.get("measurement_error"), "measurement_error", state_names, "bound")
     growth_bound = parse_growth_bound(ctx, data, model, inputs)
 
     # cost
@@ -110,8 +120,9 @@ def load_ode(ctx, data, text, objective="reach-avoid"):
         return out
 
     # sets
-    targets = parse_sets(ctx, data[tkey], tkey, state_names, required=True)
-    obstacles = parse_sets(ctx, data.get("obstacles"), "obstacles", state_names, required=False)
+    targets = parse_sets(ctx, data[tkey], tkey, state_names, required=True, model=model)
+    obstacles = parse_sets(ctx, data.get("obstacles"), "obstacles", state_names, required=False,
+                           model=model)
 
     return OdeSpec(
         name=name,
@@ -132,4 +143,5 @@ def load_ode(ctx, data, text, objective="reach-avoid"):
         obstacles=obstacles,
         description=desc,
         objective=objective,
+        measurement_error=z,
     )

@@ -1,0 +1,134 @@
+"""Sets of a spec on the grid: boxes and conditions, inner or outer.
+
+An entry of a set is a box, optionally cut by a condition (``where:``,
+:class:`symctl.expr.Predicate`).  With the measurement error ``z`` every
+cell is first inflated by ``z`` (the true state of a measurement in the cell
+lies in the inflated cell):
+
+* **inner** (targets, safe sets): a cell counts when its inflated box lies
+  inside the entry's box *and* the condition is certainly true (and defined)
+  on all of it;
+* **outer** (obstacles): a cell counts when its inflated box meets the
+  entry's box *and* the condition may be true, or undefined, somewhere on
+  their intersection.
+
+Conditions are decided by interval arithmetic (:mod:`symctl.intervals`) over
+each cell's box, on the sub-grid of the dimensions the condition reads (one
+evaluation per class of cells, as for the transitions).  Cell faces are
+enclosed outward by a few ulps.  In a periodic dimension a condition is read
+at the representative in ``[lower, upper]``: an inflated cell that crosses
+the domain's end is split into its pieces, wrapped into the domain.
+"""
+
+from __future__ import annotations
+
+import itertools
+
+import numpy as np
+
+from . import intervals as I
+
+#: Outward rounding (ulps) of the cell faces given to the interval evaluator.
+FACE_ULPS = 4
+
+
+def _cell_bounds(grid, i, margin):
+    """Enclosures of the cells of dimension ``i`` inflated by ``margin``:
+    (count,) lo and hi."""
+    j = np.arange(int(grid.counts[i]), dtype=np.float64)
+    w = grid.width[i]
+    lo = grid.lower[i] + j * w - margin
+    hi = grid.lower[i] + (j + 1) * w + margin
+    return I._down(lo, FACE_ULPS), I._up(hi, FACE_ULPS)
+
+
+def _pieces(grid, i, lo, hi):
+    """In a periodic dimension, the inflated cells ``[lo, hi]`` as up to three
+    intervals inside ``[lower, upper]``: a list of (lo, hi, valid)."""
+    L, U = grid.lower[i], grid.upper[i]
+    P = U - L
+    whole = hi - lo >= P
+    main = (np.where(whole, L, np.maximum(lo, L)), np.where(whole, U, np.minimum(hi, U)),
+            np.ones(lo.shape, bool))
+    below = lo < L  # wraps to the top end
+    low = (I._down(lo + P, FACE_ULPS), np.full(lo.shape, U), below & ~whole)
+    above = hi > U  # wraps to the bottom end
+    high = (np.full(lo.shape, L), I._up(hi - P, FACE_ULPS), above & ~whole)
+    return [main, low, high]
+
+
+def predicate_mask(grid, box, inner, margin=None):
+    """Cells where the condition ``box.where`` is certainly true (inner) or
+    may be true (outer) on the cell inflated by ``margin``, intersected with
+    the box in non-periodic dimensions (outer).
+
+    Returns
+    -------
+    ndarray (N,), bool
+    """
+    pred = box.where
+    d = grid.ndim
+    m = np.zeros(d) if margin is None else np.broadcast_to(np.asarray(margin, float), (d,))
+    names = list(grid.names)
+    dims = sorted(names.index(n) for n in pred.names)
+    if not dims:  # a constant condition
+        t, f, u = I.decide(pred.tree, {})
+        ok = bool(t & ~f & ~u) if inner else bool(t | u)
+        return np.full(grid.size, ok)
+    per_dim = []
+    for i in dims:
+        lo, hi = _cell_bounds(grid, i, m[i])
+        if not inner and not grid.periodic[i]:
+            blo, bhi = box.bounds[i]
+            lo, hi = np.maximum(lo, blo), np.minimum(hi, bhi)
+            hi = np.maximum(lo, hi)  # cells that miss the box are excluded by the box mask
+        if grid.periodic[i]:
+            per_dim.append(_pieces(grid, i, lo, hi))
+        else:
+            per_dim.append([(lo, hi, np.ones(lo.shape, bool))])
+    shape = tuple(int(grid.counts[i]) for i in dims)
+    result = np.full(shape, inner)
+    for combo in itertools.product(*per_dim):
+        env, valid = {}, np.ones(shape, bool)
+        for k, (i, (lo, hi, ok)) in enumerate(zip(dims, combo)):
+            sh = [1] * len(dims)
+            sh[k] = -1
+            env[names[i]] = I.box(lo.reshape(sh), hi.reshape(sh))
+            valid = valid & ok.reshape(sh)
+        if not valid.any():
+            continue
+        t, f, u = I.decide(pred.tree, env)
+        if inner:
+            result &= ~valid | (t & ~f & ~u)
+        else:
+            result |= valid & (t | u)
+    full_shape = [1] * d
+    for k, i in enumerate(dims):
+        full_shape[i] = shape[k]
+    return np.broadcast_to(result.reshape(full_shape), tuple(grid.counts)).reshape(-1)
+
+
+def region_mask(grid, boxes, inner, margin=None):
+    """Cells of a set (a union of entries), inner or outer.
+
+    Parameters
+    ----------
+    grid : Grid
+    boxes : sequence of Box
+        Entries, each a box with an optional ``where`` condition.
+    inner : bool
+        True for targets and safe sets, False for obstacles.
+    margin : array_like (d,), optional
+        The measurement error ``z``.
+
+    Returns
+    -------
+    ndarray (N,), bool
+    """
+    mask = np.zeros(grid.size, dtype=bool)
+    for b in boxes:
+        m = grid.box_mask(b.bounds, inner, margin)
+        if getattr(b, "where", None) is not None and m.any():
+            m &= predicate_mask(grid, b, inner, margin)
+        mask |= m
+    return mask
