@@ -287,15 +287,45 @@ def parse_dynamics(ctx, data, model):
     return dyn, f, f_deps
 
 
-def parse_growth_bound(ctx, data, model, inputs):
-    """``growth_bound:`` given entry by entry: ``L(u) -> (M, d, d)``.
+def _input_grid_chunks(inputs):
+    """The input grid in chunks of columns ``(m, M)``, row-major over the
+    input dimensions; nothing beyond :data:`GROWTH_CHECK_LIMIT` points."""
+    n_grid = 1
+    for inp in inputs:
+        n_grid *= len(inp.values)
+    if n_grid > GROWTH_CHECK_LIMIT:
+        return
+    axes = [np.asarray(inp.values) for inp in inputs]
+    sizes = [len(a) for a in axes]
+    for start in range(0, n_grid, _CHUNK):
+        flat = np.arange(start, min(n_grid, start + _CHUNK))
+        idx = np.unravel_index(flat, sizes)
+        yield np.stack([axes[j][idx[j]] for j in range(len(axes))])
+
+
+def parse_growth_bound(ctx, data, model, inputs, plant=None):
+    """``growth_bound:`` given entry by entry, or ``auto``: ``L(u) -> (M, d, d)``.
 
     Entries may depend on inputs only; every entry is evaluated on the input
     grid (up to :data:`GROWTH_CHECK_LIMIT` points) and must be finite, and
-    ``>= 0`` off the diagonal.
+    ``>= 0`` off the diagonal.  ``auto`` computes ``L(u)`` from the dynamics
+    (:class:`symctl.growth.AutoGrowthBound`; ``plant`` is ``(trees, states,
+    tau, disturbance, measurement_error)``), checked on the input grid too.
     """
     state_names, input_names, sidx = model.state_names, model.input_names, model.sidx
-    gb_raw = ctx.mapping(data["growth_bound"], "growth_bound", "a mapping row-state -> {column-state: expression}")
+    raw = data["growth_bound"]
+    if isinstance(raw, str) and raw.strip() == "auto":
+        from ..growth import AutoGrowthBound
+
+        trees, states, tau, dist, z = plant
+        gb = AutoGrowthBound(trees, states, input_names, tau, dist, z, source=ctx.source)
+        for ug in _input_grid_chunks(inputs):
+            gb(ug)  # raises SpecError with the entry, the input and the box
+        return gb
+    if isinstance(raw, str):
+        ctx.fail("growth_bound", f"expected 'auto' or a mapping row-state -> {{column-state: "
+                 f"expression}}, got {show(raw)}")
+    gb_raw = ctx.mapping(raw, "growth_bound", "a mapping row-state -> {column-state: expression}")
     gb = []  # (i, j, Expr)
     for r, row in gb_raw.items():
         if r not in sidx:

@@ -10,6 +10,7 @@ from typing import Callable, Optional
 
 import numpy as np
 
+from ..expr import substitute
 from .common import common, show
 from .dynamics import Model, parse_dynamics, parse_growth_bound, parse_inputs, parse_sampling, parse_states
 from .sets import parse_sets, target_key
@@ -35,7 +36,10 @@ class OdeSpec:
     growth_bound : callable
         ``L(u) -> ndarray (M, d, d)`` for ``u`` of shape ``(m, M)``; entry
         ``[k, i, j]`` bounds ``df_i/dx_j`` (``sup`` on the diagonal, ``sup |.|``
-        off it) over the whole domain.  Depends on inputs only.
+        off it) over the whole domain.  Depends on inputs only.  With
+        ``growth_bound: auto`` a :class:`symctl.growth.AutoGrowthBound`.
+    dynamics_trees : list of Node
+        ``f_i`` as expression trees, definitions inlined.
     cost : callable
         ``g(x, u) -> ndarray (M,)``: running cost per step, positive.
     cost_deps : frozenset of int
@@ -68,6 +72,7 @@ class OdeSpec:
     description: str = ""
     objective: str = "reach-avoid"
     measurement_error: Optional[np.ndarray] = None
+    dynamics_trees: Optional[list] = None
     kind: str = field(default="ode", init=False)
 
     def __post_init__(self):
@@ -97,7 +102,8 @@ def load_ode(ctx, data, text, objective="reach-avoid"):
     dyn, f, f_deps = parse_dynamics(ctx, data, model)
     dist = ctx.per_state(data.get("disturbance"), "disturbance", state_names, "half-width")
     z = ctx.per_state(data.get("measurement_error"), "measurement_error", state_names, "bound")
-    growth_bound = parse_growth_bound(ctx, data, model, inputs)
+    trees = [substitute(ex.tree, model.inlined_trees()) for ex in dyn]
+    growth_bound = parse_growth_bound(ctx, data, model, inputs, (trees, states, tau, dist, z))
 
     # cost
     cost_raw = data.get("cost", 1)
@@ -144,4 +150,5 @@ def load_ode(ctx, data, text, objective="reach-avoid"):
         description=desc,
         objective=objective,
         measurement_error=z,
+        dynamics_trees=trees,
     )
