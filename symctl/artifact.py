@@ -34,7 +34,7 @@ from .solver import Controller, CsrArrays
 
 FORMAT_NAME = "symctl-controller"
 FORMAT_MAJOR = 1
-FORMAT_MINOR = 0
+FORMAT_MINOR = 1
 
 #: Arrays at least this large are chunked and compressed.
 _COMPRESS_MIN = 4096
