@@ -172,7 +172,16 @@ def simulate(art, spec, x0, steps=300, disturbance="random", seed=None, injectio
     nsteps = np.zeros(M, dtype=np.int64)
     cost = np.zeros(M)
     active = np.ones(M, dtype=bool)
-    bound = np.full(M, np.inf)
+    def measure(X, e):
+        Xm = X + e
+        if per.any():
+            Xm[:, per] = g.lower[per] + np.mod(Xm[:, per] - g.lower[per], period[per])
+        return Xm
+
+    # the first measurement and the guarantee V of its cell (before any injection)
+    e0 = _noise(measurement, z, X.shape, rng)
+    cm0 = g.locate(measure(X, e0))
+    bound = np.where(cm0 >= 0, art.controller.value[np.maximum(cm0, 0)], np.inf)
     states[0] = X
     next_inj = 0
     for t in range(steps + 1):
@@ -193,14 +202,10 @@ def simulate(art, spec, x0, steps=300, disturbance="random", seed=None, injectio
         c_safe = np.maximum(c, 0)
         cells[t, active] = c[active]
         # what the controller sees
-        Xm = X + _noise(measurement, z, X.shape, rng)
-        if per.any():
-            Xm[:, per] = g.lower[per] + np.mod(Xm[:, per] - g.lower[per], period[per])
+        Xm = measure(X, e0 if t == 0 else _noise(measurement, z, X.shape, rng))
         measured[t, active] = Xm[active]
         cm = g.locate(Xm) if np.any(z) else c
         cm_safe = np.maximum(cm, 0)
-        if t == 0:
-            bound = np.where(cm >= 0, art.controller.value[cm_safe], np.inf)
         if injected:
             # runs whose cell lost its symbol (or lies in the new obstacle):
             # the patch gives them no guarantee; they are counted, not hidden
