@@ -9,6 +9,7 @@ from typing import Optional
 import numpy as np
 
 from .common import common, show
+from .objectives import allowed_keys
 from .sets import target_key
 
 FINITE_KEYS = (
@@ -111,7 +112,7 @@ def _is_int_text(s):
 
 def load_finite(ctx, data, text, objective="reach-avoid"):
     """Parse and validate a ``kind: finite`` spec (``data``, read from ``text``)."""
-    ctx.check_keys(data, "", FINITE_KEYS, ("name", "states", "inputs", "transitions"))
+    ctx.check_keys(data, "", allowed_keys(FINITE_KEYS, objective), ("name", "states", "inputs", "transitions"))
     tkey = target_key(data, ctx)
     name, desc = common(ctx, data)
     S = _Names(ctx, data["states"], "states", "state")

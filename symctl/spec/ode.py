@@ -13,6 +13,7 @@ import numpy as np
 from ..expr import substitute
 from .common import common, show
 from .dynamics import Model, parse_dynamics, parse_growth_bound, parse_inputs, parse_sampling, parse_states
+from .objectives import allowed_keys
 from .sets import parse_sets, target_key
 
 ODE_KEYS = (
@@ -90,7 +91,8 @@ class OdeSpec:
 
 def load_ode(ctx, data, text, objective="reach-avoid"):
     """Parse and validate a ``kind: ode`` spec (``data``, read from ``text``)."""
-    ctx.check_keys(data, "", ODE_KEYS, ("name", "states", "inputs", "sampling_time", "dynamics", "growth_bound"))
+    ctx.check_keys(data, "", allowed_keys(ODE_KEYS, objective),
+                   ("name", "states", "inputs", "sampling_time", "dynamics", "growth_bound"))
     tkey = target_key(data, ctx)
     name, desc = common(ctx, data)
     used = {}
