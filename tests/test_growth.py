@@ -206,9 +206,8 @@ def test_auto_growth_bound_is_sound_by_sampling(name):
         for j in range(d):
             t = gb.derivs.get((i, j))
             J = np.zeros(SAMPLES) if t is None else np.broadcast_to(eval_tree(t, env), (SAMPLES,))
-            bound = L[k, i, j]
-            tol = 1e-13 * np.abs(bound)
-            violations += int((J > bound + tol).sum()) if i == j else int((np.abs(J) > bound + tol).sum())
+            bound = L[k, i, j]  # no tolerance: L is rounded outward
+            violations += int((J > bound).sum()) if i == j else int((np.abs(J) > bound).sum())
     assert violations == 0
     h = 1e-6 * np.maximum(1.0, np.abs(x[:200]))
     for j in range(d):
@@ -238,6 +237,7 @@ def test_auto_growth_bound_is_sound_by_sampling(name):
     dev = np.abs(xt - ct)
     ok = np.all(np.isfinite(dev), axis=1)
     assert ok.mean() > 0.99
+    # (1e-9: the error of the fine RK4 solutions themselves)
     assert np.all(dev[ok] <= radius[k[ok]] + 1e-9), np.max(dev[ok] - radius[k[ok]])
     # every sampled trajectory end lies in the enclosure of its input
     assert np.all((xt[ok] >= elo[k[ok]]) & (xt[ok] <= ehi[k[ok]]))
