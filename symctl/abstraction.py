@@ -36,7 +36,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .dynamics import growth_radius, rk4
+from .dynamics import growth_radius, growth_radius_batch, rk4
 from .errors import SynthesisError
 from .grid import Grid
 
@@ -90,7 +90,8 @@ class BoxAbstraction:
     cost : ndarray (n_cost_class, nu), float64
         Running cost per step, evaluated at the cell centre, > 0.
     radius : ndarray (nu, d), float64
-        Growth-bound radius per input (for reports and tests); with a
+        Growth-bound radius per input (for reports and tests; with
+        ``growth_bound: auto-per-class`` the largest over the classes); with a
         measurement error ``z`` it includes the initial ``+ z`` and the final
         ``+ z`` (SCOTS's semantics).
     measurement_error : ndarray (d,), float64
@@ -216,6 +217,16 @@ def build_abstraction(spec, progress=None, chunk=1 << 18):
     radius = np.empty((nu, d))
     for k in range(nu):
         radius[k] = growth_radius(L[k], r0, w, spec.tau) + MARGIN * width + z
+    # growth_bound: auto-per-class: L per class of cells and input, over the
+    # enclosure of the solutions from the class's cells (their extent in the
+    # dimensions f reads, the whole domain in the others)
+    gb = spec.growth_bound
+    per_class = bool(getattr(gb, "per_class", False))
+    if per_class:
+        dep_mask = np.zeros(d, dtype=bool)
+        dep_mask[dep] = True
+        r_cls = np.where(dep_mask, r0, np.inf)
+        radius = np.zeros((nu, d))
 
     total = n_class * nu
     off_lo = np.empty((n_class, nu, d), dtype=np.int32)
@@ -237,7 +248,14 @@ def build_abstraction(spec, progress=None, chunk=1 << 18):
             ok = np.all(np.isfinite(disp), axis=1) & np.all(np.isfinite(trunc), axis=1)
             disp = np.where(ok[:, None], disp, 0.0)
             trunc = np.where(ok[:, None], trunc, 0.0)
-            lo, ex = _box_offsets(disp, radius[ku] + trunc, width, grid.counts, grid.periodic)
+            if per_class:
+                bl, bh = gb.initial_boxes(centres[kc], r_cls)
+                Lp, _, _ = gb.bound(bl, bh, uu)
+                rp = growth_radius_batch(Lp, r0, w, spec.tau) + MARGIN * width + z
+                np.maximum.at(radius, ku, rp)
+            else:
+                rp = radius[ku]
+            lo, ex = _box_offsets(disp, rp + trunc, width, grid.counts, grid.periodic)
             off_lo[kc, ku] = lo
             ext[kc, ku] = ex
             valid[kc, ku] = ok

@@ -105,3 +105,60 @@ def growth_radius(L, r0, w, tau):
     E = _expm_upper_nonneg(B) * math.exp(-s * tau) * (1.0 + 1e-14)
     v = np.concatenate([np.asarray(r0, dtype=np.float64), [1.0]])
     return (E @ v)[:d]
+
+
+def _expm_upper_nonneg_batch(B):
+    """:func:`_expm_upper_nonneg` for a stack ``B`` (P, n, n) of entrywise
+    non-negative matrices, with one number of squarings for all (more
+    squarings than a matrix needs keep its bound valid)."""
+    P, n, _ = B.shape
+    norms = np.abs(B).sum(axis=2).max(axis=1) if P else np.zeros(0)
+    nmax = float(norms.max()) if P else 0.0
+    squarings = max(0, int(math.ceil(math.log2(nmax))) + 1) if nmax > 0.5 else 0
+    M = B / (2.0 ** squarings)
+    mnorm = norms / (2.0 ** squarings)
+    K = 18
+    term = np.broadcast_to(np.eye(n), (P, n, n)).copy()
+    E = term.copy()
+    for k in range(1, K + 1):
+        term = np.matmul(term, M) / k
+        E = E + term
+    tail = mnorm ** (K + 1) / math.factorial(K + 1) * np.exp(mnorm)
+    E = E + tail[:, None, None]
+    E = E * (1.0 + 1e-14)
+    for _ in range(squarings):
+        E = np.matmul(E, E) * (1.0 + 1e-14)
+    return E
+
+
+def growth_radius_batch(L, r0, w, tau):
+    """:func:`growth_radius` for many matrices at once.
+
+    Parameters
+    ----------
+    L : ndarray (P, d, d), float64
+        Metzler matrices.
+    r0 : ndarray (d,) or (P, d), float64, >= 0
+    w : ndarray (d,), float64, >= 0
+    tau : float, > 0
+
+    Returns
+    -------
+    ndarray (P, d), float64
+        Upper bounds of ``r(tau)``, one row per matrix.
+    """
+    L = np.asarray(L, dtype=np.float64)
+    P, d, _ = L.shape
+    A = np.zeros((P, d + 1, d + 1))
+    A[:, :d, :d] = L
+    A[:, :d, d] = np.asarray(w, dtype=np.float64)
+    off = A - A * np.eye(d + 1)[None]
+    if (off < 0).any():
+        raise ValueError("growth bound has a negative off-diagonal entry")
+    diag = np.diagonal(A, axis1=1, axis2=2)
+    s = np.maximum(0.0, -diag.min(axis=1))
+    B = tau * (A + s[:, None, None] * np.eye(d + 1)[None])
+    E = _expm_upper_nonneg_batch(B) * np.exp(-s * tau)[:, None, None] * (1.0 + 1e-14)
+    v = np.concatenate([np.broadcast_to(np.asarray(r0, dtype=np.float64), (P, d)),
+                        np.ones((P, 1))], axis=1)
+    return np.einsum("pij,pj->pi", E, v)[:, :d]

@@ -82,7 +82,10 @@ class AutoGrowthBound:
     auto = True
 
     def __init__(self, trees, states, input_names, tau, disturbance, measurement_error,
-                 source=None):
+                 source=None, per_class=False):
+        #: ``growth_bound: auto-per-class``: the abstraction asks :meth:`bound`
+        #: per class of cells and input instead of calling the object per input.
+        self.per_class = bool(per_class)
         self.trees = list(trees)
         self.state_names = [s.name for s in states]
         self.input_names = list(input_names)
@@ -131,9 +134,27 @@ class AutoGrowthBound:
         shape = u.shape[1:]
         uf = u.reshape(m, -1)
         M, d = uf.shape[1], len(self.state_names)
-        x0l = np.broadcast_to(self.x0_lo, (M, d))
-        x0h = np.broadcast_to(self.x0_hi, (M, d))
-        lo, hi = x0l.copy(), x0h.copy()
+        L, lo, hi = self.bound(np.broadcast_to(self.x0_lo, (M, d)), np.broadcast_to(self.x0_hi, (M, d)), uf)
+        out = (L.reshape(shape + (d, d)), (lo.reshape(shape + (d,)), hi.reshape(shape + (d,))))
+        self._cache = {key: out}
+        return out
+
+    def initial_boxes(self, centres, radius):
+        """Initial sets of classes of cells (``per_class``): the cells'
+        extent ``centres ± radius`` in the dimensions ``f`` reads (given as
+        columns of ``centres`` (P, d)), the whole inflated domain in the others
+        (``radius`` (d,) infinite there).  Returns ``(lo, hi)`` (P, d),
+        rounded outward and clipped to :attr:`x0_lo`, :attr:`x0_hi`."""
+        lo = np.where(np.isfinite(radius), I._down(centres - radius, 2), self.x0_lo)
+        hi = np.where(np.isfinite(radius), I._up(centres + radius, 2), self.x0_hi)
+        return np.maximum(lo, self.x0_lo), np.minimum(hi, self.x0_hi)
+
+    def bound(self, x0l, x0h, uf):
+        """``L`` for the initial boxes ``[x0l, x0h]`` (M, d) and the inputs
+        ``uf`` (m, M): ``(L (M, d, d), lo (M, d), hi (M, d))``, ``[lo, hi]``
+        the a-priori enclosures."""
+        M, d = x0l.shape
+        lo, hi = np.array(x0l, dtype=np.float64), np.array(x0h, dtype=np.float64)
         done = np.zeros(M, dtype=bool)
         step = I.box(0.0, self.tau)
         for _ in range(MAX_ITER):
@@ -181,6 +202,4 @@ class AutoGrowthBound:
                 self._fail(f"d({self.state_names[i]}')/d{self.state_names[j]} = {t!r} is {what} "
                            f"{self._at(uf, k, lo, hi)}; give growth_bound explicitly")
             L[:, i, j] = val
-        out = (L.reshape(shape + (d, d)), (lo.reshape(shape + (d,)), hi.reshape(shape + (d,))))
-        self._cache = {key: out}
-        return out
+        return L, lo, hi

@@ -261,3 +261,68 @@ def test_aircraft_bound_resembles_scots_helper():
     assert np.all(L[:, 0, 0] < 0)  # a negative diagonal, as SCOTS's
     for i, j in [(0, 0), (0, 1), (2, 0), (2, 1)]:
         np.testing.assert_allclose(L[:, i, j], scots[:, i, j], rtol=0.15)
+
+
+# -- auto-per-class -----------------------------------------------------------
+
+def _per_class_spec(name):
+    if name == "maze":
+        text = (ROOT / "specs" / "scots" / "vehicle.yaml").read_text()
+        return load_spec(text.replace("growth_bound: auto", "growth_bound: auto-per-class"))
+    text = (ROOT / "specs" / "tiny" / f"{name}.yaml").read_text()
+    head, rest = text.split("\ngrowth_bound:", 1)
+    return load_spec(head + "\ngrowth_bound: auto-per-class" + rest[rest.index("\ntarget"):])
+
+
+def test_growth_radius_batch_bounds_like_the_single_one():
+    from symctl.dynamics import growth_radius_batch
+
+    rng = np.random.default_rng(5)
+    P, d = 300, 4
+    L = rng.uniform(0, 2, (P, d, d)) * (rng.random((P, d, d)) < 0.6)
+    for p in range(P):
+        np.fill_diagonal(L[p], rng.uniform(-3, 3, d))
+    r0, w = rng.uniform(0, 1, d), rng.uniform(0, 0.5, d)
+    got = growth_radius_batch(L, r0, w, 0.4)
+    one = np.array([growth_radius(L[p], r0, w, 0.4) for p in range(P)])
+    # both are upper bounds of the same exact radius, equal to rounding
+    np.testing.assert_allclose(got, one, rtol=1e-12)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", ["maze", "vehicle-small"])
+def test_per_class_bound_is_sound_by_sampling(name):
+    """Per class of cells: J within L over the class's enclosure; L never
+    above the per-input bound; the abstraction by trajectory sampling."""
+    import test_abstraction as TA
+    from symctl.abstraction import build_abstraction, subgrid_coords
+
+    spec = _per_class_spec(name)
+    gb = spec.growth_bound
+    assert gb.per_class
+    ab = build_abstraction(spec)
+    g = ab.grid
+    U = ab.inputs
+    rng = np.random.default_rng(9)
+    coords = subgrid_coords(g.counts, ab.dep_dims)
+    n = 20000
+    kc = rng.integers(0, coords.shape[0], n)
+    ku = rng.integers(0, U.shape[0], n)
+    centres = g.lower + (coords[kc] + 0.5) * g.width
+    dep = np.zeros(g.ndim, bool)
+    dep[ab.dep_dims] = True
+    r0 = g.width / 2 + 1e-10 * g.width + spec.measurement_error
+    bl, bh = gb.initial_boxes(centres, np.where(dep, r0, np.inf))
+    Lp, elo, ehi = gb.bound(bl, bh, U[ku].T)
+    Lg = gb(U.T)[ku]
+    assert np.all(Lp <= Lg + 1e-12 * (1 + np.abs(Lg)))
+    assert (Lp < Lg - 1e-9).any()  # it is tighter somewhere
+    names = spec.state_names
+    x = elo + rng.random(elo.shape) * (ehi - elo)
+    env = {n_: x[:, i] for i, n_ in enumerate(names)}
+    env.update({n_: U[ku][:, j] for j, n_ in enumerate(spec.input_names)})
+    for (i, j), t in gb.derivs.items():
+        J = np.broadcast_to(eval_tree(t, env), (n,))
+        assert np.all(J <= Lp[:, i, j]) if i == j else np.all(np.abs(J) <= Lp[:, i, j])
+    viol, slack, m, pairs, x1, bad = TA.check_sound(spec, ab, 100_000, seed=77)
+    assert m >= 100_000 and viol == 0, viol

@@ -310,21 +310,23 @@ def parse_growth_bound(ctx, data, model, inputs, plant=None):
     grid (up to :data:`GROWTH_CHECK_LIMIT` points) and must be finite, and
     ``>= 0`` off the diagonal.  ``auto`` computes ``L(u)`` from the dynamics
     (:class:`symctl.growth.AutoGrowthBound`; ``plant`` is ``(trees, states,
-    tau, disturbance, measurement_error)``), checked on the input grid too.
+    tau, disturbance, measurement_error)``), checked on the input grid too;
+    ``auto-per-class`` the same per class of cells (in the abstraction).
     """
     state_names, input_names, sidx = model.state_names, model.input_names, model.sidx
     raw = data["growth_bound"]
-    if isinstance(raw, str) and raw.strip() == "auto":
+    if isinstance(raw, str) and raw.strip() in ("auto", "auto-per-class"):
         from ..growth import AutoGrowthBound
 
         trees, states, tau, dist, z = plant
-        gb = AutoGrowthBound(trees, states, input_names, tau, dist, z, source=ctx.source)
+        gb = AutoGrowthBound(trees, states, input_names, tau, dist, z, source=ctx.source,
+                             per_class=raw.strip() == "auto-per-class")
         for ug in _input_grid_chunks(inputs):
             gb(ug)  # raises SpecError with the entry, the input and the box
         return gb
     if isinstance(raw, str):
-        ctx.fail("growth_bound", f"expected 'auto' or a mapping row-state -> {{column-state: "
-                 f"expression}}, got {show(raw)}")
+        ctx.fail("growth_bound", f"expected 'auto', 'auto-per-class' or a mapping row-state -> "
+                 f"{{column-state: expression}}, got {show(raw)}")
     gb_raw = ctx.mapping(raw, "growth_bound", "a mapping row-state -> {column-state: expression}")
     gb = []  # (i, j, Expr)
     for r, row in gb_raw.items():
