@@ -28,11 +28,30 @@ def _pow(a, b):
         return mp.mpf(1) if b == 0 else mp.mpf(0)
     if a < 0 and b != mp.floor(b):
         return None
+    if abs(a) != 1 and abs(mp.log(abs(a), 2) * b) > HUGE:  # beyond every double
+        big = (mp.log(abs(a), 2) * b) > 0
+        sign = -1 if (a < 0 and int(b) % 2) else 1
+        return sign * mp.inf if big else mp.mpf(0)
     return mp.power(a, b)
 
 
 def _dom(cond, fn):
     return lambda *a: fn(*a) if cond(*a) else None
+
+
+#: Beyond this magnitude of the argument, exp, sinh and cosh are infinite
+#: (or 0) for every double; mpmath would try to build numbers with
+#: astronomically many digits (exp(exp(60)) has 10^26 of them).
+HUGE = 1e6
+
+
+def _exp_like(fn, sign_of_inf):
+    def f(a):
+        if abs(a) > HUGE:
+            s = sign_of_inf(a)
+            return mp.mpf(0) if s == 0 else s * mp.inf
+        return fn(a)
+    return f
 
 
 FUNCS = {
@@ -50,8 +69,10 @@ FUNCS = {
     "acos": _dom(lambda a: -1 <= a <= 1, mp.acos),
     "atan": mp.atan,
     "atan2": lambda y, x: None if (x == 0 and y == 0) else mp.atan2(y, x),
-    "sinh": mp.sinh, "cosh": mp.cosh, "tanh": mp.tanh,
-    "exp": mp.exp,
+    "sinh": _exp_like(mp.sinh, lambda a: 1 if a > 0 else -1),
+    "cosh": _exp_like(mp.cosh, lambda a: 1),
+    "tanh": lambda a: mp.sign(a) if abs(a) > HUGE else mp.tanh(a),
+    "exp": _exp_like(mp.exp, lambda a: 1 if a > 0 else 0),
     "log": _dom(lambda a: a > 0, mp.log),
     "log10": _dom(lambda a: a > 0, lambda a: mp.log(a, 10)),
     "sqrt": _dom(lambda a: a >= 0, mp.sqrt),
