@@ -165,7 +165,8 @@ def _neg(a):
 
 
 def _products(a, b):
-    ps = [a.lo * b.lo, a.lo * b.hi, a.hi * b.lo, a.hi * b.hi]
+    with np.errstate(invalid="ignore", over="ignore"):
+        ps = [a.lo * b.lo, a.lo * b.hi, a.hi * b.lo, a.hi * b.hi]
     return [np.where(np.isnan(p), 0.0, p) for p in ps]  # 0 * inf := 0
 
 
