@@ -152,6 +152,11 @@ def _check(tree, boxes, rng, kind, m=PER_BOX, predicate=False):
             if dfn[b]:
                 bad.append(("undefined point in a box marked defined", b, env_p))
             continue
+        if mp.isnan(ex):
+            # the oracle only knows that an inner value exceeds every double
+            # (it stands for it by inf), e.g. sin(exp(exp(20))): a real number
+            # whose exact value it cannot give; nothing to compare
+            continue
         if not (mp.mpf(float(lo[b])) <= ex <= mp.mpf(float(hi[b]))):
             bad.append((f"exact {mp.nstr(ex, 20)} outside [{lo[b]!r}, {hi[b]!r}]", b, env_p,
                         {n: (float(a[b]), float(c[b])) for n, (a, c) in boxes.items()}))
