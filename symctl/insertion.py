@@ -37,11 +37,12 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .kernels import dijkstra as KD
-from .kernels import insertion as K
-from . import rowsets as R
-from .errors import InputError
+from .errors import ArtifactError, InputError
 from .solver import NO_INPUT, TARGET, BoxArrays, Controller, solve
+
+# The kernel modules (symctl.kernels.*, symctl.rowsets) import numba: they are
+# imported where they run, so that a small stopgap insertion, which runs on
+# numpy alone (:func:`_numpy_wave`), never loads numba.
 
 _I32 = np.zeros(0, dtype=np.int32)
 _I64 = np.zeros(0, dtype=np.int64)
@@ -53,16 +54,23 @@ MODES = ("stopgap", "optimal")
 #: grid is affected (a local repair pays a scan per pair to start its counters).
 FULL_RESOLVE_FRACTION = 0.3
 
-#: Force one way of running Alg. 1 on grids: ``"pred"`` (enumerate the
-#: predecessors of each wave), ``"table"`` (summed-area-table queries per wave)
-#: or ``"rows"`` (the bit-row fixpoint of :mod:`symctl.rowsets`); None chooses
-#: by cost.  For tests: every way reaches the same controller.
+#: Force one way of running Alg. 1 on grids: ``"numpy"`` (summed-area-table
+#: waves on numpy alone), ``"pred"`` (enumerate the predecessors of each wave),
+#: ``"table"`` (summed-area-table queries per wave, a kernel) or ``"rows"``
+#: (the bit-row fixpoint of :mod:`symctl.rowsets`); None chooses by cost.  For tests: every way reaches the same controller.
 ENGINE = None
 
 #: The bit-row fixpoint takes over when a wave would enumerate more than this
 #: many (cell, input, predecessor) triples per grid cell (its fixed cost is a
 #: pass over the grid to build the rows; a triple costs a few ns).
 ROWS_FROM = 16.0
+
+#: A wave of Alg. 1 on a grid runs on numpy alone (:func:`_numpy_wave`) while
+#: it costs at most this many summed-area-table lookups (cells of its window,
+#: candidate cells x 2^d, then cells to re-examine x inputs x 2^d): a few
+#: milliseconds, against about half a second for a fresh process to import
+#: numba and load the first compiled kernel.
+NUMPY_UP_TO = 4_000_000
 
 #: A table-driven wave replaces predecessor enumeration when the triples
 #: exceed this many per cell of the wave's window.
@@ -236,6 +244,8 @@ def _window(grid, coords, reach):
 def _warm_rows():
     """Call the bit-row kernel once on a tiny grid (loads it from the JIT
     cache)."""
+    from . import rowsets as R
+
     i64 = np.zeros(1, dtype=np.int64)
     R.stopgap_rows(np.zeros(4, np.int32), np.zeros(4, np.uint8), np.zeros(0, np.int64),
                    np.array([4], np.int64), np.zeros(1, np.uint8), np.ones(1, np.int64), 0, i64,
@@ -249,6 +259,8 @@ def warm_up():
     (a fresh process pays ≈ 0.2 s for its first compiled call).  Does nothing
     when the kernel is not cached yet (it would compile for seconds, perhaps
     for nothing).  Returns the thread or None."""
+    from . import rowsets as R
+
     try:
         index = R.stopgap_rows._cache._cache_file._index_path
         if not os.path.exists(index):
@@ -272,6 +284,8 @@ def _bit_dim(art, force):
     reads every long dimension)."""
     if art.kind != "ode":
         return -1
+    from . import rowsets as R
+
     ab = art.abstraction
     return R.pick_bit_dim(ab.grid.counts, ab.dep_dims, min_count=1 if force else 16)
 
@@ -281,6 +295,8 @@ def _stopgap_rows(art, b, inp, forbidden, F):
     consistent state: ``F`` are the cells forbidden last, whose predecessors
     have not been re-examined.  Returns (rounds, rewritten cells, the inputs
     they had before)."""
+    from . import rowsets as R
+
     ab = art.abstraction
     g = ab.grid
     A, B = _reach(ab)
@@ -296,18 +312,160 @@ def _stopgap_rows(art, b, inp, forbidden, F):
     return rounds, cells, before[cells]
 
 
+def _box_counts(T, sst, L, wlo, n, per, lo, ex):
+    """Numbers of marked cells in the cell boxes ``lo .. lo + ex - 1``
+    (``lo``, ``ex`` (..., d) int64; ``lo`` unwrapped) from the summed-area
+    table ``T`` (flat, strides ``sst``) of a window starting at ``wlo``,
+    extended periodically (shape ``L``) in periodic dimensions: (...) int64.
+
+    The callers only ask for boxes inside the window (in non-periodic
+    dimensions) and inside its periodic extension; indices are clipped so
+    that any other box gives a wrong count, never an out-of-range read."""
+    s = np.where(per, np.mod(lo, n), lo - wlo)
+    s = np.clip(s, 0, L - 1)
+    e = np.clip(s + ex, 0, L)  # one past the end: the upper corner of the table
+    d = n.shape[0]
+    total = np.zeros(lo.shape[:-1], dtype=np.int64)
+    for corner in range(1 << d):
+        idx = 0
+        neg = 0
+        for i in range(d):
+            if (corner >> i) & 1:
+                idx = idx + e[..., i] * sst[i]
+            else:
+                idx = idx + s[..., i] * sst[i]
+                neg ^= 1
+        if neg:
+            total -= T[idx]
+        else:
+            total += T[idx]
+    return total
+
+
+def _check_available(art, cells, coords=None):
+    """Raise ArtifactError when the current input of one of ``cells`` (cells
+    with a symbol of a grid controller) is not available there: its pair
+    fails (``valid`` is 0 or the box leaves the domain).  A controller
+    written by symctl never has one; the table-driven waves would read
+    outside their table for it."""
+    ab = art.abstraction
+    g = ab.grid
+    if coords is None:
+        coords = g.unravel(cells).T
+    u = art.controller.input[cells].astype(np.int64) if cells.size else cells
+    k = coords @ ab.cls_stride
+    lo = coords + ab.off_lo[k, u]
+    n = g.counts.astype(np.int64)
+    bad = ~ab.valid[k, u] | np.any(~g.periodic & ((lo < 0) | (lo + ab.ext[k, u] > n)), axis=1)
+    if bad.any():
+        c = int(cells[np.argmax(bad)])
+        raise ArtifactError(f"damaged controller: the input of cell {c} is not available "
+                            "there (its successors fail or leave the domain); `symctl verify` "
+                            "lists such cells")
+
+
+def _numpy_wave(art, F, inp, forbidden, reach, limit):
+    """One wave of Algorithm 1 on numpy alone, the contract of
+    :func:`symctl.kernels.insertion.stopgap_wave_sat`: every cell with a symbol
+    within ``reach`` of ``F`` whose current box meets an invalid cell (one
+    forbidden or without a symbol at the start of the wave) takes the first
+    input whose box is available at it and meets no invalid cell, or is
+    forbidden.  The boxes are tested by a summed-area table of the invalid
+    cells over a window of ``2 * reach`` around ``F``.
+
+    Returns what :func:`symctl.kernels.insertion.stopgap_wave` returns, or
+    None (nothing changed) when the wave would cost more than ``limit``
+    table lookups.
+    """
+    ab = art.abstraction
+    g = ab.grid
+    d = g.ndim
+    nu = art.n_inputs
+    n = g.counts.astype(np.int64)
+    per = g.periodic.astype(bool)
+    shape = tuple(int(c) for c in n)
+    co = np.stack(np.unravel_index(F, shape), axis=1).astype(np.int64)
+    clo, cn = _window(g, co, reach)
+    wlo, wn = _window(g, co, 2 * reach)
+    L = np.where(per, 2 * wn - 1, wn)
+    if float(np.prod(L.astype(np.float64))) + float(np.prod(cn.astype(np.float64))) * (1 << d) \
+            > limit:
+        return None
+    # the cells with a symbol near F
+    sub = tuple(slice(int(a), int(a + m)) for a, m in zip(clo, cn))
+    near = (inp.reshape(shape)[sub] >= 0) & (forbidden.reshape(shape)[sub] == 0)
+    cj = np.argwhere(near) + clo
+    # summed-area table of the invalid cells, periodic dimensions unrolled
+    wsl = tuple(slice(int(a), int(a + m)) for a, m in zip(wlo, wn))
+    invalid = (forbidden.reshape(shape)[wsl] != 0) | (inp.reshape(shape)[wsl] == NO_INPUT)
+    if per.any():
+        invalid = np.pad(invalid, [(0, int(m) - 1) if p else (0, 0) for m, p in zip(wn, per)],
+                         mode="wrap")
+    T = np.pad(invalid.astype(np.int32), [(1, 0)] * d)
+    for ax in range(d):
+        np.cumsum(T, axis=ax, out=T)
+    tshape = np.array(T.shape, dtype=np.int64)
+    sst = np.ones(d, dtype=np.int64)
+    for i in range(d - 2, -1, -1):
+        sst[i] = sst[i + 1] * tshape[i + 1]
+    T = T.reshape(-1)
+    off_lo, ext, valid = ab.off_lo, ab.ext, ab.valid
+    cstride = ab.cls_stride
+    y = cj @ g.strides
+    k = cj @ cstride
+    u = inp[y].astype(np.int64)
+    _check_available(art, y, cj)
+    lo = cj + off_lo[k, u]
+    ex = ext[k, u].astype(np.int64)
+    hit = _box_counts(T, sst, L, wlo, n, per, lo, ex) > 0
+    yh, jh, kh, uh = y[hit], cj[hit], k[hit], u[hit]
+    if float(yh.size) * nu * (1 << d) > limit:
+        return None
+    choice = np.empty(yh.size, dtype=np.int32)
+    step = max(1, (1 << 20) // (nu * d))
+    us = np.arange(nu)[None, :]
+    for a in range(0, yh.size, step):
+        J = jh[a:a + step, None, :]
+        K = kh[a:a + step, None]
+        lo = J + off_lo[K, us]
+        ex = ext[K, us].astype(np.int64)
+        good = valid[K, us] & ~np.any(~per & ((lo < 0) | (lo + ex > n)), axis=2)
+        good &= _box_counts(T, sst, L, wlo, n, per, lo, ex) == 0
+        first = np.argmax(good, axis=1)
+        choice[a:a + step] = np.where(good[np.arange(first.size), first], first, NO_INPUT)
+    inp[yh] = choice
+    lost = yh[choice == NO_INPUT]
+    forbidden[lost] = 1
+    return lost, yh, uh.astype(np.int32)
+
+
+def _first_values(cells, vals, N):
+    """:func:`symctl.kernels.insertion.first_values` (the distinct cells in
+    order of first appearance, with their value there); numpy for small
+    inputs, the kernel for large ones."""
+    if cells.size > 1 << 16:
+        from .kernels import insertion as K
+
+        return K.first_values(cells, vals, N)
+    _, idx = np.unique(cells, return_index=True)
+    idx.sort()
+    return cells[idx], vals[idx]
+
+
 def _stopgap(art, system, H, inp, forbidden):
     """Algorithm 1, wave by wave (see :func:`symctl.kernels.insertion.stopgap_wave`).
 
-    A small wave enumerates the predecessors of its cells; once a wave is
-    large, the bit-row fixpoint finishes the job on grids that have a
-    dimension ``f`` does not read (:func:`_stopgap_rows`), and waves of
-    box-meets-set queries (:func:`symctl.kernels.insertion.stopgap_wave_sat`) on a
-    summed-area table of the invalid cells in a window around the wave do so
-    on other grids.  ``system`` builds the kernels' system tuple on demand.
-    Returns (waves, rewritten cells, the input each rewrite replaced,
-    table-driven waves, row rounds); a cell may be listed more than once, its
-    first entry holds its input before the insertion.
+    On grids, a small wave runs on numpy alone (:func:`_numpy_wave`: a
+    fresh process then never loads numba).  Larger waves enumerate the
+    predecessors of their cells; once a wave is large, the bit-row fixpoint
+    finishes the job on grids that have a dimension ``f`` does not read
+    (:func:`_stopgap_rows`), and waves of box-meets-set queries
+    (:func:`symctl.kernels.insertion.stopgap_wave_sat`) on a summed-area table
+    of the invalid cells in a window around the wave do so on other grids.
+    ``system`` builds the kernels' system tuple on demand.  Returns (waves,
+    rewritten cells, the input each rewrite replaced, table-driven waves,
+    row rounds); a cell may be listed more than once, its first entry holds
+    its input before the insertion.
     """
     nu = art.n_inputs
     N = inp.shape[0]
@@ -317,23 +475,38 @@ def _stopgap(art, system, H, inp, forbidden):
     F = H
     waves, sat_waves = 0, 0
     box = art.kind == "ode"
-    b = _bit_dim(art, ENGINE == "rows")
+    b = None  # the bit dimension, looked up when the rows engine may run
     dead = None
     if box:
         g = art.grid
         ab = art.abstraction
         A, B = _reach(ab)
         Rch = np.maximum(np.abs(A), np.abs(B))
-        vol = float(np.prod(ab.ext, axis=2).mean())
+        vol = float(np.prod(ab.ext.astype(np.float64), axis=2).mean())
         shape = tuple(int(c) for c in g.counts)
     while F.size:
-        if b >= 0 and ENGINE in (None, "rows"):
+        if box and ENGINE in (None, "rows"):
             work = F.size * nu * vol
             if ENGINE == "rows" or work > ROWS_FROM * N:
-                rounds, ch, w = _stopgap_rows(art, b, inp, forbidden, F)
+                if b is None:
+                    b = _bit_dim(art, ENGINE == "rows")
+                if b >= 0:
+                    rounds, ch, w = _stopgap_rows(art, b, inp, forbidden, F)
+                    rewritten.append(ch)
+                    was.append(w.astype(np.int32))
+                    return (waves, np.concatenate(rewritten), np.concatenate(was), sat_waves,
+                            rounds)
+        if box and ENGINE in (None, "numpy"):
+            res = _numpy_wave(art, F, inp, forbidden, Rch,
+                              np.inf if ENGINE == "numpy" else NUMPY_UP_TO)
+            if res is not None:
+                waves += 1
+                F, ch, w = res
                 rewritten.append(ch)
-                was.append(w.astype(np.int32))
-                return waves, np.concatenate(rewritten), np.concatenate(was), sat_waves, rounds
+                was.append(w)
+                continue
+        from .kernels import insertion as K
+
         S = system()
         if dead is None:
             dead = np.zeros(N * ((nu + 63) // 64), dtype=np.uint64)
@@ -361,6 +534,7 @@ def _stopgap(art, system, H, inp, forbidden):
             ok = (inp.reshape(shape)[sub] >= 0) & (forbidden.reshape(shape)[sub] == 0)
             near = np.argwhere(ok) + clo
             cand = (near * g.strides).sum(axis=1).astype(np.int64)
+            _check_available(art, cand)
             # threads pay off on large waves only (waking them costs more)
             old_threads = K.set_threads(1) if cand.size < 50_000 else None
             try:
@@ -440,11 +614,14 @@ def insert(art, new_mask, mode="stopgap", evaluate=False):
             art, system, H, inp, forbidden)
         t2 = time.perf_counter()
         rep.seconds["algorithm1"] = t2 - t1 - (prep[0] - p0)
-        changed, orig = K.first_values(rewritten, was, N)
+        changed, orig = _first_values(rewritten, was, N)
         keep = inp[changed] != orig
         changed, orig = changed[keep], orig[keep]
         V[changed[inp[changed] == NO_INPUT]] = np.inf
         if evaluate:
+            from .kernels import dijkstra as KD
+            from .kernels import insertion as K
+
             # the worst-case cost of the patched closed loop where it changed
             seeds = changed[inp[changed] >= 0]
             mark = np.zeros(N, dtype=np.uint8)
@@ -468,6 +645,9 @@ def insert(art, new_mask, mode="stopgap", evaluate=False):
         else:
             semantics = "lower-bound" if prev in ("optimal", "lower-bound") else "stale"
     else:
+        from .kernels import dijkstra as KD
+        from .kernels import insertion as K
+
         t1 = time.perf_counter()
         if not art.optimal:
             new_ctrl = solve(system_arrays(art), target, obstacle)

@@ -213,37 +213,48 @@ def test_insertion_on_random_finite_systems(case):
 
 
 @pytest.mark.property
-@pytest.mark.parametrize("tables", [None, "pred", "table", "rows"])
+@pytest.mark.parametrize("tables", [None, "numpy", "pred", "table", "rows"])
 @prop_settings(60)
 @given(case=box_abstractions(max_dims=3, max_count=5), seed=st.integers(0, 2**32 - 1))
 def test_insertion_on_random_box_abstractions(tables, case, seed):
-    """Both ways of running Alg. 1's waves on grids (predecessor enumeration
-    and summed-area-table queries) satisfy every property."""
+    """Every way of running Alg. 1's waves on grids (numpy summed-area-table
+    waves, predecessor enumeration, summed-area-table kernels, bit rows)
+    satisfies every property."""
     import symctl.insertion as ins
 
     saved, ins.ENGINE = ins.ENGINE, tables
-    ran, asked = [], []
-    rows, stopgap = ins._stopgap_rows, ins._stopgap
+    ran, asked, np_waves = [], [], []
+    rows, stopgap, npw = ins._stopgap_rows, ins._stopgap, ins._numpy_wave
 
     def spy_rows(*a):
         ran.append(1)
         return rows(*a)
 
+    def spy_numpy(*a):
+        res = npw(*a)
+        np_waves.append(res is not None)
+        return res
+
     def spy_stopgap(art, system, H, *a):
         asked.append(H.size > 0)
         return stopgap(art, system, H, *a)
 
-    ins._stopgap_rows, ins._stopgap = spy_rows, spy_stopgap
+    ins._stopgap_rows, ins._stopgap, ins._numpy_wave = spy_rows, spy_stopgap, spy_numpy
     try:
         _box_case(case, seed)
     finally:
         ins.ENGINE = saved
-        ins._stopgap_rows, ins._stopgap = rows, stopgap
+        ins._stopgap_rows, ins._stopgap, ins._numpy_wave = rows, stopgap, npw
     ab = case[0]
     if tables == "rows" and len(ab.dep_dims) < ab.grid.ndim and any(asked):
         assert ran, "the bit-row engine did not run"
-    if tables in ("pred", "table"):
+    if tables in ("numpy", "pred", "table"):
         assert not ran
+    if tables == "numpy":
+        assert all(np_waves), "a numpy wave gave up"
+        assert np_waves or not any(asked)
+    if tables in ("pred", "table", "rows"):
+        assert not np_waves
 
 
 @st.composite
@@ -285,7 +296,7 @@ def drifting_rows(draw):
 
 
 @pytest.mark.property
-@pytest.mark.parametrize("engine", ["pred", "rows"])
+@pytest.mark.parametrize("engine", ["numpy", "pred", "rows"])
 @prop_settings(40)
 @given(case=drifting_rows(), seed=st.integers(0, 2**32 - 1))
 def test_stopgap_on_long_rows(engine, case, seed):
@@ -395,7 +406,7 @@ def test_vehicle_h0_h1_keep_the_start_state(reduced_vehicle, name, box, start):
 def test_vehicle_h1_engines_agree(reduced_vehicle):
     """On the reduced 4-D vehicle, H1 (tens of thousands of rewrites) gives the
     same controller, cell by cell, with the bit rows, the table-driven waves
-    and the predecessor waves (docs/insertion.md: Alg. 1's output depends on
+    (kernel and numpy) and the predecessor waves (docs/insertion.md: Alg. 1's output depends on
     the kept set only)."""
     import copy
 
@@ -407,7 +418,7 @@ def test_vehicle_h1_engines_agree(reduced_vehicle):
     results = {}
     saved = ins.ENGINE
     try:
-        for engine in ("rows", "table", "pred"):
+        for engine in ("rows", "table", "numpy", "pred"):
             ins.ENGINE = engine
             art = copy.deepcopy(art0)
             rep = insert(art, ins.obstacle_cells(art, [box]), "stopgap")
@@ -416,7 +427,7 @@ def test_vehicle_h1_engines_agree(reduced_vehicle):
         ins.ENGINE = saved
     ref, rep = results["rows"]
     assert rep.row_rounds > 0 and rep.switched > 1000
-    for engine in ("table", "pred"):
+    for engine in ("table", "numpy", "pred"):
         inp, r = results[engine]
         assert r.row_rounds == 0
         assert np.array_equal(inp, ref), f"{engine}: {np.count_nonzero(inp != ref)} cells differ"

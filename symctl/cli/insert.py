@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import os
 import time
 
 import click
@@ -12,6 +13,11 @@ from ..errors import InputError
 from ..insertion import MODES, history_entry, insert, obstacle_cells, warm_up
 from .boxes import BOX_HELP, load_box_file, parse_box
 from .main import EXIT_CODES, cli, handle_errors
+
+#: Controller files at least this large start loading the bit-row kernel while
+#: they are read (a large insertion into a large grid runs it); a small
+#: insertion runs on numpy alone and never loads numba.
+WARM_UP_BYTES = 8 << 20
 
 
 @cli.command("insert-obstacle", epilog=EXIT_CODES)
@@ -49,7 +55,11 @@ def insert_cmd(controller, boxes, box_file, states, mode, evaluate, dry_run, as_
       symctl insert-obstacle artifacts/fig3.h5 --state 6
     """
     t0 = time.perf_counter()
-    warm_up()  # the JIT cache loads while the file is read
+    try:
+        if os.path.getsize(controller) >= WARM_UP_BYTES:
+            warm_up()  # the JIT cache loads while the file is read
+    except OSError:
+        pass  # (load reports a missing file)
     if not dry_run:
         artifact.check_writable(controller)
     if not (boxes or box_file or states):

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import functools
+import importlib
 import os
 import sys
 
@@ -56,7 +57,54 @@ def handle_errors(fn):
     return wrapper
 
 
-@click.group(epilog=EXIT_CODES,
+#: The subcommands in the order ``symctl --help`` lists them: name -> (module
+#: of :mod:`symctl.cli` that defines it, its one-line help).  A module is
+#: imported only when its command runs (or its ``--help`` is asked for), so
+#: that ``symctl --version``, ``--help`` and ``info`` never load numba.
+COMMANDS = {
+    "synthesize": ("synthesize", "Abstract a spec's plant and synthesize its controller file."),
+    "info": ("info", "Describe a controller file: spec, grid, sizes, insertions."),
+    "verify": ("verify", "Check a controller file independently of the solver."),
+    "insert-obstacle": ("insert", "Insert a new obstacle into a controller file, in place."),
+    "simulate": ("simulate", "Simulate the closed loop on the spec's real ODE."),
+    "recognize": ("recognize", "Infer which candidate controller an observed agent follows."),
+    "mission-plan": ("mission_plan", "Order the remaining targets by least total cost."),
+    "mission-run": ("mission_run", "Run the two-UAV firefighting scenario."),
+}
+
+
+class LazyGroup(click.Group):
+    """A click group that imports a subcommand's module only when the
+    subcommand is looked up to run; ``--help`` lists every command from
+    :data:`COMMANDS` without importing any of them."""
+
+    def list_commands(self, ctx):
+        return list(COMMANDS) + sorted(set(self.commands) - set(COMMANDS))
+
+    def get_command(self, ctx, name):
+        if name not in self.commands and name in COMMANDS:
+            # the module registers its command on `cli` when imported
+            importlib.import_module(f"{__package__}.{COMMANDS[name][0]}")
+        cmd = self.commands.get(name)
+        if cmd is not None and name in COMMANDS:
+            cmd.short_help = COMMANDS[name][1]
+        return cmd
+
+    def format_commands(self, ctx, formatter):
+        rows = []
+        for name in self.list_commands(ctx):
+            if name in COMMANDS:
+                rows.append((name, COMMANDS[name][1]))
+            else:
+                cmd = self.commands[name]
+                if not cmd.hidden:
+                    rows.append((name, cmd.get_short_help_str(formatter.width - 6 - len(name))))
+        if rows:
+            with formatter.section("Commands"):
+                formatter.write_dl(rows)
+
+
+@click.group(cls=LazyGroup, epilog=EXIT_CODES,
              context_settings={"help_option_names": ["-h", "--help"], "max_content_width": 100})
 @click.version_option(__version__, prog_name="symctl")
 def cli():
@@ -70,9 +118,6 @@ def cli():
 
 
 def main():
-    from . import (info, insert, mission_plan, mission_run, recognize,  # noqa: F401
-                   simulate, synthesize, verify)
-
     try:
         rv = cli.main(prog_name="symctl", standalone_mode=False)
     except click.UsageError as e:
