@@ -157,7 +157,9 @@ def _box_offsets(disp, radius, width, counts, periodic):
     lo = np.ceil(t_lo) - 1
     hi = np.floor(t_hi)
     ext = hi - lo + 1
-    cap = np.where(periodic, counts, np.iinfo(np.int32).max // 4).astype(np.float64)
+    # a box wider than a non-periodic domain fails at every cell: its extent
+    # is capped at counts + 1 (any wider one means the same)
+    cap = np.where(periodic, counts, counts + 1).astype(np.float64)
     ext = np.minimum(ext, cap)
     big = np.iinfo(np.int32).max // 4
     lo = np.clip(lo, -big, big)

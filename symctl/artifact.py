@@ -34,9 +34,14 @@ from .solver import Controller, CsrArrays
 
 FORMAT_NAME = "symctl-controller"
 FORMAT_MAJOR = 1
-FORMAT_MINOR = 0
+FORMAT_MINOR = 1
 
-#: Arrays at least this large are chunked and compressed.
+#: HDF5 file format versions written: those of HDF5 1.10, whose metadata
+#: (superblock, object headers with the attributes, chunk indexes) carry
+#: checksums, so that a damaged byte anywhere fails the read.
+LIBVER = ("v110", "v110")
+
+#: Arrays at least this large are compressed.
 _COMPRESS_MIN = 4096
 
 
@@ -122,17 +127,18 @@ _RAW_CHUNK = 1 << 18
 
 
 def _ds(group, name, data, compress=True):
-    """A dataset; large ones chunked with checksums (fletcher32, so that a
-    damaged chunk fails loudly) and, unless ``compress`` is false, gzip."""
+    """A dataset, chunked with a fletcher32 checksum (so that a damaged chunk
+    fails loudly); large ones, unless ``compress`` is false, also gzip."""
     data = np.asarray(data)
-    kw = {}
-    if data.size >= _COMPRESS_MIN and data.ndim >= 1:
-        if compress:
-            kw = dict(compression="gzip", compression_opts=1, shuffle=True, fletcher32=True,
-                      chunks=True)
-        else:
-            kw = dict(fletcher32=True, chunks=(min(data.shape[0], _RAW_CHUNK),) + data.shape[1:])
-    group.create_dataset(name, data=data, **kw)
+    if data.size == 0:
+        # no data, nothing to checksum (HDF5 has no zero-sized chunks)
+        group.create_dataset(name, data=data)
+        return
+    if data.size >= _COMPRESS_MIN and compress:
+        kw = dict(compression="gzip", compression_opts=1, shuffle=True, chunks=True)
+    else:
+        kw = dict(chunks=(min(data.shape[0], _RAW_CHUNK),) + data.shape[1:])
+    group.create_dataset(name, data=data, fletcher32=True, **kw)
 
 
 def _input_dtype(n_inputs):
@@ -198,6 +204,9 @@ def _write(f, a: Artifact):
     _ds(c, "input", a.controller.input.astype(_input_dtype(a.n_inputs)))
     h = f.create_group("history")
     h.attrs["insertions"] = json.dumps(a.history, default=_json_default)
+    # the attributes' own checksum (variable-length strings live in HDF5's
+    # global heap, which carries none), computed from what a reader reads
+    f.attrs["attrs_sha256"] = np.bytes_(attributes_sha256(f))
 
 
 def _remove_stale_temps(path):
@@ -242,7 +251,7 @@ def save(path, a: Artifact):
     tmp = os.path.join(d, f".{os.path.basename(path)}.tmp-{os.getpid()}")
     _remove_stale_temps(path)
     try:
-        with h5py.File(tmp, "w") as f:
+        with h5py.File(tmp, "w", libver=LIBVER) as f:
             _write(f, a)
         fd = os.open(tmp, os.O_RDONLY)
         try:
@@ -277,80 +286,378 @@ _REQUIRED = {
 }
 _COMMON = {"sets/target": 1, "sets/obstacle": 1, "controller/value": 1, "controller/input": 1}
 
+#: What each dataset must hold: "int", "float" or "bool" (an integer type holding 0/1).
+_KINDS = {"grid/lower": "float", "grid/upper": "float", "grid/counts": "int",
+          "grid/periodic": "bool", "inputs": "float", "transitions/dep_dims": "int",
+          "transitions/off_lo": "int", "transitions/ext": "int", "transitions/valid": "bool",
+          "transitions/cost_dims": "int", "transitions/cost": "float",
+          "transitions/radius": "float", "transitions/succ_ptr": "int",
+          "transitions/succ": "int", "sets/target": "bool", "sets/obstacle": "bool",
+          "controller/value": "float", "controller/input": "int"}
 
-def _read(f, path):
-    def damaged(what):
-        return ArtifactError(f"{path}: damaged controller file ({what}); re-run `symctl synthesize`")
+#: The largest grid (cells) and the most inputs a controller file may have:
+#: the kernels index cells and classes with 32-bit integers.
+MAX_CELLS = 2**31 - 1
+MAX_INPUTS = 2**31 - 1
 
-    fmt = f.attrs.get("format")
-    if isinstance(fmt, bytes):
-        fmt = fmt.decode()
-    if fmt != FORMAT_NAME:
+VALUE_SEMANTICS = ("optimal", "lower-bound", "closed-loop", "stale")
+
+
+class _Damaged(Exception):
+    """A validation failure: ``what`` is wrong (the message's middle part)."""
+
+    def __init__(self, what):
+        super().__init__(what)
+        self.what = what
+
+
+def _first_bad(key, a, bad, expected):
+    """Raise _Damaged naming the first entry of ``a`` where ``bad`` holds."""
+    where = np.argwhere(bad)[0]
+    idx = int(where[0]) if a.ndim == 1 else tuple(int(i) for i in where)
+    v = a[tuple(where)]
+    shown = f"{float(v):g}" if np.issubdtype(a.dtype, np.floating) else f"{int(v)}"
+    raise _Damaged(f"dataset /{key}: entry {idx} is {shown}, expected {expected}")
+
+
+def _check_range(key, a, lo, hi, expected=None):
+    """Integers of ``a`` within ``lo .. hi`` (inclusive; each may be an array
+    broadcast against ``a``)."""
+    if a.size == 0:
+        return
+    if np.isscalar(lo) and np.isscalar(hi):
+        if lo <= a.min() and a.max() <= hi:
+            return
+    bad = (a < lo) | (a > hi)
+    if bad.any():
+        _first_bad(key, a, bad, expected or f"{lo} .. {hi}")
+
+
+def _check_float(key, a, positive=False, nonneg=False, finite=True):
+    """Floats of ``a`` not NaN; finite unless ``finite`` is false; > 0 or >= 0
+    on request (inf counts as > 0)."""
+    if a.size == 0:
+        return
+    with np.errstate(invalid="ignore"):
+        if positive:
+            bad = ~(a > 0)
+            what = "a number > 0"
+        elif nonneg:
+            bad = ~(a >= 0)
+            what = "a number >= 0"
+        else:
+            bad = np.isnan(a)
+            what = "a number"
+        if finite:
+            bad = bad | ~np.isfinite(a)
+            what = what.replace("a number", "a finite number")
+    if bad.any():
+        _first_bad(key, a, bad, what)
+
+
+def _check_dims(key, a, d):
+    """A sorted list of distinct state dimensions."""
+    _check_range(key, a, 0, d - 1, f"a state dimension 0 .. {d - 1}")
+    if a.size > 1 and not np.all(np.diff(a) > 0):
+        raise _Damaged(f"dataset /{key}: dimensions {a.tolist()} are not sorted and distinct")
+
+
+def _cells(counts, dims):
+    """Number of cells of the sub-grid over ``dims`` (Python int, no overflow)."""
+    n = 1
+    for i in dims:
+        n *= int(counts[int(i)])
+    return n
+
+
+def _json_list(attrs, key):
+    v = attrs.get(key, "[]")
+    if isinstance(v, bytes):
+        v = v.decode()
+    try:
+        out = json.loads(v)
+    except (TypeError, ValueError):
+        raise _Damaged(f"attribute {key} is not JSON") from None
+    if not isinstance(out, list):
+        raise _Damaged(f"attribute {key} is not a JSON list")
+    return out
+
+
+def _names(lst, key, n):
+    if len(lst) != n or not all(isinstance(x, str) for x in lst):
+        raise _Damaged(f"attribute {key} holds {len(lst)} entries, expected {n} names")
+    return tuple(lst)
+
+
+def _attr_str(attrs, key, default=""):
+    v = attrs.get(key, default)
+    if isinstance(v, bytes):
+        v = v.decode()
+    if not isinstance(v, str):
+        raise _Damaged(f"attribute {key} is not a string")
+    return v
+
+
+def _attr_int(attrs, key, lo, hi):
+    v = attrs.get(key)
+    try:
+        iv = int(v)
+    except (TypeError, ValueError, OverflowError):
+        raise _Damaged(f"attribute {key} is missing or not an integer") from None
+    if isinstance(v, (float, np.floating)) and v != iv:
+        raise _Damaged(f"attribute {key} is not an integer")
+    if not lo <= iv <= hi:
+        raise _Damaged(f"attribute {key} is {iv}, expected {lo} .. {hi}")
+    return iv
+
+
+def _read_arrays(f, kind):
+    """Every required dataset, checked for presence, dimensionality and type."""
+    arrays = {}
+    for key, ndim in {**_REQUIRED[kind], **_COMMON}.items():
+        if key not in f or not isinstance(f[key], h5py.Dataset):
+            raise _Damaged(f"dataset /{key} is missing")
+        ds = f[key]
+        if ds.ndim != ndim:
+            raise _Damaged(f"dataset /{key} has {ds.ndim} dimensions, expected {ndim}")
+        a = ds[()]
+        want = _KINDS[key]
+        k = a.dtype.kind
+        if (want == "float" and k != "f") or (want in ("int", "bool") and k not in "iub"):
+            raise _Damaged(f"dataset /{key} holds {a.dtype} values, expected "
+                           + ("floats" if want == "float" else "integers"))
+        if want == "bool":
+            _check_range(key, a, 0, 1, "0 or 1")
+        arrays[key] = a
+    return arrays
+
+
+def _validate_ode(arrays, state_names, input_names):
+    """Check everything the kernels index with in a box abstraction; returns
+    ``(N, nu)``.  Also clamps, in memory, extents wider than a non-periodic
+    domain to ``counts + 1`` (such a pair fails at every cell either way)."""
+    lower, upper = arrays["grid/lower"], arrays["grid/upper"]
+    counts, periodic = arrays["grid/counts"], arrays["grid/periodic"]
+    d = counts.shape[0]
+    if d == 0:
+        raise _Damaged("dataset /grid/counts is empty: a grid has at least one dimension")
+    for key in ("grid/lower", "grid/upper", "grid/periodic"):
+        if arrays[key].shape != (d,):
+            raise _Damaged(f"dataset /{key} has {arrays[key].shape[0]} entries, expected {d} "
+                           "(one per dimension of /grid/counts)")
+    _check_float("grid/lower", lower)
+    _check_float("grid/upper", upper)
+    if not np.all(upper > lower):
+        i = int(np.argmin(upper > lower))
+        raise _Damaged(f"datasets /grid/lower, /grid/upper: dimension {i} has lower "
+                       f"{float(lower[i]):g} >= upper {float(upper[i]):g}")
+    _check_range("grid/counts", counts, 1, MAX_CELLS, "a cell count >= 1")
+    N = _cells(counts, range(d))
+    if N > MAX_CELLS:
+        raise _Damaged(f"dataset /grid/counts: {counts.tolist()} make {N} cells, more than "
+                       f"{MAX_CELLS}")
+    if len(state_names) != d:
+        raise _Damaged(f"attribute state_names holds {len(state_names)} names, expected {d}")
+    inputs = arrays["inputs"]
+    nu = inputs.shape[0]
+    if nu < 1 or inputs.shape[1] < 1:
+        raise _Damaged(f"dataset /inputs has shape {inputs.shape}, expected at least one "
+                       "input symbol of at least one dimension")
+    _check_float("inputs", inputs)
+    if len(input_names) != inputs.shape[1]:
+        raise _Damaged(f"attribute input_names holds {len(input_names)} names, expected "
+                       f"{inputs.shape[1]} (the columns of /inputs)")
+    dep, cdims = arrays["transitions/dep_dims"], arrays["transitions/cost_dims"]
+    _check_dims("transitions/dep_dims", dep, d)
+    _check_dims("transitions/cost_dims", cdims, d)
+    n_class, n_cost = _cells(counts, dep), _cells(counts, cdims)
+    for key, shape in (("transitions/off_lo", (n_class, nu, d)),
+                       ("transitions/ext", (n_class, nu, d)),
+                       ("transitions/valid", (n_class, nu)),
+                       ("transitions/cost", (n_cost, nu)),
+                       ("transitions/radius", (nu, d))):
+        if arrays[key].shape != shape:
+            raise _Damaged(f"dataset /{key} has shape {arrays[key].shape}, expected {shape} "
+                           "for this grid, dep_dims/cost_dims and inputs")
+    per = periodic.astype(bool)
+    n = counts.astype(np.int64)
+    ext = arrays["transitions/ext"]
+    # a periodic extent never exceeds the count; a non-periodic one may be
+    # anything >= 1 (wider than the domain: the pair fails everywhere)
+    cap = np.where(per, n, np.iinfo(np.int64).max)
+    _check_range("transitions/ext", ext, 1, cap,
+                 "an extent >= 1 (and at most the count in a periodic dimension)")
+    wide = ~per & (ext.max(axis=(0, 1)) > n + 1) if ext.size else np.zeros(d, bool)
+    if wide.any():
+        arrays["transitions/ext"] = np.minimum(ext, np.where(per, n, n + 1)).astype(np.int32)
+    big = np.iinfo(np.int32).max // 2
+    _check_range("transitions/off_lo", arrays["transitions/off_lo"], -big, big,
+                 f"an offset within +-{big}")
+    _check_float("transitions/cost", arrays["transitions/cost"], positive=True)
+    _check_float("transitions/radius", arrays["transitions/radius"], nonneg=True)
+    return N, nu
+
+
+def _validate_finite(t, arrays, state_names, input_names):
+    n = _attr_int(t, "n_states", 1, MAX_CELLS)
+    nu = _attr_int(t, "n_inputs", 1, MAX_INPUTS)
+    if n * nu > MAX_CELLS:
+        raise _Damaged(f"{n} states x {nu} inputs make more than {MAX_CELLS} pairs")
+    ptr, succ = arrays["transitions/succ_ptr"], arrays["transitions/succ"]
+    if ptr.shape[0] != n * nu + 1:
+        raise _Damaged(f"dataset /transitions/succ_ptr has {ptr.shape[0]} entries, expected "
+                       f"{n * nu + 1} (states x inputs + 1)")
+    if ptr[0] != 0:
+        raise _Damaged(f"dataset /transitions/succ_ptr starts at {int(ptr[0])}, expected 0")
+    steps = np.diff(ptr)
+    if steps.size and steps.min() < 0:
+        i = int(np.argmax(steps < 0))
+        raise _Damaged(f"dataset /transitions/succ_ptr decreases at entry {i + 1} "
+                       f"({int(ptr[i])} -> {int(ptr[i + 1])})")
+    if int(ptr[-1]) != succ.shape[0]:
+        raise _Damaged(f"dataset /transitions/succ_ptr ends at {int(ptr[-1])}, expected "
+                       f"{succ.shape[0]} (the length of /transitions/succ)")
+    _check_range("transitions/succ", succ, 0, n - 1, f"a state 0 .. {n - 1}")
+    if arrays["transitions/cost"].shape != (n * nu,):
+        raise _Damaged(f"dataset /transitions/cost has {arrays['transitions/cost'].shape[0]} "
+                       f"entries, expected {n * nu} (one per state and input)")
+    _check_float("transitions/cost", arrays["transitions/cost"], positive=True)
+    if len(state_names) != n:
+        raise _Damaged(f"attribute state_names holds {len(state_names)} names, expected {n}")
+    if len(input_names) != nu:
+        raise _Damaged(f"attribute input_names holds {len(input_names)} names, expected {nu}")
+    return n, nu
+
+
+def _validate_common(arrays, N, nu):
+    for key in _COMMON:
+        if arrays[key].shape[0] != N:
+            raise _Damaged(f"dataset /{key} has {arrays[key].shape[0]} entries, expected {N} "
+                           "(one per cell)")
+    _check_float("controller/value", arrays["controller/value"], nonneg=True, finite=False)
+    _check_range("controller/input", arrays["controller/input"], -2, nu - 1,
+                 f"-2 (target), -1 (no input) or an input 0 .. {nu - 1}")
+
+
+def _attrs(obj):
+    return {k: (v.decode() if isinstance(v, bytes) else v) for k, v in obj.attrs.items()}
+
+
+def _all_attrs(f):
+    """The attributes of the root and of every group: {group: {name: value}}."""
+    out = {"/": _attrs(f)}
+    for name, obj in f.items():
+        if isinstance(obj, h5py.Group):
+            out[name] = _attrs(obj)
+    return out
+
+
+def attributes_sha256(f):
+    """The checksum of an open file's attributes that format 1.1 stores as
+    the root attribute ``attrs_sha256`` (SHA-256, hex, of every attribute of
+    the root and of the top-level groups but ``attrs_sha256`` itself, as
+    canonical JSON): a writer that changes attributes stores it anew."""
+    return _attrs_digest(_all_attrs(f))
+
+
+def _attrs_digest(groups):
+    """SHA-256 (hex) of every attribute but ``attrs_sha256`` itself, in a
+    canonical JSON form."""
+    canon = {g: {k: v for k, v in sorted(a.items()) if k != "attrs_sha256"}
+             for g, a in sorted(groups.items())}
+    text = json.dumps(canon, sort_keys=True, default=_json_default, ensure_ascii=True)
+    return hashlib.sha256(text.encode()).hexdigest()
+
+
+def _read_raw(f):
+    """Everything :func:`_parse` needs, read out of the open file into plain
+    Python and numpy objects (all HDF5 access happens here)."""
+    groups = _all_attrs(f)
+    raw = {"attrs": groups["/"], "groups": groups}
+    if raw["attrs"].get("format") != FORMAT_NAME:
+        return raw
+    kind = raw["attrs"].get("kind")
+    if kind not in _REQUIRED:
+        return raw
+    raw["arrays"] = _read_arrays(f, kind)
+    for name in ("transitions", "controller", "history"):
+        raw[name] = groups.get(name, {})
+    return raw
+
+
+def _parse(raw, path):
+    """Validate what :func:`_read_raw` read and build the :class:`Artifact`."""
+    attrs = raw["attrs"]
+    if attrs.get("format") != FORMAT_NAME:
         raise ArtifactError(f"{path}: not a symctl controller file (no '{FORMAT_NAME}' format "
                             "attribute); was it written by `symctl synthesize`?")
-    major = int(f.attrs.get("format_major", -1))
-    minor = int(f.attrs.get("format_minor", 0))
+    major = _attr_int(attrs, "format_major", -2**62, 2**62) if "format_major" in attrs else -1
+    minor = _attr_int(attrs, "format_minor", -2**62, 2**62) if "format_minor" in attrs else 0
     if major > FORMAT_MAJOR:
         raise ArtifactError(f"{path}: controller format {major}.{minor} is newer than this "
                             f"symctl ({__version__}) reads ({FORMAT_MAJOR}.x); upgrade symctl")
     if major < 1:
-        raise damaged("format version missing")
-    kind = str(f.attrs.get("kind", ""))
+        raise _Damaged("format version missing")
+    stored = attrs.get("attrs_sha256")
+    if stored is not None and stored != _attrs_digest(raw["groups"]):
+        raise _Damaged("the attributes do not match their checksum attrs_sha256")
+    for g, a in raw["groups"].items():
+        for k, v in a.items():
+            if isinstance(v, str):
+                try:
+                    v.encode("utf-8")
+                except UnicodeEncodeError:
+                    raise _Damaged(f"attribute {k} of {g} is not valid UTF-8") from None
+    kind = _attr_str(attrs, "kind")
     if kind not in _REQUIRED:
-        raise damaged(f"unknown kind {kind!r}")
-    arrays = {}
-    for key, ndim in {**_REQUIRED[kind], **_COMMON}.items():
-        if key not in f or not isinstance(f[key], h5py.Dataset):
-            raise damaged(f"dataset /{key} is missing")
-        if f[key].ndim != ndim:
-            raise damaged(f"dataset /{key} has {f[key].ndim} dimensions, expected {ndim}")
-        arrays[key] = f[key][()]
-    meta = {k: (v.decode() if isinstance(v, bytes) else v) for k, v in f.attrs.items()
-            if k != "spec_text"}
-    state_names = tuple(json.loads(f.attrs.get("state_names", "[]")))
-    input_names = tuple(json.loads(f.attrs.get("input_names", "[]")))
+        raise _Damaged(f"unknown kind {kind!r}")
+    arrays = raw["arrays"]
+    meta = {k: v for k, v in attrs.items() if k != "spec_text"}
+    state_names = _json_list(attrs, "state_names")
+    input_names = _json_list(attrs, "input_names")
+    spec_text = _attr_str(attrs, "spec_text")
+    name = _attr_str(attrs, "spec_name")
     if kind == "ode":
-        counts = arrays["grid/counts"].astype(np.int64)
-        grid = Grid(lower=arrays["grid/lower"].astype(np.float64),
-                    upper=arrays["grid/upper"].astype(np.float64), counts=counts,
-                    periodic=arrays["grid/periodic"].astype(bool), names=state_names)
-        ab = BoxAbstraction(grid=grid, inputs=arrays["inputs"].astype(np.float64),
-                            dep_dims=arrays["transitions/dep_dims"].astype(np.int64),
-                            off_lo=arrays["transitions/off_lo"].astype(np.int32),
-                            ext=arrays["transitions/ext"].astype(np.int32),
-                            valid=arrays["transitions/valid"].astype(bool),
-                            cost_dims=arrays["transitions/cost_dims"].astype(np.int64),
-                            cost=arrays["transitions/cost"].astype(np.float64),
-                            radius=arrays["transitions/radius"].astype(np.float64))
-        N, nu, d = grid.size, ab.inputs.shape[0], grid.ndim
-        n_class = int(np.prod([counts[i] for i in ab.dep_dims])) if len(ab.dep_dims) else 1
-        if ab.off_lo.shape != (n_class, nu, d) or ab.ext.shape != (n_class, nu, d):
-            raise damaged("transition tables do not match the grid")
+        N, nu = _validate_ode(arrays, state_names, input_names)
+    else:
+        N, nu = _validate_finite(raw["transitions"], arrays, state_names, input_names)
+    _validate_common(arrays, N, nu)
+    state_names = _names(state_names, "state_names", len(state_names))
+    input_names = _names(input_names, "input_names", len(input_names))
+    history = _json_list(raw["history"], "insertions")
+    if not all(isinstance(h, dict) for h in history):
+        raise _Damaged("attribute /history insertions is not a list of JSON objects")
+    c = raw["controller"]
+    optimal = bool(c.get("optimal", True))
+    semantics = _attr_str(c, "value_semantics", "optimal" if optimal else "stale")
+    if semantics not in VALUE_SEMANTICS:
+        raise _Damaged(f"attribute /controller value_semantics is {semantics!r}, expected one of "
+                       + ", ".join(VALUE_SEMANTICS))
+    if kind == "ode":
+        grid = Grid(lower=arrays["grid/lower"].astype(np.float64, copy=False),
+                    upper=arrays["grid/upper"].astype(np.float64, copy=False),
+                    counts=arrays["grid/counts"].astype(np.int64, copy=False),
+                    periodic=arrays["grid/periodic"].astype(bool, copy=False), names=state_names)
+        ab = BoxAbstraction(grid=grid, inputs=arrays["inputs"].astype(np.float64, copy=False),
+                            dep_dims=arrays["transitions/dep_dims"].astype(np.int64, copy=False),
+                            off_lo=arrays["transitions/off_lo"].astype(np.int32, copy=False),
+                            ext=arrays["transitions/ext"].astype(np.int32, copy=False),
+                            valid=arrays["transitions/valid"].astype(bool, copy=False),
+                            cost_dims=arrays["transitions/cost_dims"].astype(np.int64, copy=False),
+                            cost=arrays["transitions/cost"].astype(np.float64, copy=False),
+                            radius=arrays["transitions/radius"].astype(np.float64, copy=False))
         system = None
     else:
-        n, nu = int(f["transitions"].attrs["n_states"]), int(f["transitions"].attrs["n_inputs"])
-        system = CsrArrays(n, nu, arrays["transitions/succ_ptr"], arrays["transitions/succ"],
+        ab = None
+        system = CsrArrays(N, nu, arrays["transitions/succ_ptr"], arrays["transitions/succ"],
                            arrays["transitions/cost"])
-        if system.succ_ptr.shape[0] != n * nu + 1 or system.succ_ptr[-1] != system.succ.shape[0]:
-            raise damaged("successor lists do not match the state count")
-        ab, N = None, n
-    for key in _COMMON:
-        if arrays[key].shape[0] != N:
-            raise damaged(f"dataset /{key} has {arrays[key].shape[0]} entries, expected {N}")
-    history = json.loads(f["history"].attrs.get("insertions", "[]")) if "history" in f else []
-    ctrl = Controller(arrays["controller/value"].astype(np.float64),
-                      arrays["controller/input"].astype(np.int32))
-    return Artifact(kind=kind, name=str(f.attrs.get("spec_name", "")),
-                    spec_text=str(f.attrs.get("spec_text", "")), abstraction=ab, system=system,
+    ctrl = Controller(arrays["controller/value"].astype(np.float64, copy=False),
+                      arrays["controller/input"].astype(np.int32, copy=False))
+    return Artifact(kind=kind, name=name, spec_text=spec_text, abstraction=ab, system=system,
                     state_names=state_names, input_names=input_names,
-                    target=arrays["sets/target"].astype(bool),
-                    obstacle=arrays["sets/obstacle"].astype(bool), controller=ctrl,
-                    optimal=bool(f["controller"].attrs.get("optimal", True)),
-                    value_semantics=str(f["controller"].attrs.get(
-                        "value_semantics",
-                        "optimal" if f["controller"].attrs.get("optimal", True) else "stale")),
-                    history=history,
-                    meta=meta)
+                    target=arrays["sets/target"].astype(bool, copy=False),
+                    obstacle=arrays["sets/obstacle"].astype(bool, copy=False), controller=ctrl,
+                    optimal=optimal, value_semantics=semantics, history=history, meta=meta)
 
 
 def load(path) -> Artifact:
@@ -367,15 +674,27 @@ def load(path) -> Artifact:
     if os.path.isdir(path):
         raise ArtifactError(f"{path}: is a directory, expected a controller file (.h5)")
     try:
-        with h5py.File(path, "r") as f:
-            return _read(f, path)
-    except ArtifactError:
-        raise
-    except (OSError, KeyError, ValueError, TypeError) as e:
-        msg = str(e)
-        if "signature" in msg or "file signature" in msg or "not an HDF5" in msg.lower():
-            raise ArtifactError(f"{path}: not an HDF5 file, expected a symctl controller") from None
-        raise ArtifactError(f"{path}: damaged controller file ({msg.splitlines()[0]})") from None
+        try:
+            with h5py.File(path, "r") as f:
+                raw = _read_raw(f)
+        except _Damaged:
+            raise
+        except Exception as e:
+            # h5py and the HDF5 library report damaged files in many ways: a
+            # failed checksum (fletcher32 on every dataset, checksummed
+            # metadata), a truncated file, a broken B-tree, an unreadable type
+            msg = str(e)
+            if "signature" in msg or "not an HDF5" in msg.lower():
+                raise ArtifactError(f"{path}: not an HDF5 file, expected a symctl "
+                                    "controller") from None
+            first = msg.splitlines()[0] if msg else type(e).__name__
+            if len(first) > 200:
+                first = first[:200] + "..."
+            raise _Damaged(first) from None
+        return _parse(raw, path)
+    except _Damaged as e:
+        raise ArtifactError(f"{path}: damaged controller file ({e.what}); re-run "
+                            "`symctl synthesize`") from None
 
 
 @contextlib.contextmanager

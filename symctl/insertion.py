@@ -103,7 +103,8 @@ class InsertionReport:
         Waves of Alg. 1 run cell by cell (predecessor enumeration or
         summed-area-table queries).
     table_waves : int
-        Of those, the waves run as summed-area-table queries.
+        Of those, the waves run as summed-area-table queries (numpy waves
+        included).
     row_rounds : int
         Rounds of the bit-row fixpoint that finished the insertion (0 when it
         did not run).
@@ -501,6 +502,7 @@ def _stopgap(art, system, H, inp, forbidden):
                               np.inf if ENGINE == "numpy" else NUMPY_UP_TO)
             if res is not None:
                 waves += 1
+                sat_waves += 1
                 F, ch, w = res
                 rewritten.append(ch)
                 was.append(w)

@@ -67,7 +67,9 @@ def _box_successors(ab, cells, inputs):
     per = g.periodic[:, None]
     fail = ~ab.valid[k, inputs] | np.any(~per & ((lo < 0) | (lo + ext > n)), axis=0)
     vol = np.prod(ext, axis=0)
-    top = int(vol.max()) if vol.size else 0
+    # the longest box of a pair that does not fail (a failing pair may carry
+    # any extent: it has no successors)
+    top = int(vol[~fail].max()) if (~fail).any() else 0
     gstrides = g.strides[:, None]
 
     def gen():

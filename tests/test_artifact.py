@@ -325,6 +325,8 @@ def test_load_newer_minor_version_is_fine(tmp_path, ode_artifact):
     path = _saved(tmp_path, ode_artifact)
     with h5py.File(path, "r+") as f:
         f.attrs["format_minor"] = artifact.FORMAT_MINOR + 5
+        f.create_group("future").attrs["note"] = "ignored by this reader"
+        f.attrs["attrs_sha256"] = np.bytes_(artifact.attributes_sha256(f))
     assert_same(ode_artifact, artifact.load(path))
 
 
@@ -378,3 +380,221 @@ def test_load_truncated_file(tmp_path, ode_artifact, keep):
     path.write_bytes(data[:n])
     msg = _load_error(path)
     assert "damaged" in msg or "HDF5" in msg
+
+
+# ---------------------------------------------------------------- validation on open
+def _set_entry(path, key, value, index=0):
+    """Set one entry of a dataset through h5py (its checksum stays right: a
+    crafted file, not a damaged one)."""
+    with h5py.File(path, "r+") as f:
+        a = f[key][()]
+        a.reshape(-1)[index] = value
+        f[key][...] = a
+
+
+def _replace(path, key, data):
+    with h5py.File(path, "r+") as f:
+        del f[key]
+        f.create_dataset(key, data=data)
+
+
+#: (dataset, value of the first entry, what the message says besides the dataset)
+ODE_CRAFTED = [
+    ("controller/input", 6, "-2 (target), -1 (no input) or an input 0 .. 5"),
+    ("controller/input", -3, "input 0 .. 5"),
+    ("controller/value", np.nan, ">= 0"),
+    ("controller/value", -1.0, ">= 0"),
+    ("controller/value", -np.inf, ">= 0"),
+    ("sets/target", 2, "0 or 1"),
+    ("sets/obstacle", 255, "0 or 1"),
+    ("transitions/valid", 3, "0 or 1"),
+    ("grid/periodic", 7, "0 or 1"),
+    ("transitions/ext", 0, "extent >= 1"),
+    ("transitions/ext", -1, "extent >= 1"),
+    ("transitions/dep_dims", 2, "state dimension 0 .. 1"),
+    ("transitions/dep_dims", -1, "state dimension"),
+    ("transitions/cost_dims", 5, "state dimension"),
+    ("transitions/cost", 0.0, "> 0"),
+    ("transitions/cost", np.nan, "> 0"),
+    ("transitions/cost", np.inf, "finite"),
+    ("transitions/radius", np.nan, ">= 0"),
+    ("transitions/off_lo", np.iinfo(np.int32).min, "offset"),
+    ("grid/lower", np.nan, "finite"),
+    ("grid/upper", -np.inf, "finite"),
+    ("inputs", np.inf, "finite"),
+    ("grid/counts", 0, "cell count >= 1"),
+]
+
+
+@pytest.mark.parametrize("key, value, needle", ODE_CRAFTED,
+                         ids=[f"{k}={v}" for k, v, _ in ODE_CRAFTED])
+def test_crafted_entry_is_refused_naming_the_dataset(tmp_path, ode_artifact, key, value, needle):
+    path = _saved(tmp_path, ode_artifact)
+    _set_entry(path, key, value)
+    msg = _load_error(path)
+    assert "damaged" in msg and f"/{key}" in msg and needle in msg, msg
+
+
+def test_periodic_extent_beyond_the_count_is_refused(tmp_path, ode_artifact):
+    """th (dimension 1) is periodic with 8 cells: an extent of 9 is not a box
+    of this grid (the kernels would walk cells twice)."""
+    path = _saved(tmp_path, ode_artifact)
+    _set_entry(path, "transitions/ext", 9, index=1)
+    assert "/transitions/ext" in _load_error(path)
+
+
+@pytest.mark.parametrize("value", [17, 2**31 - 1])
+def test_wide_box_in_a_non_periodic_dimension_opens_and_fails_everywhere(
+        tmp_path, ode_artifact, value):
+    """An extent wider than a non-periodic domain (symctl wrote up to 2^29 for
+    such boxes) means the pair fails at every cell: the file opens, with the
+    extent capped in memory at counts + 1, and `verify` does not hang."""
+    from symctl.verification import verify
+
+    path = _saved(tmp_path, ode_artifact)
+    _set_entry(path, "transitions/ext", value, index=0)
+    a = artifact.load(path)
+    assert a.abstraction.ext.reshape(-1)[0] == 17  # p has 16 cells
+    for cell in range(a.n_cells):
+        k = int(a.abstraction.cell_class([cell])[0])
+        if k == 0:
+            assert not a.abstraction.successor_box(cell, 0)[2]
+    rep = verify(a)
+    assert rep.checked_cells > 0
+
+
+def test_dep_dims_must_be_sorted_and_distinct(tmp_path, ode_artifact):
+    path = _saved(tmp_path, ode_artifact)
+    with h5py.File(path, "r+") as f:
+        n_class = f["transitions/off_lo"].shape[0]
+    _replace(path, "transitions/cost_dims", np.array([0, 0], dtype=np.int64))
+    msg = _load_error(path)
+    assert "/transitions/cost_dims" in msg and "sorted and distinct" in msg
+    assert n_class == 8
+
+
+def test_shapes_must_match_the_grid(tmp_path, ode_artifact):
+    path = _saved(tmp_path, ode_artifact)
+    _set_entry(path, "grid/counts", 17)  # p: 16 -> 17 cells
+    msg = _load_error(path)
+    assert "/transitions/cost" in msg and "expected (17, 6)" in msg, msg  # cost reads p
+    path = _saved(tmp_path, ode_artifact, "d.h5")
+    _set_entry(path, "grid/counts", 9, index=1)  # th: the classes change too
+    msg = _load_error(path)
+    assert "/transitions/off_lo" in msg and "shape" in msg, msg
+
+
+@pytest.mark.parametrize("key, value, needle", [
+    ("transitions/succ_ptr", 5, "succ_ptr starts at 5"),
+    ("transitions/succ", 6, "a state 0 .. 5"),
+    ("transitions/succ", -1, "a state 0 .. 5"),
+    ("transitions/cost", np.nan, "> 0"),
+    ("controller/input", 2, "input 0 .. 1"),
+])
+def test_crafted_finite_entry_is_refused(tmp_path, finite_artifact, key, value, needle):
+    path = _saved(tmp_path, finite_artifact)
+    _set_entry(path, key, value)
+    msg = _load_error(path)
+    assert f"/{key}" in msg and needle in msg, msg
+
+
+def test_csr_pointers_must_be_monotone_and_end_at_the_list(tmp_path, finite_artifact):
+    path = _saved(tmp_path, finite_artifact)
+    with h5py.File(path, "r") as f:
+        ptr = f["transitions/succ_ptr"][()]
+    bad = ptr.copy()
+    bad[3] = bad[4] + 1
+    _replace(path, "transitions/succ_ptr", bad)
+    assert "succ_ptr decreases at entry 4" in _load_error(path)
+    path = _saved(tmp_path, finite_artifact, "d.h5")
+    bad = ptr.copy()
+    bad[-1] += 1
+    _replace(path, "transitions/succ_ptr", bad)
+    assert "length of /transitions/succ" in _load_error(path)
+
+
+@pytest.mark.parametrize("attr, value, needle", [
+    ("n_states", 7, "/transitions/succ_ptr"),
+    ("n_states", 0, "n_states"),
+    ("n_inputs", 2**40, "n_inputs"),
+])
+def test_crafted_finite_attributes(tmp_path, finite_artifact, attr, value, needle):
+    path = _saved(tmp_path, finite_artifact)
+    with h5py.File(path, "r+") as f:
+        f["transitions"].attrs[attr] = value
+        f.attrs["attrs_sha256"] = np.bytes_(artifact.attributes_sha256(f))
+    assert needle in _load_error(path)
+
+
+@pytest.mark.parametrize("attr, value, needle", [
+    ("state_names", '["p"]', "state_names"),
+    ("state_names", "not json", "state_names is not JSON"),
+    ("input_names", '["v", "w", "z"]', "input_names"),
+])
+def test_crafted_name_lists(tmp_path, ode_artifact, attr, value, needle):
+    path = _saved(tmp_path, ode_artifact)
+    with h5py.File(path, "r+") as f:
+        f.attrs[attr] = value
+        f.attrs["attrs_sha256"] = np.bytes_(artifact.attributes_sha256(f))
+    assert needle in _load_error(path)
+
+
+# ---------------------------------------------------------------- checksums
+def test_every_dataset_and_attribute_is_checksummed(tmp_path, ode_artifact, finite_artifact):
+    for art in (ode_artifact, finite_artifact):
+        path = _saved(tmp_path, art, f"{art.kind}.h5")
+        with h5py.File(path, "r") as f:
+            names = []
+            f.visititems(lambda k, o: names.append(k) if isinstance(o, h5py.Dataset) else None)
+            for k in names:
+                assert f[k].size == 0 or f[k].fletcher32, k
+            assert f.attrs["attrs_sha256"].decode() == artifact.attributes_sha256(f)
+        # superblock version >= 2: checksummed metadata (object headers, chunk indexes)
+        assert path.read_bytes()[8] >= 2
+
+
+def test_any_changed_attribute_is_detected(tmp_path, ode_artifact):
+    """Variable-length strings live in HDF5's global heap, which carries no
+    checksum: attrs_sha256 covers them."""
+    path = _saved(tmp_path, ode_artifact)
+    with h5py.File(path, "r+") as f:
+        f.attrs["spec_text"] = f.attrs["spec_text"].replace("0.5", "0.6")
+    assert "attrs_sha256" in _load_error(path)
+
+
+def test_flipped_byte_in_a_dataset_is_detected(tmp_path, ode_artifact):
+    path = _saved(tmp_path, ode_artifact)
+    with h5py.File(path, "r") as f:
+        off = f["controller/value"].id.get_chunk_info(0).byte_offset
+    data = bytearray(path.read_bytes())
+    data[off + 3] ^= 0x10
+    path.write_bytes(bytes(data))
+    msg = _load_error(path)
+    assert "damaged" in msg
+
+
+def test_files_written_before_checksums_still_open(tmp_path, ode_artifact, finite_artifact):
+    """Format 1.0 files: small datasets contiguous and without fletcher32,
+    metadata in the earliest HDF5 format, no attrs_sha256."""
+    for art in (ode_artifact, finite_artifact):
+        new = _saved(tmp_path, art, f"new-{art.kind}.h5")
+        old = tmp_path / f"old-{art.kind}.h5"
+        with h5py.File(new, "r") as src, h5py.File(old, "w", libver="earliest") as dst:
+            for k, v in src.attrs.items():
+                if k != "attrs_sha256":
+                    dst.attrs[k] = v
+            dst.attrs["format_minor"] = 0
+
+            def copy(name, obj):
+                if isinstance(obj, h5py.Group):
+                    g = dst.require_group(name)
+                    for k, v in obj.attrs.items():
+                        g.attrs[k] = v
+                else:
+                    dst.create_dataset(name, data=obj[()])
+
+            src.visititems(copy)
+        assert old.read_bytes()[8] == 0
+        back = artifact.load(old)
+        assert_same(art, back)
+        assert back.meta["format_minor"] == 0

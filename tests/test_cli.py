@@ -23,6 +23,8 @@ import h5py
 import numpy as np
 import pytest
 
+from symctl import artifact
+
 pytestmark = pytest.mark.cli
 
 #: The console script installed beside the interpreter running the tests.
@@ -550,6 +552,7 @@ def test_info_newer_minor_version_is_read(good_artifact):
     with h5py.File(good_artifact, "r+") as f:
         f.attrs["format_minor"] = 7
         f.create_group("future_extension").attrs["note"] = "ignored by 1.0 readers"
+        f.attrs["attrs_sha256"] = np.bytes_(artifact.attributes_sha256(f))
     r = symctl("info", good_artifact, "--json")
     assert r.returncode == 0, r.stderr
     assert json.loads(r.stdout)["format_version"] == "1.7"

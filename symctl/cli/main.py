@@ -16,7 +16,7 @@ EXIT_CODES = """\b
 Exit codes:
   0  success
   1  a check found violations (verify)
-  2  bad input: spec, options, or input file (missing, foreign, newer format)
+  2  bad input: spec, options, or input file (missing, foreign, damaged, newer format)
   3  an output could not be written
   4  internal error (a bug in symctl: please report it)
   130 interrupted (Ctrl-C)
