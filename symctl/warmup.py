@@ -1,0 +1,261 @@
+"""Load (or compile) every numba kernel once, before the time-critical work.
+
+The kernels are ``@njit(cache=True)``: the first call in a process either
+compiles them (tens of seconds on a fresh machine) or loads them from numba's
+on-disk cache (≈ 0.1-0.3 s per group).  Both happen at the first call with a
+given argument type signature.  :func:`warm` makes those first calls on a tiny
+problem built in memory, through the library's own functions (synthesis,
+insertion, simulation), so that the real calls later hit the same, already
+loaded specializations: the tiny problem is an ordinary spec, and the
+functions give the kernels arrays of the same dtypes and layouts as for any
+controller file.
+
+Groups (:data:`GROUPS`):
+
+``solver``
+    synthesis of a small box system (abstraction, inverse predecessor index,
+    hypergraph Dijkstra) and of a small finite (CSR) system.
+``insertion``
+    obstacle insertion into both: Alg. 1 with each engine (predecessor
+    waves, summed-area-table waves, bit rows), with re-evaluation of the
+    values, and the exact repair (local re-solve and full re-solve).
+``simulation``
+    :func:`symctl.simulation.simulate` with obstacles injected during the
+    run (the simulation itself is numpy; its injections run the insertion
+    kernels).
+
+``python -m symctl.warmup [GROUP ...]`` warms the named groups (default: all)
+and prints one line per group to stderr; ``make install`` runs it to fill
+numba's cache.  Long-running commands (``mission-run``, ``simulate
+--inject``) call :func:`warm` before their first step.
+
+:func:`dispatchers` and :func:`signatures` list the compiled functions and
+their loaded specializations, to check that nothing is compiled or loaded
+later (a specialization appears in ``Dispatcher.signatures`` when it is
+compiled or loaded from the cache).
+"""
+
+from __future__ import annotations
+
+import copy
+import sys
+import time
+
+
+from .errors import InputError
+
+#: The kernel groups, in the order :func:`warm` runs them.
+GROUPS = ("solver", "insertion", "simulation")
+
+#: Modules that hold numba kernels.
+KERNEL_MODULES = ("symctl.kernels.boxes", "symctl.kernels.inverse", "symctl.kernels.dijkstra",
+                  "symctl.kernels.insertion", "symctl.rowsets")
+
+# A kinematic point in a 3-D box (the UAVs' model), 6 x 6 x 20 cells, 27
+# inputs; the long z axis is not read by the dynamics (the bit-row engine's
+# bit dimension).  x has a disturbance, z none (boxes ending on cell faces).
+_BOX_SPEC = """\
+symctl: 1
+name: warm-up
+description: tiny kinematic system to load the kernels (symctl.warmup)
+kind: ode
+states:
+  - {name: x, lower: 0, upper: 0.6, cells: 6}
+  - {name: y, lower: 0, upper: 0.6, cells: 6}
+  - {name: z, lower: 0, upper: 2.0, cells: 20}
+inputs:
+  - {name: vx, values: [-0.15, -0.05, 0.05, 0.15]}
+  - {name: vy, values: [-0.15, -0.05, 0.05, 0.15]}
+  - {name: vz, values: [-0.15, -0.05, 0.05, 0.15]}
+sampling_time: 1.0
+integration: {substeps: 1}
+dynamics: {x: vx, y: vy, z: vz}
+disturbance: {x: 0.01}
+growth_bound: {}
+target:
+  - {x: [0, 0.2], y: [0, 0.2], z: [0, 0.4]}
+obstacles:
+  - {x: [0.4, 0.6], y: [0.4, 0.6], z: [1.6, 2.0]}
+"""
+
+# Example III.1 of the paper (a finite system), as in specs/fig3.yaml.
+_FINITE_SPEC = """\
+symctl: 1
+name: warm-up-finite
+kind: finite
+states: 15
+inputs: 2
+transitions:
+  0:
+  1:
+  2:
+  3:
+  4:  {0: [0],     1: [1, 5]}
+  5:  {0: [1, 4],  1: [8]}
+  6:  {0: [2],     1: [3, 7]}
+  7:  {0: [3],     1: [8]}
+  8:  {0: [3, 7],  1: [12]}
+  9:  {0: [6],     1: [4]}
+  10: {0: [6, 7],  1: [5, 6]}
+  11: {0: [7, 8],  1: [12]}
+  12: {0: [8],     1: [11]}
+  13: {0: [10],    1: [9]}
+  14: {0: [7, 10], 1: [11, 12]}
+targets: [0, 1, 2, 3]
+"""
+
+#: A new obstacle for the box system (in the middle of its winning domain),
+#: and one that makes the optimal repair re-solve most of the grid.
+_BOX_OBSTACLE = ((0.2, 0.4), (0.2, 0.4), (0.8, 1.2))
+_BIG_OBSTACLE = ((0.2, 0.6), (0.0, 0.6), (0.4, 2.0))
+
+
+def _problems():
+    """The tiny box and finite artifacts and the box system's spec (cached)."""
+    global _CACHE
+    if _CACHE is None:
+        from .spec import load_spec
+        from .synthesis import synthesize
+
+        spec = load_spec(_BOX_SPEC, source="symctl.warmup")
+        box, _ = synthesize(spec)
+        fin, _ = synthesize(load_spec(_FINITE_SPEC, source="symctl.warmup"))
+        _CACHE = (box, fin, spec)
+    return _CACHE
+
+
+_CACHE = None
+
+
+def _solver():
+    global _CACHE
+    _CACHE = None  # synthesize again: every call of this group runs the solver
+    _problems()
+
+
+def _insertion():
+    from . import insertion as I
+    from .spec import Box
+
+    box, fin, _ = _problems()
+    H = I.obstacle_cells(box, [Box(_BOX_OBSTACLE)])
+    old = I.ENGINE
+    try:
+        for engine in ("pred", "table", "rows"):
+            I.ENGINE = engine
+            I.insert(copy.deepcopy(box), H, "stopgap")
+        I.ENGINE = None
+        I.insert(copy.deepcopy(box), H, "stopgap", evaluate=True)
+    finally:
+        I.ENGINE = old
+    I.insert(copy.deepcopy(box), H, "optimal")
+    I.insert(copy.deepcopy(box), I.obstacle_cells(box, [Box(_BIG_OBSTACLE)]), "optimal")
+    Hf = I.obstacle_cells(fin, states=["6"])
+    I.insert(copy.deepcopy(fin), Hf, "stopgap")
+    I.insert(copy.deepcopy(fin), Hf, "stopgap", evaluate=True)
+    I.insert(copy.deepcopy(fin), Hf, "optimal")
+
+
+def _simulation():
+    from .simulation import Injection, simulate, winning_starts
+    from .spec import Box
+
+    box, _, spec = _problems()
+    x0 = winning_starts(box, 4, seed=0)
+    for mode in ("stopgap", "optimal"):
+        simulate(copy.deepcopy(box), spec, x0, steps=4, seed=0,
+                 injections=[Injection(step=1, boxes=(Box(_BOX_OBSTACLE),), mode=mode)])
+
+
+_RUN = {"solver": _solver, "insertion": _insertion, "simulation": _simulation}
+
+
+def warm(groups=None, progress=None):
+    """Load (compile on first use) the kernels of ``groups``.
+
+    Parameters
+    ----------
+    groups : iterable of str, optional
+        Names from :data:`GROUPS`; default all.
+    progress : callable, optional
+        ``progress(group, seconds)`` after each group.
+
+    Returns
+    -------
+    dict str -> float
+        Seconds per group, in the order run.
+
+    Raises
+    ------
+    InputError
+        An unknown group name.
+    """
+    names = list(GROUPS) if groups is None else [str(g) for g in groups]
+    unknown = [g for g in names if g not in _RUN]
+    if unknown:
+        raise InputError(f"unknown warm-up group(s) {', '.join(map(repr, unknown))}; "
+                         f"expected: {', '.join(GROUPS)}")
+    out = {}
+    for g in dict.fromkeys(names):
+        t0 = time.perf_counter()
+        _RUN[g]()
+        out[g] = time.perf_counter() - t0
+        if progress is not None:
+            progress(g, out[g])
+    return out
+
+
+def dispatchers():
+    """Every numba dispatcher of the kernel modules (:data:`KERNEL_MODULES`),
+    imported on the way.
+
+    Returns
+    -------
+    dict "module.name" -> Dispatcher
+    """
+    import importlib
+
+    from numba.core.dispatcher import Dispatcher
+
+    out = {}
+    for modname in KERNEL_MODULES:
+        mod = importlib.import_module(modname)
+        for name, obj in vars(mod).items():
+            if isinstance(obj, Dispatcher) and getattr(obj, "__module__", modname) == modname:
+                out[f"{modname}.{name}"] = obj
+    return out
+
+
+def signatures():
+    """The specializations each dispatcher holds now (compiled or loaded from
+    the cache in this process): dict "module.name" -> tuple of signatures."""
+    return {k: tuple(d.signatures) for k, d in dispatchers().items()}
+
+
+def main(argv=None):
+    """``python -m symctl.warmup [GROUP ...]``: one line per group on stderr;
+    exit 2 on an unknown group."""
+    args = list(sys.argv[1:] if argv is None else argv)
+    if any(a in ("-h", "--help") for a in args):
+        print(f"usage: python -m symctl.warmup [GROUP ...]\n\nLoad, or compile into numba's "
+              f"cache, the kernels of the groups (default: all): {', '.join(GROUPS)}.",
+              file=sys.stderr)
+        return 0
+    total = time.perf_counter()
+
+    def line(group, seconds):
+        print(f"symctl warm-up: {group}: {seconds:.1f} s", file=sys.stderr, flush=True)
+
+    try:
+        warm(args or None, progress=line)
+    except InputError as e:
+        print(f"symctl warm-up: error: {e}", file=sys.stderr)
+        return 2
+    n = sum(len(s) > 0 for s in signatures().values())
+    print(f"symctl warm-up: done in {time.perf_counter() - total:.1f} s ({n} kernels loaded)",
+          file=sys.stderr)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

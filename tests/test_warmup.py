@@ -1,0 +1,110 @@
+"""symctl.warmup: after warm(), real work compiles and loads no kernel.
+
+Each check runs in a fresh interpreter, so that nothing loaded by other
+tests hides a specialization the warm-up misses.
+"""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+import textwrap
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parent.parent
+
+# Real work on problems the warm-up does not know: other grids, input counts,
+# dimensions (the 4-D vehicle with a dependent heading and speed), finite
+# systems, every insertion engine, simulation with injections.
+WORKLOAD = textwrap.dedent("""
+    import copy, json, sys
+    from symctl import warmup as W, insertion as I
+    from symctl.simulation import Injection, simulate, winning_starts
+    from symctl.spec import Box, load_spec
+    from symctl.synthesis import synthesize
+
+    groups = json.loads(sys.argv[1])
+    W.warm(groups)
+    before = W.signatures()
+    uav_spec = load_spec("specs/tiny/uav-small.yaml")
+    uav, _ = synthesize(uav_spec)
+    veh, _ = synthesize(load_spec("specs/tiny/vehicle-small.yaml"))
+    fig3, _ = synthesize(load_spec("specs/fig3.yaml"))
+    lo, hi = veh.grid.lower, veh.grid.upper
+    veh_box = ((lo[0] + 0.3 * (hi[0] - lo[0]), lo[0] + 0.5 * (hi[0] - lo[0])),)
+    boxes = {"uav": Box(((0.5, 0.9), (0.5, 0.9), (0.3, 0.7))),
+             "veh": Box(veh_box + tuple(zip(lo[1:], hi[1:])))}
+    for name, art in (("uav", uav), ("veh", veh)):
+        H = I.obstacle_cells(art, [boxes[name]])
+        for engine in (None, "pred", "table", "rows"):
+            I.ENGINE = engine
+            I.insert(copy.deepcopy(art), H, "stopgap")
+        I.ENGINE = None
+        I.insert(copy.deepcopy(art), H, "stopgap", evaluate=True)
+        I.insert(copy.deepcopy(art), H, "optimal")
+    for mode in ("stopgap", "optimal"):
+        simulate(copy.deepcopy(uav), uav_spec, winning_starts(uav, 3, seed=1), steps=20, seed=1,
+                 injections=[Injection(step=2, boxes=(boxes["uav"],), mode=mode)])
+    I.insert(copy.deepcopy(fig3), I.obstacle_cells(fig3, states=["6"]), "stopgap")
+    I.insert(copy.deepcopy(fig3), I.obstacle_cells(fig3, states=["6"]), "optimal")
+    after = W.signatures()
+    print(json.dumps({"new": {k: [str(s) for s in v if s not in before[k]]
+                              for k, v in after.items() if v != before[k]},
+                      "loaded": sum(len(v) > 0 for v in before.values())}))
+""")
+
+
+def _workload(groups):
+    r = subprocess.run([sys.executable, "-c", WORKLOAD, json.dumps(groups)], cwd=ROOT,
+                       capture_output=True, text=True, timeout=600)
+    assert r.returncode == 0, r.stderr
+    return json.loads(r.stdout.splitlines()[-1])
+
+
+@pytest.mark.slow
+def test_no_kernel_loaded_after_warm_up():
+    res = _workload(None)
+    assert res["new"] == {}, f"kernels compiled or loaded after the warm-up: {res['new']}"
+
+
+@pytest.mark.slow
+def test_the_check_sees_a_missing_group():
+    # the same workload after warming only the solver loads the insertion
+    # kernels: the check above can fail
+    res = _workload(["solver"])
+    assert any(k.startswith(("symctl.kernels.insertion.", "symctl.rowsets.")) for k in res["new"])
+
+
+def test_dispatchers_found():
+    from symctl import warmup
+
+    d = warmup.dispatchers()
+    assert {"symctl.kernels.dijkstra.dijkstra", "symctl.kernels.insertion.stopgap_wave",
+            "symctl.rowsets.stopgap_rows"} <= set(d)
+    assert all(k.split(".")[-1] in dir(__import__(k.rsplit(".", 1)[0], fromlist=["x"]))
+               for k in d)
+
+
+def test_unknown_group():
+    from symctl import warmup
+    from symctl.errors import InputError
+
+    with pytest.raises(InputError, match="unknown warm-up group.*'nope'.*solver"):
+        warmup.warm(["nope"])
+
+
+@pytest.mark.cli
+def test_module_entry_point():
+    r = subprocess.run([sys.executable, "-m", "symctl.warmup", "insertion"], cwd=ROOT,
+                       capture_output=True, text=True, timeout=600)
+    assert r.returncode == 0, r.stderr
+    assert r.stdout == ""
+    lines = r.stderr.splitlines()
+    assert lines[0].startswith("symctl warm-up: insertion: ") and lines[-1].startswith(
+        "symctl warm-up: done")
+    r = subprocess.run([sys.executable, "-m", "symctl.warmup", "bogus"], cwd=ROOT,
+                       capture_output=True, text=True, timeout=600)
+    assert r.returncode == 2 and "unknown warm-up group" in r.stderr
