@@ -537,14 +537,8 @@ def _stopgap(art, system, H, inp, forbidden):
             near = np.argwhere(ok) + clo
             cand = (near * g.strides).sum(axis=1).astype(np.int64)
             _check_available(art, cand)
-            # threads pay off on large waves only (waking them costs more)
-            old_threads = K.set_threads(1) if cand.size < 50_000 else None
-            try:
-                F, ch, w = K.stopgap_wave_sat(S, cand, inp, forbidden, dead, sat, sst,
-                                              wlo.astype(np.int64), wn.astype(np.int64))
-            finally:
-                if old_threads is not None:
-                    K.set_threads(old_threads)
+            F, ch, w = K.stopgap_wave_sat(S, cand, inp, forbidden, dead, sat, sst,
+                                          wlo.astype(np.int64), wn.astype(np.int64))
         else:
             F, ch, w = K.stopgap_wave(S, F, inp, forbidden, dead)
         rewritten.append(ch)

@@ -39,7 +39,7 @@ cell to its class (0 outside the dimensions ``f`` reads, so 0 at ``b``).
 from __future__ import annotations
 
 import numpy as np
-from numba import njit, prange
+from numba import njit
 
 _ONE = np.uint64(1)
 _ALL = np.uint64(0xFFFFFFFFFFFFFFFF)
@@ -207,7 +207,7 @@ def _cls(c, cls_stride):
 NWIT = 8
 
 
-@njit(cache=True, parallel=True)
+@njit(cache=True)
 def rows_from_cells(inp, forbidden, nb, sb, V, T, wit):
     """Bit rows of the valid cells ``V`` (not forbidden, ``inp >= 0`` or a
     target ``inp == -2``) and of the targets ``T`` among them: (R, W) uint64
@@ -218,7 +218,7 @@ def rows_from_cells(inp, forbidden, nb, sb, V, T, wit):
     R, W = V.shape
     K = wit.shape[1]
     nchunk = min(R, 256)
-    for ch in prange(nchunk):
+    for ch in range(nchunk):
         r0 = ch * R // nchunk
         r1 = (ch + 1) * R // nchunk
         for r in range(r0, r1):
@@ -260,13 +260,13 @@ def rows_of_cells(cells, nb, sb, R):
     return m
 
 
-@njit(cache=True, parallel=True)
+@njit(cache=True)
 def _dilate_dim(src, dst, n, s, lo, hi, periodic):
     """``dst[r] = OR_{t = lo..hi} src[r + t * s]`` along one row dimension
     (count ``n``, row stride ``s``): wrapped when periodic, clipped else."""
     R = src.shape[0]
     full = periodic and hi - lo + 1 >= n
-    for r in prange(R):
+    for r in range(R):
         ci = (r // s) % n
         base = r - ci * s
         v = 0
@@ -303,7 +303,7 @@ def rows_to_revisit(changed, counts, periodic, rstrides, b, reach_lo, reach_hi):
     return src
 
 
-@njit(cache=True, parallel=True)
+@njit(cache=True)
 def _fix_round(V, T, todo, changed, okc, seen, wit, counts, periodic, rstrides, b, cls_stride,
                off_lo, ext, valid):
     """One round: every row of ``todo`` drops the cells that are not targets
@@ -317,15 +317,15 @@ def _fix_round(V, T, todo, changed, okc, seen, wit, counts, periodic, rstrides, 
     first the cells' own inputs, then those that covered the row last time),
     so that a row whose cells are still served is decided in a few
     evaluations.  Every removal is justified by a superset of the
-    fixpoint, so concurrent reads of rows that another thread is shrinking
-    are harmless."""
+    fixpoint, so reading a row that this round already shrank is harmless
+    (the rows may be examined in any order)."""
     R, W = V.shape
     d = counts.shape[0]
     nu = off_lo.shape[1]
     nb = counts[b]
     M = todo.shape[0]
     nchunk = min(M, 64)
-    for ch in prange(nchunk):
+    for ch in range(nchunk):
         c = np.zeros(d, dtype=np.int64)
         idx = np.zeros(d, dtype=np.int64)
         A = np.empty(W, dtype=np.uint64)
@@ -441,7 +441,7 @@ def safety_fixpoint(V, T, wit, changed, counts, periodic, rstrides, b, cls_strid
     return touched, rounds
 
 
-@njit(cache=True, parallel=True)
+@njit(cache=True)
 def assign_inputs(V0, V, T, rows, inp, forbidden, counts, periodic, strides, rstrides, b,
                   cls_stride, off_lo, ext, valid, chbits):
     """Alg. 1's inputs from the fixpoint ``V`` on the rows ``rows`` (int64):
@@ -458,7 +458,7 @@ def assign_inputs(V0, V, T, rows, inp, forbidden, counts, periodic, strides, rst
     M = rows.shape[0]
     nchunk = min(M, 64)
     bad = np.zeros(max(nchunk, 1), dtype=np.int64)
-    for ch in prange(nchunk):
+    for ch in range(nchunk):
         c = np.zeros(d, dtype=np.int64)
         idx = np.zeros(d, dtype=np.int64)
         A = np.empty(W, dtype=np.uint64)

@@ -205,7 +205,7 @@ def workspace(S):
             np.zeros(d, dtype=np.int64))
 
 
-@njit(cache=True, nogil=True, inline='always')
+@njit(cache=True, nogil=True)
 def succ_count(kind, nu, counts, periodic, cellco, cls_of, off_lo, ext, valid, succ_ptr, x, u, j):
     """Number of successors of pair (x, u), or -1 when the pair fails
     (its box leaves the domain, its successor is not finite, or the input is
@@ -226,7 +226,7 @@ def succ_count(kind, nu, counts, periodic, cellco, cls_of, off_lo, ext, valid, s
     return m if m > 0 else -1
 
 
-@njit(cache=True, nogil=True, inline='always')
+@njit(cache=True, nogil=True)
 def succ_cells(kind, nu, counts, periodic, strides, cls_of, off_lo, ext, valid, succ_ptr, succ,
                cellco, x, u, out, j, lo, ex, sc):
     """Successors of pair (x, u) written into ``out``; returns their number,
@@ -251,7 +251,7 @@ def succ_cells(kind, nu, counts, periodic, strides, cls_of, off_lo, ext, valid, 
     return b - a
 
 
-@njit(cache=True, nogil=True, inline='always')
+@njit(cache=True, nogil=True)
 def pred_cells(kind, nu, counts, periodic, strides, cls_of, cls_coords, dep_mask, off_lo, ext,
                inv_ptr, inv_k, dptr, delta, ylo, yhi, pred_ptr, pred_x, cellco, y, u, out, j, lo,
                ex, sc):

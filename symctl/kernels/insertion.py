@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
-from numba import njit, prange
+from numba import njit
 
 from .boxes import (  # noqa: F401
     BOX,
@@ -300,15 +300,6 @@ def first_values(cells, vals, N):
     return oc[:n].copy(), ov[:n].copy()
 
 
-def set_threads(n):
-    """Set the number of threads of the parallel kernels; returns the old one."""
-    import numba
-
-    old = numba.get_num_threads()
-    numba.set_num_threads(max(1, min(int(n), numba.config.NUMBA_NUM_THREADS)))
-    return old
-
-
 @njit(cache=True)
 def stopgap_wave(S, F, inp, forbidden, dead):
     """One wave of Algorithm 1 (restated in ``algorithm-1.md``).
@@ -435,7 +426,7 @@ def stopgap_wave(S, F, inp, forbidden, dead):
     return Fn[:nn].copy(), changed[:nch].copy(), was[:nch].copy()
 
 
-@njit(cache=True, parallel=True)
+@njit(cache=True)
 def stopgap_wave_sat(S, cand, inp, forbidden, dead, sat, sst, wlo, wcounts):
     """The same wave by box-meets-set queries (box systems): every cell of
     ``cand`` (unique; a superset of the cells whose current box meets the
@@ -446,9 +437,8 @@ def stopgap_wave_sat(S, cand, inp, forbidden, dead, sat, sst, wlo, wcounts):
     forbidden.  Cells forbidden during the wave are found again by the next
     one, so the waves reach the same fixpoint as :func:`stopgap_wave`.
 
-    Each candidate's decision reads only the table, so the candidates are
-    examined in parallel (and the result does not depend on the threads).
-    Returns what :func:`stopgap_wave` returns."""
+    Each candidate's decision reads only the table, so the result does not
+    depend on the order of the candidates.  Returns what :func:`stopgap_wave` returns."""
     (kind, nu, N, counts, periodic, strides, cls_of, cls_coords, dep_mask, off_lo, ext,
      valid, inv_ptr, inv_k, dptr, delta, ylo, yhi, ccls_of, cost2d, succ_ptr, succ, pred_ptr,
      pred_x, cost1d, maxsucc, maxpred, cellco) = S
@@ -458,7 +448,7 @@ def stopgap_wave_sat(S, cand, inp, forbidden, dead, sat, sst, wlo, wcounts):
     status = np.zeros(M, dtype=np.int8)  # 1: input rewritten, 2: forbidden
     old = np.empty(M, dtype=np.int32)
     nchunk = 64
-    for ch in prange(nchunk):
+    for ch in range(nchunk):
         j = np.empty(d, dtype=np.int64)
         lo = np.empty(d, dtype=np.int64)
         ex = np.empty(d, dtype=np.int64)
