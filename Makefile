@@ -4,6 +4,12 @@ VENV   := .venv
 PY     := $(VENV)/bin/python
 SYMCTL := $(VENV)/bin/symctl
 STAMP  := $(VENV)/.installed
+WARM   := $(VENV)/.kernels-compiled
+# the modules that hold numba kernels: numba's cache of each is keyed on its source
+KERNELS := $(wildcard symctl/kernels/*.py) symctl/rowsets.py
+# the test suite on every core (at most 4 workers; each test module on one
+# worker, so that its module fixtures are built once), the 10 slowest tests at the end
+PYTEST := $(PY) -m pytest -q -n auto --maxprocesses 4 --dist loadscope --durations=10
 
 .PHONY: install demo test test-fast bench lint clean fig3 fig4 fig5 fig7 fig8 uav-controllers
 
@@ -13,22 +19,29 @@ $(STAMP): pyproject.toml
 	$(PY) -m pip install --quiet -e '.[test,figures]'
 	touch $(STAMP)
 
-install: $(STAMP)
+## compile every numba kernel into numba's cache once, at installation, so
+## that no command compiles on its first run (one progress line per group)
+$(WARM): $(STAMP) $(KERNELS)
+	@echo "symctl: compiling the numba kernels into their cache (once; about 30-60 s)" >&2
+	$(PY) -m symctl.warmup
+	touch $(WARM)
+
+install: $(WARM)
 
 ## demo: synthesize the small embedded example, then inspect it
-demo: $(STAMP)
+demo: $(WARM)
 	$(SYMCTL) synthesize specs/tiny/demo.yaml -o artifacts/demo.h5
 	$(SYMCTL) info artifacts/demo.h5
 
 ## test: the whole test suite (property tests, soundness sampling, CLI smoke runs)
-test: $(STAMP)
-	$(PY) -m pytest -q
+test: $(WARM)
+	$(PYTEST)
 
-test-fast: $(STAMP)
-	$(PY) -m pytest -q -m "not slow"
+test-fast: $(WARM)
+	$(PYTEST) -m "not slow"
 
 ## bench: problem size, time per phase and peak memory of the benchmarks
-bench: $(STAMP)
+bench: $(WARM)
 	$(PY) bench/run.py
 
 ## lint: pyflakes-level checks with ruff (installed into .venv on first use)
@@ -37,11 +50,11 @@ lint: $(STAMP)
 	$(PY) -m ruff check symctl tests bench scripts
 
 ## figures of the paper (PNG files in artifacts/)
-fig3: $(STAMP)
+fig3: $(WARM)
 	$(PY) scripts/fig3.py -o artifacts/fig3.png
 
 ## the full 4-D vehicle controller of Section IV (about 2 minutes)
-artifacts/vehicle.h5: specs/vehicle.yaml $(STAMP)
+artifacts/vehicle.h5: specs/vehicle.yaml $(WARM)
 	$(SYMCTL) synthesize specs/vehicle.yaml -o $@
 
 fig4: artifacts/vehicle.h5
@@ -53,7 +66,7 @@ fig5: artifacts/vehicle.h5
 ## the five UAV controllers of Section V (one per target; about 10 s)
 UAV_TARGETS := a1 a2 a3 a4 base
 UAV_H5 := $(UAV_TARGETS:%=artifacts/uav-%.h5)
-artifacts/uav-%.h5: specs/uav/%.yaml $(STAMP)
+artifacts/uav-%.h5: specs/uav/%.yaml $(WARM)
 	$(SYMCTL) synthesize $< -o $@ -q
 
 uav-controllers: $(UAV_H5)

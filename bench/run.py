@@ -639,6 +639,10 @@ def bench_mission(ctx: Context) -> Section:
     return sec
 
 
+# benchmarks in their own modules (bench/*.py), registered when imported
+sys.modules.setdefault("run", sys.modules[__name__]); import startup  # noqa: E402,F401,E702
+
+
 # --------------------------------------------------------------------------- output
 
 def render_table(columns, records):
