@@ -141,3 +141,18 @@ def test_small_stopgap_insertion_does_not_import_numba(small_controller, tmp_pat
     rep = json.loads(out)
     assert rep["obstacle_cells"] > 0
     assert not loaded(mods, "numba"), loaded(mods, "numba")[:5]
+
+
+def test_mission_plan_and_simulate_do_not_import_numba(small_controller):
+    """Value look-ups and closed-loop runs on the ODE are numpy: no kernel."""
+    from symctl import artifact
+
+    a = artifact.load(small_controller)
+    c = int(next(i for i in range(a.n_cells) if a.controller.input[i] >= 0))
+    x = ",".join(f"{v:g}" for v in a.grid.centers([c])[:, 0])
+    for args in (["mission-plan", "--controller", f"A={small_controller}", "--controller",
+                  f"B={small_controller}", "--position", x, "--remaining", "A,B"],
+                 ["simulate", small_controller, "--from", x, "--steps", "20", "--json"]):
+        code, mods, out, err = probe(*args)
+        assert code == 0, err
+        assert not loaded(mods, "numba"), (args[0], loaded(mods, "numba")[:5])
