@@ -640,7 +640,9 @@ def bench_mission(ctx: Context) -> Section:
 
 
 # benchmarks in modules of their own (bench/*.py), registered here
+sys.modules.setdefault("run", sys.modules[__name__])
 import ca  # noqa: E402
+import startup  # noqa: E402,F401  (registers itself with ``run.benchmark``)
 
 ca.register(benchmark, Section, Column, Check, run_child)
 
