@@ -126,12 +126,13 @@ def test_separation_at_every_step_take_off_and_landing_included(scenario):
 PROBE = """
 import json, sys
 import yaml
-from symctl import artifact, warmup
+from symctl import artifact, insertion, warmup
 from symctl.scenario import run_mission
 from symctl.spec import load_spec, parse_boxes
 
 sc = yaml.safe_load(open(sys.argv[1]))
 warm = sys.argv[2] == "1"
+insertion.ENGINE = sys.argv[3] if sys.argv[3] != "auto" else None
 named = {n: artifact.load(p) for n, p in sc["controllers"].items()}
 specs = {n: load_spec(a.spec_text) for n, a in named.items()}
 d = sc["dynamic_obstacle"]
@@ -153,8 +154,8 @@ print(json.dumps({"new": new, "ca": ca, "landed": res["summary"]["landed"]}))
 """
 
 
-def _probe(sc_path, warm):
-    r = subprocess.run([sys.executable, "-c", PROBE, str(sc_path), "1" if warm else "0"],
+def _probe(sc_path, warm, engine="auto"):
+    r = subprocess.run([sys.executable, "-c", PROBE, str(sc_path), "1" if warm else "0", engine],
                        cwd=ROOT, capture_output=True, text=True, timeout=600)
     assert r.returncode == 0, r.stderr
     return json.loads(r.stdout.splitlines()[-1])
@@ -176,8 +177,11 @@ def test_ca_latency_per_controller_and_no_kernel_loaded_after_step_0(scenario, t
     assert ca["insertion_total_s"] == pytest.approx(sum(ca["insertion_s"].values()))
     # the new trajectory to the current target (the base) reaches it around H_dyn
     assert ca["target"] == "base1" and ca["reaches"]["base1"] == len(ca["trajectory"]) - 1
-    # the check has teeth: without the warm-up the insertion kernels load at t208
-    cold = _probe(p, warm=False)
+    # the warm-up covers the kernel engines too (small insertions such as
+    # H_dyn run on numpy alone by default), and the check has teeth: without
+    # the warm-up the insertion kernels load at t208
+    assert _probe(p, warm=True, engine="pred")["new"] == {}
+    cold = _probe(p, warm=False, engine="pred")
     assert any(k.startswith(("symctl.kernels.insertion", "symctl.rowsets"))
                for k in cold["new"]), cold["new"]
 
