@@ -10,9 +10,17 @@ the least fixpoint of the min-max Bellman operator
 where ``T`` is the target, ``H`` the obstacle, and a pair whose successor set
 leaves the domain has value ``inf``.  ``V(x) < inf`` exactly on the cells from
 which some controller reaches ``T`` for every disturbance without touching
-``H``; ``mu(x)`` is a minimizing input.  Computed by Gallo's hypergraph
-Dijkstra (:mod:`symctl.kernels.dijkstra`): each cell is finalized once, in order of
-value, and a pair is evaluated when its last successor is finalized.
+``H``.  Computed by Gallo's hypergraph Dijkstra: each cell is finalized once,
+in order of value, and a pair is evaluated when its last successor is
+finalized (box abstractions: :mod:`symctl.kernels.boxsolve`; explicit systems
+and ``engine="legacy"``: :mod:`symctl.kernels.dijkstra`).
+
+The controller is a function of the values alone (the same for every engine):
+
+    mu(x) = the smallest input index u with g(x, u) + max_{y in F(x, u)} V(y) == V(x)
+
+over the available pairs, computed exactly in floating point after the values
+(:func:`canonical_inputs`).
 """
 
 from __future__ import annotations
@@ -83,6 +91,7 @@ class BoxArrays:
     cost: np.ndarray
     cellco: np.ndarray
     _system: tuple = None
+    _layout: tuple = None
 
     @classmethod
     def from_abstraction(cls, ab):
@@ -129,6 +138,40 @@ class BoxArrays:
                             self.cost, _I64, _I64, _I64, _I64, _F64, maxsucc, maxpred,
                             self.cellco)
         return self._system
+
+    # -- the box solver's internal layout (symctl.kernels.boxsolve)
+    def layout(self):
+        """The box solver's tables, built once: ``(dep, trans, off_n, ext_n,
+        vol, inv_ptr, inv_k)`` (see :mod:`symctl.kernels.boxsolve`)."""
+        if self._layout is None:
+            from .kernels import boxsolve as KS
+            from .kernels import inverse as KI
+
+            dep = np.flatnonzero(self.dep_mask).astype(np.int64)
+            trans = np.flatnonzero(self.dep_mask == 0).astype(np.int64)
+            inv_ptr, inv_k = KI.build_inverse(self.counts, self.periodic, dep, self.cls_coords,
+                                             self.off_lo, self.ext, self.valid)
+            off_n, ext_n, vol = KS.box_tables(self.counts, self.periodic, self.dep_mask,
+                                              self.cls_coords, self.off_lo, self.ext, self.valid)
+            self._layout = (dep, trans, off_n, ext_n, vol, inv_ptr, inv_k)
+        return self._layout
+
+    def _perm(self):
+        dep, trans = self.layout()[:2]
+        return np.concatenate([dep, trans])
+
+    def to_internal(self, a):
+        """A per-cell array in the box solver's internal cell order (a copy):
+        row-major over the dimensions the dynamics read, then the others."""
+        perm = self._perm()
+        a = np.asarray(a).reshape(tuple(self.counts))
+        return np.ascontiguousarray(a.transpose(perm)).reshape(-1)
+
+    def from_internal(self, a):
+        """Inverse of :meth:`to_internal`."""
+        perm = self._perm()
+        a = np.asarray(a).reshape(tuple(self.counts[perm]))
+        return np.ascontiguousarray(a.transpose(np.argsort(perm))).reshape(-1)
 
 
 @dataclass
@@ -181,7 +224,13 @@ class CsrArrays:
         return self._system
 
 
-def solve(arr, target, obstacle, progress=None):
+#: Solver engines: ``"auto"`` (box abstractions: :mod:`symctl.kernels.boxsolve`;
+#: explicit systems: :mod:`symctl.kernels.dijkstra`) and ``"legacy"`` (always
+#: :mod:`symctl.kernels.dijkstra`, the generic kernel of local repairs).
+ENGINES = ("auto", "legacy")
+
+
+def solve(arr, target, obstacle, progress=None, engine="auto"):
     """Optimal reach-avoid controller.
 
     Parameters
@@ -194,49 +243,136 @@ def solve(arr, target, obstacle, progress=None):
         ``progress(done, total)``: cells finalized so far (the kernel runs in
         a thread while this is called about five times a second; it stops
         early when no cell is left that can reach the target).
+    engine : {"auto", "legacy"}
+        Which kernel computes the values (:data:`ENGINES`); every engine gives
+        the same values, to the last bit, and the same inputs.
 
     Returns
     -------
     Controller
+        Inputs by the rule of :func:`canonical_inputs`.
     """
-    tgt = np.asarray(target, bool) & ~np.asarray(obstacle, bool)
+    if engine not in ENGINES:
+        raise ValueError(f"engine must be one of {', '.join(ENGINES)}, not {engine!r}")
+    obstacle = np.asarray(obstacle, bool)
+    tgt = np.asarray(target, bool) & ~obstacle
     N = tgt.shape[0]
-    V = np.full(N, np.inf)
-    V[tgt] = 0.0
-    inp = np.full(N, NO_INPUT, dtype=np.int32)
-    final = tgt.astype(np.uint8)
     cells = np.flatnonzero(~tgt & ~obstacle).astype(np.int64)
-    final_list = np.flatnonzero(tgt).astype(np.int64)
-    if final_list.size == 0 or final_list.size > cells.size:
-        final_list = _I64
-    from .kernels.dijkstra import dijkstra
-
-    S = arr.system()
     prog = np.zeros(1, dtype=np.int64)
-    if progress is None:
-        dijkstra(S, cells, final, final_list, V, inp, False, _I32, prog)
+    if engine == "auto" and isinstance(arr, BoxArrays):
+        from .kernels.boxsolve import dijkstra_box
+
+        dep, trans, off_n, ext_n, vol, inv_ptr, inv_k = arr.layout()
+        state = np.zeros(N, dtype=np.uint8)
+        state[~obstacle] = 1
+        state[tgt] = 2
+        state_i = arr.to_internal(state)
+        ccls_i = arr.to_internal(arr.ccls_of)
+        Vi = np.empty(N)
+        cnt = np.empty(N * vol.shape[1], dtype=_counter_dtype(int(vol.max(initial=0))))
+        _run(lambda: dijkstra_box(arr.counts, arr.periodic, dep, trans, off_n, ext_n, vol,
+                                  inv_ptr, inv_k, ccls_i, arr.cost, state_i, Vi, cnt, prog),
+             prog, cells.size, progress)
+        del cnt
+        V = arr.from_internal(Vi)
     else:
-        import threading
+        from .kernels.dijkstra import dijkstra
 
-        err = []
+        V = np.full(N, np.inf)
+        V[tgt] = 0.0
+        inp = np.full(N, NO_INPUT, dtype=np.int32)
+        final = tgt.astype(np.uint8)
+        final_list = np.flatnonzero(tgt).astype(np.int64)
+        if final_list.size == 0 or final_list.size > cells.size:
+            final_list = _I64
+        S = arr.system()
+        _run(lambda: dijkstra(S, cells, final, final_list, V, inp, False, _I32, prog),
+             prog, cells.size, progress)
+    return Controller(V, canonical_inputs(arr, V, tgt, obstacle))
 
-        def work():
-            try:
-                dijkstra(S, cells, final, final_list, V, inp, False, _I32, prog)
-            except BaseException as e:  # pragma: no cover - re-raised below
-                err.append(e)
 
-        th = threading.Thread(target=work, daemon=True)
-        th.start()
-        while th.is_alive():
-            progress(int(prog[0]), int(cells.size))
-            th.join(0.2)
-        if err:
-            raise err[0]
-        progress(int(cells.size), int(cells.size))
-    inp[tgt] = TARGET
-    inp[~np.isfinite(V)] = NO_INPUT
-    return Controller(V, inp)
+def _counter_dtype(vmax):
+    """The smallest counter type that holds a box volume of ``vmax``."""
+    for dt in (np.uint8, np.uint16, np.int32):
+        if vmax <= np.iinfo(dt).max:
+            return dt
+    return np.int64
+
+
+def _run(work, prog, total, progress):
+    """Run ``work()``; with ``progress``, in a thread while reporting ``prog[0]``."""
+    if progress is None:
+        work()
+        return
+    import threading
+
+    err = []
+
+    def target():
+        try:
+            work()
+        except BaseException as e:  # pragma: no cover - re-raised below
+            err.append(e)
+
+    th = threading.Thread(target=target, daemon=True)
+    th.start()
+    while th.is_alive():
+        progress(int(prog[0]), int(total))
+        th.join(0.2)
+    if err:
+        raise err[0]
+    progress(int(total), int(total))
+
+
+def canonical_inputs(arr, V, target, obstacle):
+    """The controller's inputs as a function of the values alone.
+
+    ``mu(x)`` is the smallest input index ``u`` whose pair attains the value
+    exactly, ``g(x, u) + max_{y in F(x, u)} V(y) == V(x)`` (in floating
+    point, as the solver computes it), over the available pairs;
+    :data:`TARGET` on target cells, :data:`NO_INPUT` where ``V`` is infinite.
+    Computing it needs only ``V``, so every solver (and a distributed one)
+    gives the same controller.
+
+    Parameters
+    ----------
+    arr : BoxArrays or CsrArrays
+    V : ndarray (N,), float64
+        The value function (the fixpoint of the module docstring).
+    target, obstacle : ndarray (N,), bool
+
+    Returns
+    -------
+    ndarray (N,), int32
+
+    Raises
+    ------
+    RuntimeError
+        When a cell with a finite value has no input that attains it (``V``
+        is not the fixpoint: a bug).
+    """
+    from .kernels import boxsolve as KS
+
+    obstacle = np.asarray(obstacle, bool)
+    tgt = np.asarray(target, bool) & ~obstacle
+    N = tgt.shape[0]
+    state = np.zeros(N, dtype=np.uint8)
+    state[~obstacle] = 1
+    state[tgt] = 2
+    V = np.asarray(V, dtype=np.float64)
+    if isinstance(arr, BoxArrays):
+        dep, trans, off_n, ext_n, vol = arr.layout()[:5]
+        inp_i = np.empty(N, dtype=np.int32)
+        bad = KS.canonical_box(arr.counts, arr.periodic, dep, trans, off_n, ext_n, vol,
+                               arr.cls_coords, arr.to_internal(arr.ccls_of), arr.cost,
+                               arr.to_internal(V), arr.to_internal(state), inp_i)
+        inp = arr.from_internal(inp_i)
+    else:
+        inp = np.empty(N, dtype=np.int32)
+        bad = KS.canonical_csr(arr.n_inputs, arr.succ_ptr, arr.succ, arr.cost, V, state, inp)
+    if bad:
+        raise RuntimeError(f"{bad} cells have a finite value that no input attains")
+    return inp
 
 
 # kept for readability at call sites

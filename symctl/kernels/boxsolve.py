@@ -1,0 +1,597 @@
+"""The synthesis solver specialised to factored boxes, and the canonical inputs.
+
+Gallo's hypergraph Dijkstra (as :mod:`symctl.kernels.dijkstra`) for a whole
+synthesis on a :class:`~symctl.abstraction.BoxAbstraction`, laid out for the
+memory system (docs/design.md, "The box solver"):
+
+* **internal layout**: cells are numbered row-major over the dimensions that
+  the dynamics read (the class, outer) followed by the other dimensions (the
+  translation dimensions, inner): cell ``x = k * T + t`` with ``k`` its class
+  and ``t`` its index in the translation sub-grid of ``T`` cells.  The
+  predecessors of a cell under one input and one predecessor class are then
+  a box in the translation sub-grid: runs of consecutive cells;
+* **counters** per pair ``(x, u)`` in ``u``-major planes (``cnt[u * N + x]``)
+  of the smallest unsigned type that holds the largest box volume, so that a
+  run of predecessors is a run of bytes;
+* an **active bitmap** (one bit per cell): a cell leaves it when it is
+  final, or when its tentative value can no longer improve
+  (``V[x] <= v + min_u g(x, u)``, ``v`` the value being finalized).  Whole
+  runs of inactive predecessors are skipped with one word test.  The moment
+  a cell becomes prunable is known when its tentative value is set, so it is
+  queued in a second heap by that threshold instead of being tested at every
+  visit;
+* the heap pops equal values in cell order (ties by index), so with integer
+  costs each level is processed in memory order.
+
+The kernel computes values only.  The inputs are a function of the final
+values alone (:func:`canonical_box`, :func:`canonical_csr`): ``mu(x)`` is the
+smallest input index ``u`` whose pair attains ``V(x) = g(x, u) + max_{y in
+F(x, u)} V(y)`` exactly (in floating point), over the available pairs.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+INF = np.inf
+_ONE = np.uint64(1)
+_W = np.uint64(63)
+_SIX = np.uint64(6)
+
+
+# ---------------------------------------------------------------- tables
+@njit(cache=True, nogil=True)
+def box_tables(counts, periodic, dep_mask, cls_coords, off_lo, ext, valid):
+    """Per (class, input) box tables for the kernels of this module.
+
+    Returns ``off_n`` and ``ext_n`` (n_class, nu, d) int32: the offsets,
+    reduced modulo the count in periodic dimensions, and the extents, capped
+    at the count there; ``vol`` (n_class, nu) int64: the box volume, 0 where
+    the pair fails for every cell of the class (not ``valid``, or its box
+    leaves a non-periodic dimension the dynamics read).
+    """
+    C, nu, d = ext.shape
+    off_n = np.empty((C, nu, d), dtype=np.int32)
+    ext_n = np.empty((C, nu, d), dtype=np.int32)
+    vol = np.zeros((C, nu), dtype=np.int64)
+    for k in range(C):
+        for u in range(nu):
+            ok = valid[k, u] != 0
+            v = 1
+            for i in range(d):
+                o = np.int64(off_lo[k, u, i])
+                e = np.int64(ext[k, u, i])
+                n = counts[i]
+                if periodic[i]:
+                    if e > n:
+                        e = n
+                    o = o % n
+                elif dep_mask[i]:
+                    c = cls_coords[k, i] + o
+                    if c < 0 or c + e > n:
+                        ok = False
+                off_n[k, u, i] = o
+                ext_n[k, u, i] = e
+                v *= e
+            if ok:
+                vol[k, u] = v
+    return off_n, ext_n, vol
+
+
+# ---------------------------------------------------------------- heap
+@njit(cache=True, nogil=True, inline='always')
+def _less(v1, x1, v2, x2):
+    return v1 < v2 or (v1 == v2 and x1 < x2)
+
+
+@njit(cache=True, nogil=True)
+def _pop(hv, hx, n):
+    """Remove the least ``(v, x)``; returns it and the new size."""
+    v0, x0 = hv[0], hx[0]
+    n -= 1
+    v, x = hv[n], hx[n]
+    i = 0
+    while True:
+        c = 2 * i + 1
+        if c >= n:
+            break
+        if c + 1 < n and _less(hv[c + 1], hx[c + 1], hv[c], hx[c]):
+            c += 1
+        if not _less(hv[c], hx[c], v, x):
+            break
+        hv[i] = hv[c]
+        hx[i] = hx[c]
+        i = c
+    if n > 0:
+        hv[i] = v
+        hx[i] = x
+    return v0, x0, n
+
+
+# ---------------------------------------------------------------- solver
+@njit(cache=True, nogil=True)
+def _expand(y, v, nu, N, T, nt, trans, tcount, tper, ts, off_n, ext_n, inv_ptr, inv_k, ccls,
+            cost, gminc, act, cnt, V, hv, hx, n, tv, tx, tn, rs, rl, sj, plo, pex, idx):
+    """Finalize cell ``y`` with value ``v``: one counter less for every
+    active predecessor pair; a pair whose counter reaches 0 has the value
+    ``g + v`` and may improve its cell (pushed on ``hv``/``hx``; the moment
+    the cell can no longer improve on ``tv``/``tx``).  The heaps must have
+    room for every predecessor of ``y``.  Returns the new heap sizes.
+
+    (A function of its own, called once per cell: arrays that are never
+    rebound inside its loops cost no reference counting there.)
+    """
+    last = nt - 1
+    q = y // T
+    s = y - q * T
+    for b in range(nt - 1, -1, -1):
+        sj[b] = s % tcount[b]
+        s //= tcount[b]
+    for u in range(nu):
+        plane = u * N
+        for e in range(inv_ptr[q * nu + u], inv_ptr[q * nu + u + 1]):
+            k = inv_k[e]
+            blk = k * T
+            # the predecessors of class k: a box in the translation sub-grid,
+            # clipped (non-periodic) or wrapped (periodic) at the domain
+            empty = False
+            for b in range(nt):
+                i = trans[b]
+                ex = np.int64(ext_n[k, u, i])
+                hi = sj[b] - off_n[k, u, i]
+                lo = hi - ex + 1
+                nb = tcount[b]
+                if tper[b]:
+                    while lo < 0:
+                        lo += nb
+                else:
+                    if lo < 0:
+                        lo = 0
+                    if hi > nb - 1:
+                        hi = nb - 1
+                    ex = hi - lo + 1
+                    if ex <= 0:
+                        empty = True
+                        break
+                plo[b] = lo
+                pex[b] = ex
+                idx[b] = 0
+            if empty:
+                continue
+            # runs along the innermost translation dimension
+            nr = 0
+            if nt == 0:
+                rs[0] = blk
+                rl[0] = 1
+                nr = 1
+            else:
+                while True:
+                    base = blk
+                    for b in range(last):
+                        c = plo[b] + idx[b]
+                        if c >= tcount[b]:
+                            c -= tcount[b]
+                        base += c * ts[b]
+                    l0 = plo[last]
+                    e0 = pex[last]
+                    if l0 + e0 > tcount[last]:
+                        rs[nr] = base + l0
+                        rl[nr] = tcount[last] - l0
+                        rs[nr + 1] = base
+                        rl[nr + 1] = l0 + e0 - tcount[last]
+                        nr += 2
+                    else:
+                        rs[nr] = base + l0
+                        rl[nr] = e0
+                        nr += 1
+                    b = last - 1
+                    while b >= 0:
+                        idx[b] += 1
+                        if idx[b] < pex[b]:
+                            break
+                        idx[b] = 0
+                        b -= 1
+                    if b < 0:
+                        break
+            # the active cells of each run: one counter each
+            for r in range(nr):
+                x0 = rs[r]
+                L = rl[r]
+                while L > 0:
+                    ln = L if L < 57 else 57
+                    w0 = x0 >> 6
+                    b0 = np.uint64(x0 & 63)
+                    bits = act[w0] >> b0
+                    if b0 + np.uint64(ln) > np.uint64(64):
+                        bits |= act[w0 + 1] << (np.uint64(64) - b0)
+                    bits &= (_ONE << np.uint64(ln)) - _ONE
+                    x = x0
+                    while bits != 0:
+                        if bits & _ONE:
+                            p = plane + x
+                            cv = cnt[p]
+                            if cv != 0:
+                                cv -= 1
+                                cnt[p] = cv
+                                if cv == 0:
+                                    # the pair's last successor: its value is g + v
+                                    cc = ccls[x]
+                                    cand = cost[cc, u] + v
+                                    if cand < V[x]:
+                                        V[x] = cand
+                                        n = _heap_add(hv, hx, n, cand, x)
+                                        gm = gminc[cc]
+                                        thr = cand - gm
+                                        if thr + gm < cand:
+                                            thr = cand
+                                        if thr <= v:
+                                            act[x >> 6] &= ~(_ONE << np.uint64(x & 63))
+                                        else:
+                                            tn = _heap_add(tv, tx, tn, thr, x)
+                        bits >>= _ONE
+                        x += 1
+                    x0 += ln
+                    L -= ln
+    return n, tn
+
+
+@njit(cache=True, nogil=True, inline='always')
+def _heap_add(hv, hx, n, v, x):
+    """Push ``(v, x)`` on a heap with room for it; returns the new size."""
+    i = n
+    while i > 0:
+        p = (i - 1) >> 1
+        if not _less(v, x, hv[p], hx[p]):
+            break
+        hv[i] = hv[p]
+        hx[i] = hx[p]
+        i = p
+    hv[i] = v
+    hx[i] = x
+    return n + 1
+
+
+@njit(cache=True, nogil=True)
+def _grow(hv, hx, n, room):
+    """The heap arrays, reallocated when fewer than ``room`` places are free."""
+    if n + room <= hv.shape[0]:
+        return hv, hx
+    m = max(2 * hv.shape[0], n + room)
+    hv2 = np.empty(m, dtype=hv.dtype)
+    hx2 = np.empty(m, dtype=hx.dtype)
+    hv2[:n] = hv[:n]
+    hx2[:n] = hx[:n]
+    return hv2, hx2
+
+
+@njit(cache=True, nogil=True)
+def dijkstra_box(counts, periodic, dep, trans, off_n, ext_n, vol, inv_ptr, inv_k, ccls, cost,
+                 state, V, cnt, prog):
+    """Worst-case shortest paths to the target on a whole grid, values only:
+
+        V(x) = 0                                           state[x] == 2 (target)
+        V(x) = min_u [ g(x, u) + max_{y in F(x, u)} V(y) ]  state[x] == 1
+        V(x) = inf                                         state[x] == 0 (obstacle)
+
+    Every array over cells is in the internal layout (module docstring).
+
+    Parameters
+    ----------
+    counts : (d,) int64
+    periodic : (d,) uint8
+    dep, trans : (nd,), (nt,) int64
+        The dimensions the dynamics read (classes) and the others, sorted.
+    off_n, ext_n, vol : from :func:`box_tables`
+    inv_ptr : (n_class * nu + 1,) int64
+    inv_k : (n_entries,) int32
+        The factored inverse (:func:`symctl.kernels.inverse.build_inverse`).
+    ccls : (N,) int32
+        Cost class of every cell.
+    cost : (n_cost_class, nu) float64, > 0
+    state : (N,) uint8
+        0 obstacle, 1 to solve, 2 target.
+    V : (N,) float64, out
+    cnt : (nu * N,) uint8, uint16 or int32
+        Scratch for the counters (``cnt[u * N + x]``); its type must hold the
+        largest ``vol``.
+    prog : (1,) int64
+        Cells finalized so far, updated while it runs (the GIL is released).
+
+    Returns
+    -------
+    int : number of cells finalized (targets not counted).
+    """
+    C, nu, d = ext_n.shape
+    nt = trans.shape[0]
+    T = 1
+    for b in range(nt):
+        T *= counts[trans[b]]
+    N = C * T
+    ntd = max(nt, 1)
+    tcount = np.ones(ntd, dtype=np.int64)
+    tper = np.zeros(ntd, dtype=np.uint8)
+    ts = np.ones(ntd, dtype=np.int64)
+    for b in range(nt):
+        tcount[b] = counts[trans[b]]
+        tper[b] = periodic[trans[b]]
+    for b in range(nt - 2, -1, -1):
+        ts[b] = ts[b + 1] * tcount[b + 1]
+    # gmin per cost class (over all inputs: a lower bound of the available ones)
+    nc = cost.shape[0]
+    gminc = np.empty(nc, dtype=np.float64)
+    for c in range(nc):
+        g = INF
+        for u in range(nu):
+            if cost[c, u] < g:
+                g = cost[c, u]
+        gminc[c] = g
+    # runs per predecessor box (2 per combination of the outer translation
+    # dims), and predecessors per cell (all inputs): the heaps' headroom
+    maxr = 2
+    for k in range(C):
+        for u in range(nu):
+            r = 2
+            for b in range(nt - 1):
+                r *= ext_n[k, u, trans[b]]
+            if r > maxr:
+                maxr = r
+    room = 1
+    for q in range(C):
+        m = 0
+        for u in range(nu):
+            for e in range(inv_ptr[q * nu + u], inv_ptr[q * nu + u + 1]):
+                w = 1
+                for b in range(nt):
+                    w *= ext_n[inv_k[e], u, trans[b]]
+                m += w
+        if m > room:
+            room = m
+    rs = np.empty(maxr, dtype=np.int64)
+    rl = np.empty(maxr, dtype=np.int64)
+    sj = np.zeros(ntd, dtype=np.int64)
+    plo = np.zeros(ntd, dtype=np.int64)
+    pex = np.zeros(ntd, dtype=np.int64)
+    idx = np.zeros(ntd, dtype=np.int64)
+    tj = np.zeros(ntd, dtype=np.int64)
+
+    # ---- counters: the box volume where the pair does not fail, else 0
+    for k in range(C):
+        for u in range(nu):
+            p0 = u * N + k * T
+            vk = vol[k, u]
+            for b in range(nt):
+                tj[b] = 0
+            for t in range(T):
+                cv = vk
+                if vk != 0:
+                    for b in range(nt):
+                        if not tper[b]:
+                            a0 = tj[b] + off_n[k, u, trans[b]]
+                            if a0 < 0 or a0 + ext_n[k, u, trans[b]] > tcount[b]:
+                                cv = 0
+                                break
+                    for b in range(nt - 1, -1, -1):
+                        tj[b] += 1
+                        if tj[b] < tcount[b]:
+                            break
+                        tj[b] = 0
+                cnt[p0 + t] = cv
+
+    # ---- the active bitmap, values, targets
+    nw = (N >> 6) + 2
+    act = np.zeros(nw, dtype=np.uint64)
+    ntg = 0
+    for x in range(N):
+        sx = state[x]
+        if sx == 1:
+            act[x >> 6] |= _ONE << np.uint64(x & 63)
+            V[x] = INF
+        elif sx == 2:
+            V[x] = 0.0
+            ntg += 1
+        else:
+            V[x] = INF
+
+    hv = np.empty(max(1024, 2 * room), dtype=np.float64)
+    hx = np.empty(hv.shape[0], dtype=np.int64)
+    n = 0
+    tv = np.empty(hv.shape[0], dtype=np.float64)
+    tx = np.empty(hv.shape[0], dtype=np.int64)
+    tn = 0
+    # the targets first (value 0, in cell order), then the heap
+    for y in range(N):
+        if state[y] == 2:
+            hv, hx = _grow(hv, hx, n, room)
+            tv, tx = _grow(tv, tx, tn, room)
+            n, tn = _expand(y, 0.0, nu, N, T, nt, trans, tcount, tper, ts, off_n, ext_n, inv_ptr,
+                            inv_k, ccls, cost, gminc, act, cnt, V, hv, hx, n, tv, tx, tn, rs, rl,
+                            sj, plo, pex, idx)
+    done = 0
+    while n > 0:
+        v, y, n = _pop(hv, hx, n)
+        if v != V[y]:
+            continue  # stale entry
+        # cells whose tentative value can no longer improve leave the bitmap
+        while tn > 0 and tv[0] <= v:
+            _, z, tn = _pop(tv, tx, tn)
+            act[z >> 6] &= ~(_ONE << np.uint64(z & 63))
+        act[y >> 6] &= ~(_ONE << np.uint64(y & 63))
+        done += 1
+        if (done & 1023) == 0:
+            prog[0] = done
+        hv, hx = _grow(hv, hx, n, room)
+        tv, tx = _grow(tv, tx, tn, room)
+        n, tn = _expand(y, v, nu, N, T, nt, trans, tcount, tper, ts, off_n, ext_n, inv_ptr, inv_k,
+                        ccls, cost, gminc, act, cnt, V, hv, hx, n, tv, tx, tn, rs, rl, sj, plo,
+                        pex, idx)
+    prog[0] = done
+    return done
+
+
+# ---------------------------------------------------------------- canonical inputs
+@njit(cache=True, nogil=True)
+def canonical_box(counts, periodic, dep, trans, off_n, ext_n, vol, cls_coords, ccls, cost, V,
+                  state, inp):
+    """The controller's inputs as a function of the values alone:
+
+        mu(x) = min { u : g(x, u) + max_{y in F(x, u)} V(y) == V(x) }
+
+    over the available pairs, for every cell with a finite value that is not
+    a target (``state`` 2: ``inp = -2``; infinite value: ``inp = -1``).
+    Arrays over cells in the internal layout (see :func:`dijkstra_box`).
+
+    Returns
+    -------
+    int : number of cells with a finite value that no input attains (0 when
+    ``V`` is the fixpoint; a larger number is a bug).
+    """
+    C, nu, d = ext_n.shape
+    nd = dep.shape[0]
+    nt = trans.shape[0]
+    T = 1
+    for b in range(nt):
+        T *= counts[trans[b]]
+    N = C * T
+    # the dimensions in internal order, their counts and strides
+    perm = np.empty(d, dtype=np.int64)
+    for a in range(nd):
+        perm[a] = dep[a]
+    for b in range(nt):
+        perm[nd + b] = trans[b]
+    pc = np.empty(d, dtype=np.int64)
+    pp = np.empty(d, dtype=np.uint8)
+    st = np.ones(d, dtype=np.int64)
+    for a in range(d):
+        pc[a] = counts[perm[a]]
+        pp[a] = periodic[perm[a]]
+    for a in range(d - 2, -1, -1):
+        st[a] = st[a + 1] * pc[a + 1]
+    j = np.zeros(d, dtype=np.int64)     # coordinates of x, internal order
+    lo = np.zeros(d, dtype=np.int64)
+    ex = np.zeros(d, dtype=np.int64)
+    sc = np.zeros(d, dtype=np.int64)
+    bad = 0
+    for x in range(N):
+        if x > 0:
+            for a in range(d - 1, -1, -1):
+                j[a] += 1
+                if j[a] < pc[a]:
+                    break
+                j[a] = 0
+        s = state[x]
+        if s == 2:
+            inp[x] = -2
+            continue
+        vx = V[x]
+        if s == 0 or not vx < INF:
+            inp[x] = -1
+            continue
+        k = x // T
+        cc = ccls[x]
+        found = -1
+        for u in range(nu):
+            if vol[k, u] == 0:
+                continue
+            fail = False
+            for a in range(d):
+                i = perm[a]
+                o = j[a] + off_n[k, u, i]
+                e = np.int64(ext_n[k, u, i])
+                if pp[a]:
+                    if o >= pc[a]:
+                        o -= pc[a]
+                elif o < 0 or o + e > pc[a]:
+                    fail = True
+                    break
+                lo[a] = o
+                ex[a] = e
+                sc[a] = 0
+            if fail:
+                continue
+            g = cost[cc, u]
+            # walk the box; stop as soon as a successor makes the pair worse than V(x)
+            m = -INF
+            over = False
+            while True:
+                base = 0
+                for a in range(d - 1):
+                    c = lo[a] + sc[a]
+                    if c >= pc[a]:
+                        c -= pc[a]
+                    base += c * st[a]
+                cl = pc[d - 1]
+                for t in range(ex[d - 1]):
+                    c = lo[d - 1] + t
+                    if c >= cl:
+                        c -= cl
+                    w = V[base + c]
+                    if w > m:
+                        m = w
+                        if g + m > vx:
+                            over = True
+                            break
+                if over:
+                    break
+                a = d - 2
+                while a >= 0:
+                    sc[a] += 1
+                    if sc[a] < ex[a]:
+                        break
+                    sc[a] = 0
+                    a -= 1
+                if a < 0:
+                    break
+            if over:
+                continue
+            if g + m == vx:
+                found = u
+            break  # (g + m < V(x) would mean that V is not the fixpoint: found stays -1)
+        inp[x] = found
+        if found < 0:
+            bad += 1
+    return bad
+
+
+@njit(cache=True, nogil=True)
+def canonical_csr(nu, succ_ptr, succ, cost, V, state, inp):
+    """:func:`canonical_box` for an explicit system: the successors of pair
+    ``p = x * nu + u`` are ``succ[succ_ptr[p]:succ_ptr[p + 1]]`` (empty: the
+    input is not available), its cost ``cost[p]``.  Returns the number of
+    cells with a finite value that no input attains."""
+    N = V.shape[0]
+    bad = 0
+    for x in range(N):
+        s = state[x]
+        if s == 2:
+            inp[x] = -2
+            continue
+        vx = V[x]
+        if s == 0 or not vx < INF:
+            inp[x] = -1
+            continue
+        found = -1
+        for u in range(nu):
+            p = x * nu + u
+            a, b = succ_ptr[p], succ_ptr[p + 1]
+            if b == a:
+                continue
+            g = cost[p]
+            m = -INF
+            over = False
+            for t in range(a, b):
+                w = V[succ[t]]
+                if w > m:
+                    m = w
+                    if g + m > vx:
+                        over = True
+                        break
+            if over:
+                continue
+            if g + m == vx:
+                found = u
+            break
+        inp[x] = found
+        if found < 0:
+            bad += 1
+    return bad
