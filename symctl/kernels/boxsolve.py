@@ -10,9 +10,10 @@ memory system (docs/design.md, "The box solver"):
   and ``t`` its index in the translation sub-grid of ``T`` cells.  The
   predecessors of a cell under one input and one predecessor class are then
   a box in the translation sub-grid: runs of consecutive cells;
-* **counters** per pair ``(x, u)`` in ``u``-major planes (``cnt[u * N + x]``)
-  of the smallest unsigned type that holds the largest box volume, so that a
-  run of predecessors is a run of bytes;
+* **counters** per pair ``(x, u)``, ``cnt[x * nu + u]``, of the smallest
+  unsigned type that holds the largest box volume (one byte on the shipped
+  specs): the predecessors of a cell under neighbouring inputs are mostly
+  the same cells, so one cache line serves many inputs;
 * an **active bitmap** (one bit per cell): a cell leaves it when it is
   final, or when its tentative value can no longer improve
   (``V[x] <= v + min_u g(x, u)``, ``v`` the value being finalized).  Whole
@@ -33,6 +34,7 @@ from __future__ import annotations
 
 import numpy as np
 from numba import njit
+from numba.cpython.unsafe.numbers import trailing_zeros
 
 INF = np.inf
 _ONE = np.uint64(1)
@@ -111,16 +113,18 @@ def _pop(hv, hx, n):
 
 # ---------------------------------------------------------------- solver
 @njit(cache=True, nogil=True)
-def _expand(y, v, nu, N, T, nt, trans, tcount, tper, ts, off_n, ext_n, inv_ptr, inv_k, ccls,
-            cost, gminc, act, cnt, V, hv, hx, n, tv, tx, tn, rs, rl, sj, plo, pex, idx):
+def _expand(y, v, nu, T, nt, tcount, tper, ts, tof, tex, inv_ptr, inv_k, ccls, cost, gminc, act,
+            cnt, V, hv, hx, n, tv, tx, tn, sj, plo, pex, idx):
     """Finalize cell ``y`` with value ``v``: one counter less for every
     active predecessor pair; a pair whose counter reaches 0 has the value
     ``g + v`` and may improve its cell (pushed on ``hv``/``hx``; the moment
     the cell can no longer improve on ``tv``/``tx``).  The heaps must have
     room for every predecessor of ``y``.  Returns the new heap sizes.
 
-    (A function of its own, called once per cell: arrays that are never
-    rebound inside its loops cost no reference counting there.)
+    ``tof``/``tex`` hold the offsets and extents of the translation
+    dimensions, ``[(k * nu + u) * nt + b]``.  (A function of its own, called
+    once per cell: arrays that are never rebound inside its loops cost no
+    reference counting there.)
     """
     last = nt - 1
     q = y // T
@@ -128,18 +132,17 @@ def _expand(y, v, nu, N, T, nt, trans, tcount, tper, ts, off_n, ext_n, inv_ptr, 
     for b in range(nt - 1, -1, -1):
         sj[b] = s % tcount[b]
         s //= tcount[b]
+    nl = tcount[last] if nt > 0 else 1
     for u in range(nu):
-        plane = u * N
         for e in range(inv_ptr[q * nu + u], inv_ptr[q * nu + u + 1]):
             k = inv_k[e]
-            blk = k * T
+            ku = (k * nu + u) * nt
             # the predecessors of class k: a box in the translation sub-grid,
             # clipped (non-periodic) or wrapped (periodic) at the domain
             empty = False
             for b in range(nt):
-                i = trans[b]
-                ex = np.int64(ext_n[k, u, i])
-                hi = sj[b] - off_n[k, u, i]
+                ex = np.int64(tex[ku + b])
+                hi = sj[b] - tof[ku + b]
                 lo = hi - ex + 1
                 nb = tcount[b]
                 if tper[b]:
@@ -159,45 +162,23 @@ def _expand(y, v, nu, N, T, nt, trans, tcount, tper, ts, off_n, ext_n, inv_ptr, 
                 idx[b] = 0
             if empty:
                 continue
-            # runs along the innermost translation dimension
-            nr = 0
-            if nt == 0:
-                rs[0] = blk
-                rl[0] = 1
-                nr = 1
-            else:
-                while True:
-                    base = blk
-                    for b in range(last):
-                        c = plo[b] + idx[b]
-                        if c >= tcount[b]:
-                            c -= tcount[b]
-                        base += c * ts[b]
-                    l0 = plo[last]
-                    e0 = pex[last]
-                    if l0 + e0 > tcount[last]:
-                        rs[nr] = base + l0
-                        rl[nr] = tcount[last] - l0
-                        rs[nr + 1] = base
-                        rl[nr + 1] = l0 + e0 - tcount[last]
-                        nr += 2
-                    else:
-                        rs[nr] = base + l0
-                        rl[nr] = e0
-                        nr += 1
-                    b = last - 1
-                    while b >= 0:
-                        idx[b] += 1
-                        if idx[b] < pex[b]:
-                            break
-                        idx[b] = 0
-                        b -= 1
-                    if b < 0:
-                        break
-            # the active cells of each run: one counter each
-            for r in range(nr):
-                x0 = rs[r]
-                L = rl[r]
+            blk = k * T
+            l0 = plo[last] if nt > 0 else 0
+            e0 = pex[last] if nt > 0 else 1
+            while True:
+                # one run along the innermost translation dimension (two when it wraps)
+                base = blk
+                for b in range(last):
+                    c = plo[b] + idx[b]
+                    if c >= tcount[b]:
+                        c -= tcount[b]
+                    base += c * ts[b]
+                x0 = base + l0
+                L = e0
+                rest = 0
+                if l0 + e0 > nl:
+                    L = nl - l0
+                    rest = l0 + e0 - nl
                 while L > 0:
                     ln = L if L < 57 else 57
                     w0 = x0 >> 6
@@ -206,33 +187,44 @@ def _expand(y, v, nu, N, T, nt, trans, tcount, tper, ts, off_n, ext_n, inv_ptr, 
                     if b0 + np.uint64(ln) > np.uint64(64):
                         bits |= act[w0 + 1] << (np.uint64(64) - b0)
                     bits &= (_ONE << np.uint64(ln)) - _ONE
-                    x = x0
                     while bits != 0:
-                        if bits & _ONE:
-                            p = plane + x
-                            cv = cnt[p]
-                            if cv != 0:
-                                cv -= 1
-                                cnt[p] = cv
-                                if cv == 0:
-                                    # the pair's last successor: its value is g + v
-                                    cc = ccls[x]
-                                    cand = cost[cc, u] + v
-                                    if cand < V[x]:
-                                        V[x] = cand
-                                        n = _heap_add(hv, hx, n, cand, x)
-                                        gm = gminc[cc]
-                                        thr = cand - gm
-                                        if thr + gm < cand:
-                                            thr = cand
-                                        if thr <= v:
-                                            act[x >> 6] &= ~(_ONE << np.uint64(x & 63))
-                                        else:
-                                            tn = _heap_add(tv, tx, tn, thr, x)
-                        bits >>= _ONE
-                        x += 1
+                        x = x0 + np.int64(trailing_zeros(bits))
+                        bits &= bits - _ONE
+                        p = x * nu + u
+                        cv = cnt[p]
+                        if cv != 0:
+                            cv -= 1
+                            cnt[p] = cv
+                            if cv == 0:
+                                # the pair's last successor: its value is g + v
+                                cc = ccls[x]
+                                cand = cost[cc, u] + v
+                                if cand < V[x]:
+                                    V[x] = cand
+                                    n = _heap_add(hv, hx, n, cand, x)
+                                    gm = gminc[cc]
+                                    thr = cand - gm
+                                    if thr + gm < cand:
+                                        thr = cand
+                                    if thr <= v:
+                                        act[x >> 6] &= ~(_ONE << np.uint64(x & 63))
+                                    else:
+                                        tn = _heap_add(tv, tx, tn, thr, x)
                     x0 += ln
                     L -= ln
+                    if L == 0 and rest > 0:
+                        x0 = base
+                        L = rest
+                        rest = 0
+                b = last - 1
+                while b >= 0:
+                    idx[b] += 1
+                    if idx[b] < pex[b]:
+                        break
+                    idx[b] = 0
+                    b -= 1
+                if b < 0:
+                    break
     return n, tn
 
 
@@ -292,9 +284,9 @@ def dijkstra_box(counts, periodic, dep, trans, off_n, ext_n, vol, inv_ptr, inv_k
     state : (N,) uint8
         0 obstacle, 1 to solve, 2 target.
     V : (N,) float64, out
-    cnt : (nu * N,) uint8, uint16 or int32
-        Scratch for the counters (``cnt[u * N + x]``); its type must hold the
-        largest ``vol``.
+    cnt : (N * nu,) uint8, uint16 or int32
+        Scratch for the counters (``cnt[x * nu + u]``); its type must hold
+        the largest ``vol``.
     prog : (1,) int64
         Cells finalized so far, updated while it runs (the GIL is released).
 
@@ -326,16 +318,15 @@ def dijkstra_box(counts, periodic, dep, trans, off_n, ext_n, vol, inv_ptr, inv_k
             if cost[c, u] < g:
                 g = cost[c, u]
         gminc[c] = g
-    # runs per predecessor box (2 per combination of the outer translation
-    # dims), and predecessors per cell (all inputs): the heaps' headroom
-    maxr = 2
+    # offsets and extents of the translation dimensions, per (class, input)
+    tof = np.empty(C * nu * ntd, dtype=np.int32)
+    tex = np.empty(C * nu * ntd, dtype=np.int32)
     for k in range(C):
         for u in range(nu):
-            r = 2
-            for b in range(nt - 1):
-                r *= ext_n[k, u, trans[b]]
-            if r > maxr:
-                maxr = r
+            for b in range(nt):
+                tof[(k * nu + u) * nt + b] = off_n[k, u, trans[b]]
+                tex[(k * nu + u) * nt + b] = ext_n[k, u, trans[b]]
+    # predecessors per cell (all inputs): the heaps' headroom
     room = 1
     for q in range(C):
         m = 0
@@ -347,8 +338,6 @@ def dijkstra_box(counts, periodic, dep, trans, off_n, ext_n, vol, inv_ptr, inv_k
                 m += w
         if m > room:
             room = m
-    rs = np.empty(maxr, dtype=np.int64)
-    rl = np.empty(maxr, dtype=np.int64)
     sj = np.zeros(ntd, dtype=np.int64)
     plo = np.zeros(ntd, dtype=np.int64)
     pex = np.zeros(ntd, dtype=np.int64)
@@ -358,7 +347,7 @@ def dijkstra_box(counts, periodic, dep, trans, off_n, ext_n, vol, inv_ptr, inv_k
     # ---- counters: the box volume where the pair does not fail, else 0
     for k in range(C):
         for u in range(nu):
-            p0 = u * N + k * T
+            p0 = k * T * nu + u
             vk = vol[k, u]
             for b in range(nt):
                 tj[b] = 0
@@ -376,7 +365,7 @@ def dijkstra_box(counts, periodic, dep, trans, off_n, ext_n, vol, inv_ptr, inv_k
                         if tj[b] < tcount[b]:
                             break
                         tj[b] = 0
-                cnt[p0 + t] = cv
+                cnt[p0 + t * nu] = cv
 
     # ---- the active bitmap, values, targets
     nw = (N >> 6) + 2
@@ -404,9 +393,8 @@ def dijkstra_box(counts, periodic, dep, trans, off_n, ext_n, vol, inv_ptr, inv_k
         if state[y] == 2:
             hv, hx = _grow(hv, hx, n, room)
             tv, tx = _grow(tv, tx, tn, room)
-            n, tn = _expand(y, 0.0, nu, N, T, nt, trans, tcount, tper, ts, off_n, ext_n, inv_ptr,
-                            inv_k, ccls, cost, gminc, act, cnt, V, hv, hx, n, tv, tx, tn, rs, rl,
-                            sj, plo, pex, idx)
+            n, tn = _expand(y, 0.0, nu, T, nt, tcount, tper, ts, tof, tex, inv_ptr, inv_k, ccls,
+                            cost, gminc, act, cnt, V, hv, hx, n, tv, tx, tn, sj, plo, pex, idx)
     done = 0
     while n > 0:
         v, y, n = _pop(hv, hx, n)
@@ -422,9 +410,8 @@ def dijkstra_box(counts, periodic, dep, trans, off_n, ext_n, vol, inv_ptr, inv_k
             prog[0] = done
         hv, hx = _grow(hv, hx, n, room)
         tv, tx = _grow(tv, tx, tn, room)
-        n, tn = _expand(y, v, nu, N, T, nt, trans, tcount, tper, ts, off_n, ext_n, inv_ptr, inv_k,
-                        ccls, cost, gminc, act, cnt, V, hv, hx, n, tv, tx, tn, rs, rl, sj, plo,
-                        pex, idx)
+        n, tn = _expand(y, v, nu, T, nt, tcount, tper, ts, tof, tex, inv_ptr, inv_k, ccls, cost,
+                        gminc, act, cnt, V, hv, hx, n, tv, tx, tn, sj, plo, pex, idx)
     prog[0] = done
     return done
 
