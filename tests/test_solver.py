@@ -11,8 +11,18 @@ Proves, against brute-force oracles written from the contract:
   the explicitly expanded boxes;
 * every result satisfies the closed-loop guarantee (chosen successors are
   winning, the value decreases by at least the step cost), the Bellman
-  equation, and the input conventions (-2 target, -1 none).
+  equation, and the input conventions (-2 target, -1 none);
+* the box solver and the old generic kernel (``engine="legacy"``) give the
+  same values to the last bit, equal to the value iteration's to the last bit
+  (the floating-point fixpoint is unique), on random box abstractions (small
+  and large boxes: one- and two-byte counters) and random finite systems, and
+  the same controller on every small spec in ``specs/``;
+* the inputs follow the documented rule, checked against a brute-force
+  oracle written from it: mu(x) is the smallest input u with
+  ``g(x, u) + max V(F(x, u)) == V(x)``; ties included.
 """
+
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -23,8 +33,11 @@ from conftest import (attractor, box_abstractions, brute_costs, brute_successors
                       check_controller, make_grid, prop_settings, to_csr)
 from symctl import reference
 from symctl.abstraction import BoxAbstraction
-from symctl.solver import NO_INPUT, TARGET, BoxArrays, CsrArrays, solve_boxes, solve_finite
+from symctl.solver import (NO_INPUT, TARGET, BoxArrays, CsrArrays, canonical_inputs, solve,
+                           solve_boxes, solve_finite)
 from symctl.spec import load_spec
+
+SPECS = Path(__file__).resolve().parent.parent / "specs"
 
 
 # ---------------------------------------------------------------- finite systems
@@ -241,3 +254,237 @@ def test_solve_boxes_on_tiny_specs(tiny_abstractions):
     assert np.array_equal(np.isfinite(V), np.isfinite(ctrl.value))
     fin = np.isfinite(V)
     np.testing.assert_allclose(ctrl.value[fin], V[fin], rtol=1e-9)
+
+
+
+# ---------------------------------------------------------------- engines and the input rule
+def rule_inputs(nu, lists, cost, V, target, obstacle):
+    """The documented input rule, brute force from its definition: on a
+    winning non-target cell, the smallest input ``u`` with a non-empty
+    successor set and ``cost + max V(successors) == V(x)`` (the same float
+    operations as the solver); -2 on targets, -1 elsewhere."""
+    tgt = np.asarray(target, bool) & ~np.asarray(obstacle, bool)
+    out = np.full(len(V), -1, dtype=np.int64)
+    for x in range(len(V)):
+        if tgt[x]:
+            out[x] = -2
+            continue
+        if not np.isfinite(V[x]):
+            continue
+        for u in range(nu):
+            s = lists[x * nu + u]
+            if s and cost[x * nu + u] + max(V[y] for y in s) == V[x]:
+                out[x] = u
+                break
+    return out
+
+
+def _engines_agree(arr, n, nu, lists, cost, target, obstacle):
+    new = solve(arr, target, obstacle)
+    old = solve(arr, target, obstacle, engine="legacy")
+    assert np.array_equal(new.value, old.value), "values differ between the engines"
+    assert np.array_equal(new.input, old.input), "inputs differ between the engines"
+    ptr, succ = to_csr(lists)
+    V = reference.value_iteration(n, nu, ptr, succ, cost, target, obstacle)
+    assert np.array_equal(new.value, V), "values differ from the value iteration's"
+    np.testing.assert_array_equal(new.input, rule_inputs(nu, lists, cost, V, target, obstacle))
+    return new
+
+
+@pytest.mark.property
+@prop_settings(250)
+@given(box_abstractions())
+def test_box_engines_agree_bitwise_and_follow_the_rule(case):
+    ab, target, obstacle = case
+    _engines_agree(BoxArrays.from_abstraction(ab), ab.grid.size, ab.n_inputs,
+                   brute_successors(ab), brute_costs(ab), target, obstacle)
+
+
+@pytest.mark.property
+@prop_settings(60)
+@given(box_abstractions(max_dims=2, max_count=5, long_dim=True))
+def test_box_engines_agree_on_long_rows(case):
+    """A dimension the dynamics do not read of 60-150 cells: runs of
+    predecessors that span several words of the active bitmap."""
+    ab, target, obstacle = case
+    _engines_agree(BoxArrays.from_abstraction(ab), ab.grid.size, ab.n_inputs,
+                   brute_successors(ab), brute_costs(ab), target, obstacle)
+
+
+@pytest.mark.property
+@prop_settings(200)
+@given(finite_systems())
+def test_finite_engines_agree_bitwise_and_follow_the_rule(system):
+    n, nu, lists, cost, target, obstacle = system
+    ptr, succ = to_csr(lists)
+    _engines_agree(CsrArrays(n, nu, ptr, succ, cost), n, nu, lists, cost, target, obstacle)
+
+
+def test_large_boxes_use_two_byte_counters():
+    """Boxes of more than 255 cells: two-byte counters, the same results as
+    the old kernel and the value iteration."""
+    rng = np.random.default_rng(7)
+    counts, nu = (40, 40), 3
+    ext = rng.integers(15, 18, size=(1, nu, 2)).astype(np.int32)
+    off = np.empty((1, nu, 2), np.int32)
+    off[..., 0] = -(ext[..., 0] - 1) // 2 + rng.integers(-2, 3, size=(1, nu))  # periodic
+    off[..., 1] = rng.integers(1, 3, size=(1, nu))    # the box lies above the cell
+    ab = BoxAbstraction(grid=make_grid(np.zeros(2), np.ones(2), counts, [True, False]),
+                        inputs=np.zeros((nu, 1)), dep_dims=np.zeros(0, np.int64),
+                        off_lo=off, ext=ext, valid=np.ones((1, nu), bool),
+                        cost_dims=np.zeros(0, np.int64), cost=rng.uniform(0.5, 2, (1, nu)),
+                        radius=np.zeros((nu, 2)))
+    N = ab.grid.size
+    j1 = ab.grid.unravel(np.arange(N))[1]
+    target = j1 >= 20
+    obstacle = (rng.random(N) < 0.01) & (j1 < 20)
+    arr = BoxArrays.from_abstraction(ab)
+    assert 255 < int(arr.layout()[4].max()) <= 65535
+    ctrl = _engines_agree(arr, N, nu, brute_successors(ab), brute_costs(ab), target, obstacle)
+    assert (np.isfinite(ctrl.value) & ~target).sum() > 100
+
+
+def test_huge_boxes_use_four_byte_counters():
+    """A box of 65,536 cells (four-byte counters): a periodic line of 65,537
+    cells whose one input sends every cell to all the others.  The target is
+    every cell but one, ``z``: ``z`` reaches it in one step, ``V(z) = g``,
+    and every other cell is a target."""
+    n = 65537
+    ab = BoxAbstraction(grid=make_grid([0.0], [1.0], [n], [True]), inputs=np.zeros((1, 1)),
+                        dep_dims=np.zeros(0, np.int64), off_lo=np.ones((1, 1, 1), np.int32),
+                        ext=np.full((1, 1, 1), n - 1, np.int32), valid=np.ones((1, 1), bool),
+                        cost_dims=np.zeros(0, np.int64), cost=np.full((1, 1), 0.75),
+                        radius=np.zeros((1, 1)))
+    z = 12345
+    target = np.ones(n, bool)
+    target[z] = False
+    arr = BoxArrays.from_abstraction(ab)
+    assert int(arr.layout()[4].max()) > 65535
+    ctrl = solve(arr, target, np.zeros(n, bool))
+    assert ctrl.value[z] == 0.75 and ctrl.input[z] == 0
+    assert np.all(ctrl.value[target] == 0) and np.all(ctrl.input[target] == TARGET)
+
+
+def _tie_line(values):
+    text = f"""\
+symctl: 1
+name: tie
+states: [{{name: x, lower: 0, upper: 21, width: 1}}]
+inputs: [{{name: u, values: {values}}}]
+sampling_time: 1
+growth_bound: {{}}
+dynamics: {{x: u}}
+target: [{{x: [0, 2]}}, {{x: [19, 21]}}]
+"""
+    from symctl.abstraction import build_abstraction
+
+    spec = load_spec(text)
+    ab = build_abstraction(spec)
+    return ab, ab.grid.union_mask(spec.targets, inner=True), np.zeros(ab.grid.size, bool)
+
+
+@pytest.mark.parametrize("values", [[1.5, -1.5], [-1.5, 1.5]])
+def test_ties_go_to_the_smallest_input(values):
+    """docs/specs.md's reproduction: on a line with targets at both ends the
+    middle cell has the same value under both inputs; by the rule it gets
+    input 0 whatever the order of the values (the old kernel kept the pair
+    that finished first, input 1 with the first order)."""
+    ab, target, obstacle = _tie_line(values)
+    lists, cost = brute_successors(ab), brute_costs(ab)
+    for engine in ("auto", "legacy"):
+        ctrl = solve(BoxArrays.from_abstraction(ab), target, obstacle, engine=engine)
+        V = ctrl.value
+        ties = [x for x in range(ab.grid.size) if np.isfinite(V[x]) and not target[x]
+                and sum(bool(lists[x * 2 + u]) and cost[x * 2 + u] + max(V[y] for y in
+                        lists[x * 2 + u]) == V[x] for u in range(2)) == 2]
+        assert 10 in ties
+        np.testing.assert_array_equal(ctrl.input, rule_inputs(2, lists, cost, V, target,
+                                                              obstacle))
+
+
+def test_finite_tie_goes_to_the_smallest_input():
+    """docs/specs.md's finite reproduction: state 3 has the value 2 under both
+    inputs and gets input 0."""
+    spec = load_spec("symctl: 1\nname: t\nkind: finite\nstates: 5\ninputs: 2\n"
+                     "transitions: {1: {0: [0]}, 2: {0: [0]}, 3: {0: [2], 1: [1]}}\n"
+                     "targets: [0]\n")
+    for engine in ("auto", "legacy"):
+        ctrl = solve(CsrArrays.from_spec(spec), spec.targets, spec.obstacles, engine=engine)
+        assert ctrl.value[3] == 2.0 and ctrl.input[3] == 0
+
+
+def test_canonical_inputs_refuses_a_value_that_is_not_the_fixpoint():
+    """The rule needs the fixpoint: a value that no input attains is a bug,
+    reported, not turned into a silent -1."""
+    ab = _line_abstraction([0, 1, 0, -2])   # 0->0, 1->2, 2->2, 3->1
+    target = np.array([False, False, True, False])
+    arr = BoxArrays.from_abstraction(ab)
+    ctrl = solve(arr, target, np.zeros(4, bool))
+    V = ctrl.value.copy()
+    V[3] += 0.5
+    with pytest.raises(RuntimeError, match="no input attains"):
+        canonical_inputs(arr, V, target, np.zeros(4, bool))
+
+
+def test_unknown_engine_is_an_error():
+    ab = _line_abstraction([0, 1, 0, -2])
+    with pytest.raises(ValueError, match="engine"):
+        solve(BoxArrays.from_abstraction(ab), np.ones(4, bool), np.zeros(4, bool), engine="x")
+
+
+_SMALL_SPECS = ["fig3.yaml", "tiny/bicycle-small.yaml", "tiny/demo.yaml", "tiny/uav-small.yaml",
+                "tiny/vehicle-small.yaml"]
+_MEDIUM_SPECS = ["bench/vehicle3d.yaml", "tiny/vehicle-reduced.yaml", "uav/a1.yaml",
+                 "uav/a2.yaml", "uav/a3.yaml", "uav/a4.yaml", "uav/base.yaml"]
+
+
+def test_every_spec_is_listed():
+    """Each spec under specs/ is compared here or (the two large ones,
+    minutes) in the solver benchmark (bench/solver.py)."""
+    heavy = {"vehicle.yaml", "bench/aircraft-box.yaml"}
+    have = {str(p.relative_to(SPECS)) for p in SPECS.rglob("*.yaml")
+            if p.parent.name != "mission"}
+    assert have == set(_SMALL_SPECS) | set(_MEDIUM_SPECS) | heavy
+
+
+def _spec_engines_agree(name):
+    from symctl.abstraction import build_abstraction
+
+    spec = load_spec(SPECS / name)
+    if spec.kind == "finite":
+        arr = CsrArrays.from_spec(spec)
+        target, obstacle = spec.targets.astype(bool), spec.obstacles.astype(bool)
+        lists = [frozenset(arr.succ[arr.succ_ptr[p]:arr.succ_ptr[p + 1]].tolist())
+                 for p in range(arr.succ_ptr.size - 1)]
+        nu, cost = arr.n_inputs, arr.cost
+    else:
+        ab = build_abstraction(spec)
+        g = ab.grid
+        target = g.union_mask(spec.targets, inner=True)
+        obstacle = g.union_mask(spec.obstacles, inner=False)
+        arr = BoxArrays.from_abstraction(ab)
+        lists = None
+        if g.size * ab.n_inputs <= 100_000:
+            ptr, succ = reference.expand_boxes(ab)
+            lists = [frozenset(succ[ptr[p]:ptr[p + 1]].tolist()) for p in range(ptr.size - 1)]
+            nu, cost = ab.n_inputs, reference.pair_costs(ab)
+    new = solve(arr, target, obstacle)
+    old = solve(arr, target, obstacle, engine="legacy")
+    assert np.array_equal(new.value, old.value), f"{name}: values differ"
+    assert np.array_equal(new.input, old.input), f"{name}: inputs differ"
+    if name != "tiny/vehicle-small.yaml":   # (by design: nothing outside the target wins)
+        assert (np.isfinite(new.value) & ~target).any(), f"{name}: expected a non-trivial controller"
+    if lists is not None:
+        np.testing.assert_array_equal(new.input, rule_inputs(nu, lists, cost, new.value, target,
+                                                             obstacle))
+
+
+@pytest.mark.parametrize("name", _SMALL_SPECS)
+def test_small_specs_same_controller_as_the_old_solver(name):
+    _spec_engines_agree(name)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", _MEDIUM_SPECS)
+def test_medium_specs_same_controller_as_the_old_solver(name):
+    _spec_engines_agree(name)

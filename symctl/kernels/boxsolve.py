@@ -34,7 +34,6 @@ from __future__ import annotations
 
 import numpy as np
 from numba import njit
-from numba.cpython.unsafe.numbers import trailing_zeros
 
 INF = np.inf
 _ONE = np.uint64(1)
@@ -187,29 +186,31 @@ def _expand(y, v, nu, T, nt, tcount, tper, ts, tof, tex, inv_ptr, inv_k, ccls, c
                     if b0 + np.uint64(ln) > np.uint64(64):
                         bits |= act[w0 + 1] << (np.uint64(64) - b0)
                     bits &= (_ONE << np.uint64(ln)) - _ONE
+                    x = x0
                     while bits != 0:
-                        x = x0 + np.int64(trailing_zeros(bits))
-                        bits &= bits - _ONE
-                        p = x * nu + u
-                        cv = cnt[p]
-                        if cv != 0:
-                            cv -= 1
-                            cnt[p] = cv
-                            if cv == 0:
-                                # the pair's last successor: its value is g + v
-                                cc = ccls[x]
-                                cand = cost[cc, u] + v
-                                if cand < V[x]:
-                                    V[x] = cand
-                                    n = _heap_add(hv, hx, n, cand, x)
-                                    gm = gminc[cc]
-                                    thr = cand - gm
-                                    if thr + gm < cand:
-                                        thr = cand
-                                    if thr <= v:
-                                        act[x >> 6] &= ~(_ONE << np.uint64(x & 63))
-                                    else:
-                                        tn = _heap_add(tv, tx, tn, thr, x)
+                        if bits & _ONE:
+                            p = x * nu + u
+                            cv = cnt[p]
+                            if cv != 0:
+                                cv -= 1
+                                cnt[p] = cv
+                                if cv == 0:
+                                    # the pair's last successor: its value is g + v
+                                    cc = ccls[x]
+                                    cand = cost[cc, u] + v
+                                    if cand < V[x]:
+                                        V[x] = cand
+                                        n = _heap_add(hv, hx, n, cand, x)
+                                        gm = gminc[cc]
+                                        thr = cand - gm
+                                        if thr + gm < cand:
+                                            thr = cand
+                                        if thr <= v:
+                                            act[x >> 6] &= ~(_ONE << np.uint64(x & 63))
+                                        else:
+                                            tn = _heap_add(tv, tx, tn, thr, x)
+                        bits >>= _ONE
+                        x += 1
                     x0 += ln
                     L -= ln
                     if L == 0 and rest > 0:
