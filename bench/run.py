@@ -60,9 +60,13 @@ EXTRA_SPECS = [
 ]
 
 
+#: Specs under specs/bench/ that take minutes (with --full only).
+HEAVY_BENCH = {"specs/bench/aircraft-box.yaml"}
+
+
 def bench_specs(full: bool):
-    specs = [BenchSpec(os.path.relpath(p, ROOT))
-             for p in sorted(glob.glob(os.path.join(ROOT, "specs", "bench", "*.yaml")))]
+    specs = [BenchSpec(r, heavy=r in HEAVY_BENCH) for r in (os.path.relpath(p, ROOT) for p in sorted(
+        glob.glob(os.path.join(ROOT, "specs", "bench", "*.yaml")))) if full or r not in HEAVY_BENCH]
     have = {s.path for s in specs}
     for s in EXTRA_SPECS:
         if s.path not in have and os.path.isfile(os.path.join(ROOT, s.path)) and (full or not s.heavy):
@@ -637,6 +641,10 @@ def bench_mission(ctx: Context) -> Section:
     else:
         sec.errors.append(f"mission-run: {r.stderr.strip()}")
     return sec
+
+
+sys.modules.setdefault("run", sys.modules[__name__])  # bench/solver.py registers "solver"
+import solver  # noqa: E402,F401
 
 
 # --------------------------------------------------------------------------- output
