@@ -346,27 +346,39 @@ def dijkstra_box(counts, periodic, dep, trans, off_n, ext_n, vol, inv_ptr, inv_k
     tj = np.zeros(ntd, dtype=np.int64)
 
     # ---- counters: the box volume where the pair does not fail, else 0
+    # (per pair, the translation indices whose box stays inside the domain)
+    tlo = np.zeros(C * nu * ntd, dtype=np.int32)
+    thi = np.zeros(C * nu * ntd, dtype=np.int32)
     for k in range(C):
         for u in range(nu):
-            p0 = k * T * nu + u
-            vk = vol[k, u]
             for b in range(nt):
+                ku = (k * nu + u) * nt + b
+                nb = tcount[b]
+                if tper[b]:
+                    tlo[ku] = 0
+                    thi[ku] = nb - 1
+                else:
+                    tlo[ku] = max(0, -tof[ku])
+                    thi[ku] = min(nb - 1, nb - tof[ku] - tex[ku])
+    x = 0
+    for k in range(C):
+        for b in range(nt):
+            tj[b] = 0
+        for t in range(T):
+            for u in range(nu):
+                cv = vol[k, u]
+                ku = (k * nu + u) * nt
+                for b in range(nt):
+                    if tj[b] < tlo[ku + b] or tj[b] > thi[ku + b]:
+                        cv = 0
+                        break
+                cnt[x] = cv
+                x += 1
+            for b in range(nt - 1, -1, -1):
+                tj[b] += 1
+                if tj[b] < tcount[b]:
+                    break
                 tj[b] = 0
-            for t in range(T):
-                cv = vk
-                if vk != 0:
-                    for b in range(nt):
-                        if not tper[b]:
-                            a0 = tj[b] + off_n[k, u, trans[b]]
-                            if a0 < 0 or a0 + ext_n[k, u, trans[b]] > tcount[b]:
-                                cv = 0
-                                break
-                    for b in range(nt - 1, -1, -1):
-                        tj[b] += 1
-                        if tj[b] < tcount[b]:
-                            break
-                        tj[b] = 0
-                cnt[p0 + t * nu] = cv
 
     # ---- the active bitmap, values, targets
     nw = (N >> 6) + 2
