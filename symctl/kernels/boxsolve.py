@@ -37,6 +37,8 @@ from numba import njit
 
 INF = np.inf
 _ONE = np.uint64(1)
+#: Longest segment of equal-valued cells finalized at once.
+MAXSEG = 64
 _W = np.uint64(63)
 _SIX = np.uint64(6)
 
@@ -112,13 +114,15 @@ def _pop(hv, hx, n):
 
 # ---------------------------------------------------------------- solver
 @njit(cache=True, nogil=True)
-def _expand(y, v, nu, T, nt, tcount, tper, ts, tof, tex, inv_ptr, inv_k, ccls, cost, gminc, act,
-            cnt, V, hv, hx, n, tv, tx, tn, sj, plo, pex, idx):
-    """Finalize cell ``y`` with value ``v``: one counter less for every
-    active predecessor pair; a pair whose counter reaches 0 has the value
+def _expand(y, m, v, nu, T, nt, tcount, tper, ts, tof, tex, inv_ptr, inv_k, ccls, cost, gminc,
+            act, cnt, V, hv, hx, n, tv, tx, tn, sj, plo, pex, idx):
+    """Finalize the cells ``y .. y + m - 1`` (one segment of a row along the
+    innermost translation dimension, not periodic when ``m > 1``), all of
+    value ``v``: every active predecessor pair's counter drops by the number
+    of these cells in its box; a pair whose counter reaches 0 has the value
     ``g + v`` and may improve its cell (pushed on ``hv``/``hx``; the moment
     the cell can no longer improve on ``tv``/``tx``).  The heaps must have
-    room for every predecessor of ``y``.  Returns the new heap sizes.
+    room for every predecessor of the segment.  Returns the new heap sizes.
 
     ``tof``/``tex`` hold the offsets and extents of the translation
     dimensions, ``[(k * nu + u) * nt + b]``.  (A function of its own, called
@@ -132,6 +136,8 @@ def _expand(y, v, nu, T, nt, tcount, tper, ts, tof, tex, inv_ptr, inv_k, ccls, c
         sj[b] = s % tcount[b]
         s //= tcount[b]
     nl = tcount[last] if nt > 0 else 1
+    sf = sj[last] if nt > 0 else 0       # the segment's innermost indices sf .. sl
+    sl = sf + m - 1
     for u in range(nu):
         for e in range(inv_ptr[q * nu + u], inv_ptr[q * nu + u + 1]):
             k = inv_k[e]
@@ -143,6 +149,9 @@ def _expand(y, v, nu, T, nt, tcount, tper, ts, tof, tex, inv_ptr, inv_k, ccls, c
                 ex = np.int64(tex[ku + b])
                 hi = sj[b] - tof[ku + b]
                 lo = hi - ex + 1
+                if b == last:
+                    hi += m - 1
+                    ex += m - 1
                 nb = tcount[b]
                 if tper[b]:
                     while lo < 0:
@@ -192,7 +201,13 @@ def _expand(y, v, nu, T, nt, tcount, tper, ts, tof, tex, inv_ptr, inv_k, ccls, c
                             p = x * nu + u
                             cv = cnt[p]
                             if cv != 0:
-                                cv -= 1
+                                if m == 1:
+                                    cv -= 1
+                                else:
+                                    # the segment's cells in the pair's box
+                                    a0 = x - base + tof[ku + last]
+                                    a1 = a0 + tex[ku + last] - 1
+                                    cv -= min(a1, sl) - max(a0, sf) + 1
                                 cnt[p] = cv
                                 if cv == 0:
                                     # the pair's last successor: its value is g + v
@@ -401,13 +416,25 @@ def dijkstra_box(counts, periodic, dep, trans, off_n, ext_n, vol, inv_ptr, inv_k
     tv = np.empty(hv.shape[0], dtype=np.float64)
     tx = np.empty(hv.shape[0], dtype=np.int64)
     tn = 0
+    # segments: runs of equal-valued cells along a non-periodic innermost
+    # translation dimension are finalized together
+    nl = tcount[nt - 1] if nt > 0 else 1
+    segs = nt > 0 and not tper[nt - 1]
     # the targets first (value 0, in cell order), then the heap
-    for y in range(N):
-        if state[y] == 2:
-            hv, hx = _grow(hv, hx, n, room)
-            tv, tx = _grow(tv, tx, tn, room)
-            n, tn = _expand(y, 0.0, nu, T, nt, tcount, tper, ts, tof, tex, inv_ptr, inv_k, ccls,
-                            cost, gminc, act, cnt, V, hv, hx, n, tv, tx, tn, sj, plo, pex, idx)
+    y = 0
+    while y < N:
+        if state[y] != 2:
+            y += 1
+            continue
+        m = 1
+        if segs:
+            while m < MAXSEG and y + m < N and state[y + m] == 2 and (y + m) % nl != 0:
+                m += 1
+        hv, hx = _grow(hv, hx, n, m * room)
+        tv, tx = _grow(tv, tx, tn, m * room)
+        n, tn = _expand(y, m, 0.0, nu, T, nt, tcount, tper, ts, tof, tex, inv_ptr, inv_k, ccls,
+                        cost, gminc, act, cnt, V, hv, hx, n, tv, tx, tn, sj, plo, pex, idx)
+        y += m
     done = 0
     while n > 0:
         v, y, n = _pop(hv, hx, n)
@@ -418,12 +445,20 @@ def dijkstra_box(counts, periodic, dep, trans, off_n, ext_n, vol, inv_ptr, inv_k
             _, z, tn = _pop(tv, tx, tn)
             act[z >> 6] &= ~(_ONE << np.uint64(z & 63))
         act[y >> 6] &= ~(_ONE << np.uint64(y & 63))
-        done += 1
-        if (done & 1023) == 0:
+        m = 1
+        if segs:
+            # the next cells of the row with the same value are at the top of the heap
+            while (m < MAXSEG and n > 0 and hv[0] == v and hx[0] == y + m
+                   and V[y + m] == v and (y + m) % nl != 0):
+                _, z, n = _pop(hv, hx, n)
+                act[z >> 6] &= ~(_ONE << np.uint64(z & 63))
+                m += 1
+        done += m
+        if (done & 1023) < m:
             prog[0] = done
-        hv, hx = _grow(hv, hx, n, room)
-        tv, tx = _grow(tv, tx, tn, room)
-        n, tn = _expand(y, v, nu, T, nt, tcount, tper, ts, tof, tex, inv_ptr, inv_k, ccls, cost,
+        hv, hx = _grow(hv, hx, n, m * room)
+        tv, tx = _grow(tv, tx, tn, m * room)
+        n, tn = _expand(y, m, v, nu, T, nt, tcount, tper, ts, tof, tex, inv_ptr, inv_k, ccls, cost,
                         gminc, act, cnt, V, hv, hx, n, tv, tx, tn, sj, plo, pex, idx)
     prog[0] = done
     return done
