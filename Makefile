@@ -40,7 +40,7 @@ lint: $(STAMP)
 fig3: $(STAMP)
 	$(PY) scripts/fig3.py -o artifacts/fig3.png
 
-## the full 4-D vehicle controller of Section IV (about 2 minutes)
+## the full 4-D vehicle controller of Section IV (under a minute)
 artifacts/vehicle.h5: specs/vehicle.yaml $(STAMP)
 	$(SYMCTL) synthesize specs/vehicle.yaml -o $@
 
