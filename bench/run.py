@@ -60,9 +60,13 @@ EXTRA_SPECS = [
 ]
 
 
+#: Specs under specs/bench/ that take minutes (with --full only).
+HEAVY_BENCH = {"specs/bench/aircraft-box.yaml"}
+
+
 def bench_specs(full: bool):
-    specs = [BenchSpec(os.path.relpath(p, ROOT))
-             for p in sorted(glob.glob(os.path.join(ROOT, "specs", "bench", "*.yaml")))]
+    specs = [BenchSpec(r, heavy=r in HEAVY_BENCH) for r in (os.path.relpath(p, ROOT) for p in sorted(
+        glob.glob(os.path.join(ROOT, "specs", "bench", "*.yaml")))) if full or r not in HEAVY_BENCH]
     have = {s.path for s in specs}
     for s in EXTRA_SPECS:
         if s.path not in have and os.path.isfile(os.path.join(ROOT, s.path)) and (full or not s.heavy):
@@ -642,6 +646,7 @@ def bench_mission(ctx: Context) -> Section:
 # benchmarks in modules of their own (bench/*.py), registered here
 sys.modules.setdefault("run", sys.modules[__name__])
 import ca  # noqa: E402
+import solver  # noqa: E402,F401  (registers itself with ``run.benchmark``)
 import startup  # noqa: E402,F401  (registers itself with ``run.benchmark``)
 
 ca.register(benchmark, Section, Column, Check, run_child)
