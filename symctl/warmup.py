@@ -48,8 +48,17 @@ from .errors import InputError
 GROUPS = ("solver", "insertion", "simulation")
 
 #: Modules that hold numba kernels.
-KERNEL_MODULES = ("symctl.kernels.boxes", "symctl.kernels.inverse", "symctl.kernels.dijkstra",
-                  "symctl.kernels.insertion", "symctl.rowsets")
+def _kernel_modules():
+    import os
+
+    here = os.path.join(os.path.dirname(os.path.abspath(__file__)), "kernels")
+    names = sorted(f[:-3] for f in os.listdir(here) if f.endswith(".py") and f != "__init__.py")
+    return tuple(f"symctl.kernels.{n}" for n in names) + ("symctl.rowsets",)
+
+
+#: Every module that holds numba kernels: the modules of :mod:`symctl.kernels`
+#: (found on disk, without importing them) and :mod:`symctl.rowsets`.
+KERNEL_MODULES = _kernel_modules()
 
 # A kinematic point in a 3-D box (the UAVs' model), 6 x 6 x 20 cells, 27
 # inputs; the long z axis is not read by the dynamics (the bit-row engine's

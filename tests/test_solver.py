@@ -35,6 +35,7 @@ from symctl import reference
 from symctl.abstraction import BoxAbstraction
 from symctl.solver import (NO_INPUT, TARGET, BoxArrays, CsrArrays, canonical_inputs, solve,
                            solve_boxes, solve_finite)
+from symctl.sets import region_mask
 from symctl.spec import load_spec
 
 SPECS = Path(__file__).resolve().parent.parent / "specs"
@@ -433,9 +434,10 @@ def test_unknown_engine_is_an_error():
 
 
 _SMALL_SPECS = ["fig3.yaml", "tiny/bicycle-small.yaml", "tiny/demo.yaml", "tiny/uav-small.yaml",
-                "tiny/vehicle-small.yaml"]
+                "tiny/vehicle-small.yaml", "tiny/noisy-corridor.yaml"]
 _MEDIUM_SPECS = ["bench/vehicle3d.yaml", "tiny/vehicle-reduced.yaml", "uav/a1.yaml",
-                 "uav/a2.yaml", "uav/a3.yaml", "uav/a4.yaml", "uav/base.yaml"]
+                 "uav/a2.yaml", "uav/a3.yaml", "uav/a4.yaml", "uav/base.yaml", "uav/base1.yaml",
+                 "uav/base2.yaml", "scots/vehicle.yaml"]
 
 
 def test_every_spec_is_listed():
@@ -460,8 +462,9 @@ def _spec_engines_agree(name):
     else:
         ab = build_abstraction(spec)
         g = ab.grid
-        target = g.union_mask(spec.targets, inner=True)
-        obstacle = g.union_mask(spec.obstacles, inner=False)
+        z = ab.measurement_error
+        target = region_mask(g, spec.targets, inner=True, margin=z)
+        obstacle = region_mask(g, spec.obstacles, inner=False, margin=z)
         arr = BoxArrays.from_abstraction(ab)
         lists = None
         if g.size * ab.n_inputs <= 100_000:
