@@ -60,9 +60,13 @@ EXTRA_SPECS = [
 ]
 
 
+#: Specs under specs/bench/ that take minutes (with --full only).
+HEAVY_BENCH = {"specs/bench/aircraft-box.yaml"}
+
+
 def bench_specs(full: bool):
-    specs = [BenchSpec(os.path.relpath(p, ROOT))
-             for p in sorted(glob.glob(os.path.join(ROOT, "specs", "bench", "*.yaml")))]
+    specs = [BenchSpec(r, heavy=r in HEAVY_BENCH) for r in (os.path.relpath(p, ROOT) for p in sorted(
+        glob.glob(os.path.join(ROOT, "specs", "bench", "*.yaml")))) if full or r not in HEAVY_BENCH]
     have = {s.path for s in specs}
     for s in EXTRA_SPECS:
         if s.path not in have and os.path.isfile(os.path.join(ROOT, s.path)) and (full or not s.heavy):
@@ -605,14 +609,14 @@ def bench_mission(ctx: Context) -> Section:
             sec.checks.append(Check(subject="mission-plan", goal="<= 50 ms for 8 targets",
                                     measured=ms, limit=50.0, unit="ms", passed=ms <= 50.0))
     names = ["a1", "a2", "a3", "a4", "base"]
-    paths = {t: os.path.join(ctx.out_dir, f"uav-{t}.h5") for t in names}
+    paths = {t: os.path.join(ctx.out_dir, f"uav-{t}.h5") for t in names + ["base1", "base2"]}
     for t, p in paths.items():
         if not os.path.exists(p):
             r = run_child([ctx.symctl, "synthesize", f"specs/uav/{t}.yaml", "-o", p, "-q"])
             if r.returncode != 0:
                 sec.errors.append(f"specs/uav/{t}.yaml: {r.stderr.strip()}")
                 return sec
-    named = {t: artifact.load(p) for t, p in paths.items()}
+    named = {t: artifact.load(paths[t]) for t in names}
     specs = {t: load_spec(a.spec_text) for t, a in named.items()}
     x0 = winning_starts(named["a3"], 1, seed=3)
     tr = simulate(named["a3"], specs["a3"], x0, steps=400, seed=4)
@@ -639,7 +643,14 @@ def bench_mission(ctx: Context) -> Section:
     return sec
 
 
-import dist_bench  # noqa: E402  (bench/dist_bench.py: block-decomposed synthesis on Dask)
+# benchmarks in modules of their own (bench/*.py), registered here
+sys.modules.setdefault("run", sys.modules[__name__])
+import ca  # noqa: E402
+import dist_bench  # noqa: E402  (block-decomposed synthesis on Dask; not named distributed.py)
+import solver  # noqa: E402,F401  (registers itself with ``run.benchmark``)
+import startup  # noqa: E402,F401  (registers itself with ``run.benchmark``)
+
+ca.register(benchmark, Section, Column, Check, run_child)
 dist_bench.register(sys.modules[__name__])
 
 

@@ -40,6 +40,7 @@ from .abstraction import (class_boxes, cost_table, growth_radii, input_grid, sub
                           subgrid_strides)
 from .errors import InputError, SynthesisError
 from .grid import Grid
+from .sets import region_mask
 
 #: Values of the kernels' ``bpos`` codes (:mod:`symctl.kernels.blocks`).
 HALO, OBSTACLE, TARGET = -1, -2, -3
@@ -164,7 +165,8 @@ def _even_bounds(n, p):
 
 def target_coverage(grid, targets):
     """Per dimension, the fraction of its indices whose slice holds a target
-    cell (the union of the inner cells of the target boxes): (d,) float64."""
+    cell (the union of the inner cells of the target boxes; their conditions
+    and the measurement error are ignored: a heuristic): (d,) float64."""
     d = grid.ndim
     hit = [np.zeros(int(n), dtype=bool) for n in grid.counts]
     for box in targets:
@@ -191,7 +193,7 @@ def estimate_reach(spec, grid, sample=2048):
         cc = np.array(np.unravel_index(pick, sub))
         for row, i in enumerate(dep):
             coords[:, i] = cc[row]
-    off, ext, valid = class_boxes(spec, grid, U, radius, coords)
+    off, ext, valid, _ = class_boxes(spec, grid, U, radius, coords)
     if not valid.any():
         return np.zeros(grid.ndim, dtype=np.int64)
     lo = np.where(valid[..., None], off, 0).min(axis=(0, 1))
@@ -464,19 +466,6 @@ class BlockState:
         return flat.reshape(-1)
 
 
-def _window_masks(grid, boxes, wg, inner):
-    """Union of box masks on the window: ``wg[i]`` are the window's global
-    indices along dimension ``i``.  (Nw,) bool."""
-    mask = np.zeros(tuple(len(a) for a in wg), dtype=bool)
-    for box in boxes:
-        bounds = box.bounds if hasattr(box, "bounds") else box
-        per = [np.isin(wg[i], grid._interval_cells(i, lo, hi, inner))
-               for i, (lo, hi) in enumerate(bounds)]
-        if all(p.any() for p in per):
-            mask[np.ix_(*[np.flatnonzero(p) for p in per])] = True
-    return mask.reshape(-1)
-
-
 def _box_block(spec, plan, b):
     """Set up block ``b`` of a grid: local abstraction, window, arrays."""
     from .kernels import boxes as KB
@@ -498,7 +487,7 @@ def _box_block(spec, plan, b):
     cls_rng = [brange[i] if dep_mask[i] else np.zeros(1, dtype=np.int64) for i in range(d)]
     mesh = np.meshgrid(*cls_rng, indexing="ij")
     gcoords = np.stack([m.reshape(-1) for m in mesh], axis=1).astype(np.int64)
-    off, ext, valid = class_boxes(spec, grid, U, radius, gcoords)
+    off, ext, valid, radius = class_boxes(spec, grid, U, radius, gcoords)
     # halo: the largest reach of the block's pairs
     if valid.any():
         rlo = np.minimum(np.where(valid[..., None], off, 0).min(axis=(0, 1)), 0)
@@ -564,8 +553,9 @@ def _box_block(spec, plan, b):
         wg.append(np.mod(g, counts[i]) if per[i] else g)
     cellco = np.ascontiguousarray(np.indices(tuple(int(n) for n in wn), dtype=np.int32)
                                   .reshape(d, -1).T)
-    tgt = _window_masks(grid, spec.targets, wg, True)
-    obs = _window_masks(grid, spec.obstacles, wg, False)
+    z = spec.measurement_error
+    tgt = region_mask(grid, spec.targets, True, margin=z, index=wg)
+    obs = region_mask(grid, spec.obstacles, False, margin=z, index=wg)
     classes_raw_tgt = np.packbits(tgt)
     tgt &= ~obs
     inblock = np.ones(Nw, dtype=bool)
@@ -614,7 +604,7 @@ def _box_block(spec, plan, b):
     classes = {"gcoords": gcoords, "off_lo": off, "ext": ext, "valid": valid, "transitions": n_trans,
                "ccoords": ccoords, "cost": cost, "any_valid": bool(valid.any()),
                "dep_mask": dep_mask.astype(bool), "cost_mask": cmask,
-               "target_bits": classes_raw_tgt}
+               "target_bits": classes_raw_tgt, "radius": radius}
     return BlockState(b=b, plan=plan, window=win, L=L, bpos=bpos, V=V, inp=inp,
                       reached=np.zeros(Nw, dtype=np.uint8), counter=counter,
                       gmin=np.full(Mb, np.inf), cellco=cellco, classes=classes,
@@ -731,7 +721,8 @@ def block_info(st):
             "solve_cells": st.n_solve, "window_cells": int(st.V.shape[0]),
             "received_bytes": st.received_bytes, "received_cells": st.received_cells,
             "seconds": st.seconds, "any_valid": st.classes.get("any_valid", True),
-            "transitions": st.classes.get("transitions", 0), "redos": st.classes.get("redos", 0)}
+            "transitions": st.classes.get("transitions", 0), "redos": st.classes.get("redos", 0),
+            "radius": st.classes.get("radius")}
 
 
 def outbox(st, win):
@@ -965,7 +956,7 @@ def _kw(kw, what, b):
     return out
 
 
-def write_blocks(path, spec, plan, sts, ex, meta=None, progress=None):
+def write_blocks(path, spec, plan, sts, ex, meta=None, progress=None, infos=None):
     """Write the controller file of a block solve, piece by piece.
 
     The file has the layout of :func:`symctl.artifact.save` (the same code
@@ -973,6 +964,10 @@ def write_blocks(path, spec, plan, sts, ex, meta=None, progress=None):
     chunks, each piece gathered from the blocks (so the caller holds one
     piece at a time), the class tables likewise.  The temp file is renamed
     over ``path`` at the end: a failure leaves ``path`` untouched.
+
+    ``infos`` are the blocks' last :func:`block_info` (their growth radii:
+    the file's ``radius`` is the largest over the blocks, as over the classes
+    in-process).
 
     Returns
     -------
@@ -997,7 +992,8 @@ def write_blocks(path, spec, plan, sts, ex, meta=None, progress=None):
                             ext=Deferred((n_class, nu, d), np.int32),
                             valid=Deferred((n_class, nu), np.uint8), cost_dims=cdims,
                             cost=Deferred((ncc, nu), np.float64),
-                            radius=growth_radii(spec, grid, U))
+                            radius=_radius(spec, grid, U, infos),
+                            measurement_error=spec.measurement_error)
         system = None
     else:
         ab, nu = None, spec.n_inputs
@@ -1050,6 +1046,13 @@ def write_blocks(path, spec, plan, sts, ex, meta=None, progress=None):
 
     save_blockwise(path, art, fill)
     return summ
+
+
+def _radius(spec, grid, U, infos):
+    rs = [i["radius"] for i in (infos or ()) if i.get("radius") is not None]
+    if not rs:
+        return growth_radii(spec, grid, U)
+    return np.max(np.stack(rs), axis=0)
 
 
 def gather_controller(plan, sts, ex, n_cells=None):

@@ -182,7 +182,7 @@ def synthesize_blocks(spec, client, output, n_blocks=None, cut=None, progress=No
         t1 = time.perf_counter()
         wcb = (lambda done, total: progress("write", done, total)) if progress else None
         summ = BL.write_blocks(output, spec, plan, sts, ex,
-                               meta={"synthesis_seconds": t1 - t0}, progress=wcb)
+                               meta={"synthesis_seconds": t1 - t0}, progress=wcb, infos=infos)
         t2 = time.perf_counter()
     except Exception as e:
         if client is not None and _is_cluster_failure(e):
@@ -235,18 +235,23 @@ def map_specs(client, specs, on_result):
         raise
 
 
-def _sim_task(path, x0, steps, disturbance, seed, injections, substeps):
-    from . import artifact
+def _sim_task(path, x0, steps, disturbance, seed, injections, substeps, measurement):
+    from . import artifact, warmup
     from .simulation import simulate
     from .spec import load_spec
 
     art = artifact.load(path)
     spec = load_spec(art.spec_text, source=f"{path} (embedded spec)")
+    if injections:
+        # as in-process: the insertion kernels and the controller's kernel
+        # arrays before step 0, so that each injection's latency excludes them
+        warmup.prepare([art])
     return simulate(art, spec, x0, steps=steps, disturbance=disturbance, seed=seed,
-                    injections=injections, substeps=substeps)
+                    injections=injections, substeps=substeps, measurement=measurement)
 
 
-def simulate_batches(client, path, batches, steps, disturbance, injections, substeps):
+def simulate_batches(client, path, batches, steps, disturbance, injections, substeps,
+                     measurement="random"):
     """Run Monte Carlo batches ``[(x0, seed), ...]`` of the controller file
     ``path`` (which every worker must be able to read) on the cluster;
     returns their :class:`~symctl.simulation.Trajectories` in order."""
@@ -254,7 +259,7 @@ def simulate_batches(client, path, batches, steps, disturbance, injections, subs
 
     path = os.path.abspath(path)
     futs = [client.submit(_sim_task, path, x0, steps, disturbance, seed,
-                          copy.deepcopy(list(injections)), substeps, pure=False)
+                          copy.deepcopy(list(injections)), substeps, measurement, pure=False)
             for x0, seed in batches]
     try:
         return client.gather(futs)

@@ -105,3 +105,73 @@ def growth_radius(L, r0, w, tau):
     E = _expm_upper_nonneg(B) * math.exp(-s * tau) * (1.0 + 1e-14)
     v = np.concatenate([np.asarray(r0, dtype=np.float64), [1.0]])
     return (E @ v)[:d]
+
+
+def _expm_upper_nonneg_batch(B):
+    """:func:`_expm_upper_nonneg` for a stack ``B`` (P, n, n) of entrywise
+    non-negative matrices.  Each matrix gets the number of squarings its own
+    norm asks for, so its bound does not depend on the other matrices of the
+    stack (a block of a decomposed grid computes the same bits as the whole
+    grid, :mod:`symctl.blocks`)."""
+    P, n, _ = B.shape
+    norms = np.abs(B).sum(axis=2).max(axis=1) if P else np.zeros(0)
+    with np.errstate(divide="ignore"):
+        sq = np.where(norms > 0.5, np.ceil(np.log2(np.maximum(norms, 0.5))) + 1, 0)
+    sq = np.maximum(sq, 0).astype(np.int64)
+    E = np.empty((P, n, n))
+    for squarings in np.unique(sq):
+        sel = np.flatnonzero(sq == squarings)
+        E[sel] = _expm_squarings(B[sel], norms[sel], int(squarings))
+    return E
+
+
+def _expm_squarings(B, norms, squarings):
+    """The bound of :func:`_expm_upper_nonneg_batch` with a given number of squarings."""
+    P, n, _ = B.shape
+    M = B / (2.0 ** squarings)
+    mnorm = norms / (2.0 ** squarings)
+    K = 18
+    term = np.broadcast_to(np.eye(n), (P, n, n)).copy()
+    E = term.copy()
+    for k in range(1, K + 1):
+        term = np.matmul(term, M) / k
+        E = E + term
+    tail = mnorm ** (K + 1) / math.factorial(K + 1) * np.exp(mnorm)
+    E = E + tail[:, None, None]
+    E = E * (1.0 + 1e-14)
+    for _ in range(squarings):
+        E = np.matmul(E, E) * (1.0 + 1e-14)
+    return E
+
+
+def growth_radius_batch(L, r0, w, tau):
+    """:func:`growth_radius` for many matrices at once.
+
+    Parameters
+    ----------
+    L : ndarray (P, d, d), float64
+        Metzler matrices.
+    r0 : ndarray (d,) or (P, d), float64, >= 0
+    w : ndarray (d,), float64, >= 0
+    tau : float, > 0
+
+    Returns
+    -------
+    ndarray (P, d), float64
+        Upper bounds of ``r(tau)``, one row per matrix.
+    """
+    L = np.asarray(L, dtype=np.float64)
+    P, d, _ = L.shape
+    A = np.zeros((P, d + 1, d + 1))
+    A[:, :d, :d] = L
+    A[:, :d, d] = np.asarray(w, dtype=np.float64)
+    off = A - A * np.eye(d + 1)[None]
+    if (off < 0).any():
+        raise ValueError("growth bound has a negative off-diagonal entry")
+    diag = np.diagonal(A, axis1=1, axis2=2)
+    s = np.maximum(0.0, -diag.min(axis=1))
+    B = tau * (A + s[:, None, None] * np.eye(d + 1)[None])
+    E = _expm_upper_nonneg_batch(B) * np.exp(-s * tau)[:, None, None] * (1.0 + 1e-14)
+    v = np.concatenate([np.broadcast_to(np.asarray(r0, dtype=np.float64), (P, d)),
+                        np.ones((P, 1))], axis=1)
+    return np.einsum("pij,pj->pi", E, v)[:, :d]

@@ -1,13 +1,17 @@
 """Block-decomposed synthesis (symctl.blocks), run in this process.
 
-Oracles: the in-process solver for the values (bit for bit), and a
-brute-force numpy evaluation of the documented input rule (the smallest
-input attaining ``min_u g + max V`` over the final values).  Random ODE and
+Oracle: the in-process solver, values bit for bit and inputs cell by cell
+(both follow the documented input rule: the smallest input attaining
+``min_u g + max V`` over the final values; tests/test_solver.py checks the
+in-process solver against a brute-force evaluation of it).  Random ODE and
 finite specs, block counts 1..8, periodic dimensions, obstacles on block
 borders.
 """
 
 from __future__ import annotations
+
+import os
+import tempfile
 
 import numpy as np
 import pytest
@@ -15,88 +19,45 @@ from conftest import prop_settings
 from hypothesis import example, given
 from hypothesis import strategies as st
 
+from symctl import artifact
 from symctl import blocks as BL
 from symctl.errors import InputError
 from symctl.spec import load_spec
 from symctl.synthesis import synthesize
 
 
-# ------------------------------------------------------------------ oracles
-def rule_inputs_boxes(ab, target, obstacle, V):
-    """Smallest u attaining min_u [g + max_{y in box} V(y)], failing pairs
-    excluded; -2 on targets, -1 where V = inf.  Plain numpy over the grid."""
-    g = ab.grid
-    N, nu, d = g.size, ab.n_inputs, g.ndim
-    idx = g.unravel(np.arange(N))
-    cls = (idx * ab.cls_stride[:, None]).sum(0)
-    ccls = (idx * ab.cost_stride[:, None]).sum(0)
-    best = np.full(N, np.inf)
-    arg = np.full(N, -1)
-    for k in np.unique(cls):
-        cells = np.flatnonzero(cls == k)
-        j = idx[:, cells]
-        for u in range(nu):
-            if not ab.valid[k, u]:
-                continue
-            lo = j + ab.off_lo[k, u][:, None]
-            e = ab.ext[k, u]
-            ok = np.ones(cells.size, bool)
-            for i in range(d):
-                if not g.periodic[i]:
-                    ok &= (lo[i] >= 0) & (lo[i] + e[i] <= g.counts[i])
-            mx = np.full(cells.size, -np.inf)
-            for t in np.ndindex(*e):
-                c = lo + np.array(t)[:, None]
-                for i in range(d):
-                    c[i] = (np.mod(c[i], g.counts[i]) if g.periodic[i]
-                            else np.clip(c[i], 0, g.counts[i] - 1))
-                mx = np.maximum(mx, V[(c * g.strides[:, None]).sum(0)])
-            cand = np.where(ok, ab.cost[ccls[cells], u] + mx, np.inf)
-            better = cand < best[cells]
-            best[cells[better]] = cand[better]
-            arg[cells[better]] = u
-    arg[target & ~obstacle] = -2
-    arg[~np.isfinite(V)] = -1
-    return arg
-
-
-def rule_inputs_finite(spec, V):
-    nu = spec.n_inputs
-    arg = np.full(spec.n_states, -1)
-    for x in range(spec.n_states):
-        best = np.inf
-        for u in range(nu):
-            a, b = spec.succ_ptr[x * nu + u], spec.succ_ptr[x * nu + u + 1]
-            if b > a:
-                c = spec.cost[x * nu + u] + V[spec.succ[a:b]].max()
-                if c < best:
-                    best, arg[x] = c, u
-    tgt = spec.targets & ~spec.obstacles
-    arg[tgt] = -2
-    arg[~np.isfinite(V)] = -1
-    return arg
-
-
-def block_solve(spec, n_blocks, cut=None):
+# ------------------------------------------------------------------ oracle
+def block_solve(spec, n_blocks, cut=None, out=None):
     plan = BL.plan_blocks(spec, n_blocks, cut)
     ex = BL.LocalExecutor()
-    sts, _, rep = BL.run_rounds(spec.text, plan, ex)
+    sts, infos, rep = BL.run_rounds(spec.text, plan, ex)
+    if out is not None:
+        BL.write_blocks(out, spec, plan, sts, ex, infos=infos)
     return BL.gather_controller(plan, sts, ex) + (rep, plan)
 
 
 def check_against_inprocess(spec, n_blocks, cut=None):
     art, srep = synthesize(spec)
-    V, inp, tgt, obs, rep, plan = block_solve(spec, n_blocks, cut)
+    with tempfile.TemporaryDirectory() as tmp:
+        out = os.path.join(tmp, "blocks.h5")
+        V, inp, tgt, obs, rep, plan = block_solve(spec, n_blocks, cut, out=out)
+        got = artifact.load(out)
     assert plan.n_blocks == n_blocks or spec.kind == "finite"
     np.testing.assert_array_equal(V, art.controller.value)  # bit for bit (inf included)
     assert np.array_equal(tgt, art.target)
     assert np.array_equal(obs, art.obstacle)
-    if spec.kind == "ode":
-        rule = rule_inputs_boxes(art.abstraction, art.target, art.obstacle, art.controller.value)
-    else:
-        rule = rule_inputs_finite(spec, art.controller.value)
-    np.testing.assert_array_equal(inp, rule)
+    # the in-process solver follows the same input rule (tests/test_solver.py
+    # checks it against a brute-force evaluation)
+    np.testing.assert_array_equal(inp, art.controller.input)
     assert rep.transitions == srep.transitions
+    # the file written from the blocks holds the same controller and tables
+    np.testing.assert_array_equal(got.controller.value, art.controller.value)
+    np.testing.assert_array_equal(got.controller.input, art.controller.input)
+    assert np.array_equal(got.target, art.target) and np.array_equal(got.obstacle, art.obstacle)
+    if spec.kind == "ode":
+        for k in ("off_lo", "ext", "valid", "cost", "radius", "measurement_error"):
+            np.testing.assert_array_equal(getattr(got.abstraction, k),
+                                          getattr(art.abstraction, k), err_msg=k)
     return rep
 
 
@@ -136,15 +97,28 @@ def ode_specs(draw):
             a = draw(st.sampled_from([m - 1, m, m - 0.5]))
             box.append(f"x{i}: [{a}, {a + draw(st.sampled_from([0, 0.5, 1]))}]")
         obs.append("  - {" + ", ".join(box) + "}")
+    # conditions on sets (where:), decided per cell by interval arithmetic
+    if draw(st.booleans()):
+        tg.append(f'where: "x0 + {draw(st.sampled_from([0, 0.5]))} >= {counts[0] / 3:g}"')
+    if obs and draw(st.booleans()):
+        obs.append('  - {where: "(x0 - %g)**2 <= 0.3"}' % (counts[0] / 2))
     cost = draw(st.sampled_from(["1", "0.5 + v**2", "1 + 0.1 * x0"]))
     if cost == "1 + 0.1 * x0" and periodic[0]:
         cost = "1 + 0.1 * abs(sin(x0))"
+    # the growth bound as given, or computed from the dynamics (per input or
+    # per class of cells)
+    gbl = ["growth_bound:" + ("" if gb else " {}"), *gb]
+    how = draw(st.sampled_from(["given", "given", "auto", "auto-per-class"]))
+    if how != "given":
+        gbl = [f"growth_bound: {how}"]
+    z = draw(st.sampled_from([0, 0, 0.1]))
     text = "\n".join([
         "symctl: 1", "name: random", "states:", *states,
         "inputs:", f"  - {{name: v, values: [{', '.join(map(str, vals))}]}}",
         "sampling_time: 1", "integration: {substeps: 2}", "dynamics:", *dyn,
         "disturbance: {" + ", ".join(f"x{i}: {w}" for i in range(d)) + "}",
-        "growth_bound:" + ("" if gb else " {}"), *gb,
+        *([f"measurement_error: {{x0: {z}}}"] if z else []),
+        *gbl,
         "target:", "  - {" + ", ".join(tg) + "}",
         *(["obstacles:", *obs] if obs else []),
         f"cost: {cost}", ""])
@@ -210,6 +184,17 @@ def test_demo_all_block_counts():
     for nb in (1, 2, 3, 8):
         rep = check_against_inprocess(spec, nb)
         assert rep.blocks == nb
+
+
+def test_measurement_error_conditions_and_growth_per_class():
+    # sets with conditions and a measurement error (noisy-corridor), and the
+    # growth bound computed per class of cells: every block computes the same
+    # boxes, radii and cells as the whole grid
+    text = open("specs/tiny/noisy-corridor.yaml").read()
+    for gb in ("growth_bound: {}", "growth_bound: auto-per-class"):
+        spec = load_spec(text.replace("growth_bound: {}", gb))
+        for nb in (2, 5):
+            check_against_inprocess(spec, nb)
 
 
 def test_cut_override_and_errors():

@@ -1,9 +1,8 @@
 """Synthesis and Monte Carlo on a real dask.distributed LocalCluster of two
 worker processes (started and stopped by this module).
 
-Oracles: the in-process solver (values bit for bit), the input rule
-evaluated by brute force (tests/test_blocks.py), the one-block local solve
-(a decomposition must not change a single input), ``symctl verify``.
+Oracles: the in-process solver (values bit for bit, inputs cell by cell:
+both follow the documented input rule), ``symctl verify``.
 """
 
 from __future__ import annotations
@@ -20,7 +19,6 @@ import pytest
 
 distributed = pytest.importorskip("distributed")
 
-from test_blocks import block_solve, rule_inputs_boxes  # noqa: E402
 
 from symctl import artifact  # noqa: E402
 from symctl import distributed as SD  # noqa: E402
@@ -55,17 +53,14 @@ def _inprocess(path, tmp_path):
     return spec, art, rep
 
 
-def _check_file(out, art, rule=True):
+def _check_file(out, art):
     got = artifact.load(out)
     np.testing.assert_array_equal(got.controller.value, art.controller.value)
+    np.testing.assert_array_equal(got.controller.input, art.controller.input)
     assert np.array_equal(got.target, art.target) and np.array_equal(got.obstacle, art.obstacle)
     if art.abstraction is not None:
         for k in ("off_lo", "ext", "valid", "cost", "radius", "inputs", "dep_dims", "cost_dims"):
             np.testing.assert_array_equal(getattr(got.abstraction, k), getattr(art.abstraction, k))
-    if rule:
-        np.testing.assert_array_equal(
-            got.controller.input,
-            rule_inputs_boxes(art.abstraction, art.target, art.obstacle, art.controller.value))
     rep = verify(got)
     assert rep.ok
     return got
@@ -105,11 +100,7 @@ def test_vehicle_reduced_equals_inprocess(client, tmp_path):
     spec, art, _ = _inprocess(path, tmp_path)
     out = str(tmp_path / "vr.h5")
     SD.synthesize_blocks(spec, client, out, n_blocks=2)
-    got = _check_file(out, art, rule=False)
-    # the inputs of the one-block solve (the same rule, no decomposition)
-    V1, inp1, _, _, _, _ = block_solve(spec, 1)
-    np.testing.assert_array_equal(V1, art.controller.value)
-    np.testing.assert_array_equal(got.controller.input, inp1)
+    _check_file(out, art)
 
 
 def test_finite_spec_on_the_cluster(client, tmp_path):
@@ -141,8 +132,7 @@ def test_worker_killed_mid_solve_gives_the_same_controller(client, tmp_path):
     assert killed and d["distributed"]["rounds"] > 3
     got = artifact.load(out)
     np.testing.assert_array_equal(got.controller.value, art.controller.value)
-    V1, inp1, *_ = block_solve(spec, 1)
-    np.testing.assert_array_equal(got.controller.input, inp1)
+    np.testing.assert_array_equal(got.controller.input, art.controller.input)
     client.wait_for_workers(2, timeout=120)
 
 
