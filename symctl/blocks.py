@@ -31,8 +31,9 @@ the per-round statistics.
 from __future__ import annotations
 
 import math
+import time
 import uuid
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -41,9 +42,6 @@ from .abstraction import (class_boxes, cost_table, growth_radii, input_grid, sub
 from .errors import InputError, SynthesisError
 from .grid import Grid
 from .sets import region_mask
-
-#: Values of the kernels' ``bpos`` codes (:mod:`symctl.kernels.blocks`).
-HALO, OBSTACLE, TARGET = -1, -2, -3
 
 _I64 = np.zeros(0, dtype=np.int64)
 _I32 = np.zeros(0, dtype=np.int32)
@@ -298,10 +296,12 @@ def plan_blocks(spec, n_blocks, cut=None):
 class Window:
     """Where a block's window lies in the global grid (small, picklable).
 
-    BOX: window cell with window indices ``l`` is the global cell
+    BOX: the window cell with window indices ``l`` is the global cell
     ``(l + wlo) mod n`` per dimension (no wrap where the window does not
-    cover a periodic dimension whole).  CSR: ``gids`` lists the window's
-    states (the block's states first, then its halo, sorted).
+    cover a periodic dimension whole); cells are numbered in the box
+    solver's internal order (the dimensions the dynamics read, then the
+    others, row-major): index ``sum(l * istr)``.  CSR: ``gids`` lists the
+    window's states (the block's states first, then its halo, sorted).
     """
 
     kind: str
@@ -312,6 +312,7 @@ class Window:
     bhi: tuple = ()
     lo: tuple = ()
     hi: tuple = ()
+    istr: tuple = ()
     gids: np.ndarray = None
 
     @property
@@ -320,22 +321,13 @@ class Window:
             return int(self.gids.shape[0])
         return int(np.prod(self.wn))
 
-    def local_of_global(self, gco, counts, periodic):
-        """Window flat index of global cells (``gco`` (d, M) int64 indices),
-        ``-1`` outside the window: (M,) int64.  (BOX only.)"""
-        d = len(self.wn)
-        flat = np.zeros(gco.shape[1], dtype=np.int64)
-        ok = np.ones(gco.shape[1], dtype=bool)
-        stride = 1
-        for i in range(d - 1, -1, -1):
-            n = int(counts[i])
-            li = gco[i] - self.wlo[i]
-            if periodic[i]:
-                li = np.mod(li, n)
-            ok &= (li >= 0) & (li < self.wn[i])
-            flat += li * stride
-            stride *= int(self.wn[i])
-        return np.where(ok, flat, -1)
+    def dim_index(self, i, g, n, periodic):
+        """Window indices along dimension ``i`` of the global indices ``g``
+        (int64 array), ``-1`` outside the window."""
+        li = np.asarray(g, dtype=np.int64) - self.wlo[i]
+        if periodic:
+            li = np.mod(li, n)
+        return np.where((li >= 0) & (li < self.wn[i]), li, -1)
 
 
 def _range_overlap(lo, hi, wlo, wn, n, periodic):
@@ -352,7 +344,8 @@ def _range_overlap(lo, hi, wlo, wn, n, periodic):
 def boundary_cells(plan, windows):
     """Cells of each block that lie in another block's window, summed over
     ordered pairs (a cell in two windows counts twice), and the senders of
-    each block: (int, list of list of int)."""
+    each block (the blocks whose cells lie in its window): (int, list of
+    list of int)."""
     B = plan.n_blocks
     senders = [[] for _ in range(B)]
     total = 0
@@ -361,12 +354,11 @@ def boundary_cells(plan, windows):
         for b in range(B):
             if b == n:
                 continue
+            lo, hi = plan.block_range(b)
             if plan.kind == "finite":
-                lo, hi = plan.block_range(b)
                 g = wn_.gids
                 c = int(((g >= lo[0]) & (g < hi[0])).sum())
             else:
-                lo, hi = plan.block_range(b)
                 c = 1
                 for i in range(len(plan.counts)):
                     c *= _range_overlap(int(lo[i]), int(hi[i]), wn_.wlo[i], wn_.wn[i],
@@ -377,6 +369,29 @@ def boundary_cells(plan, windows):
                 senders[n].append(b)
                 total += c
     return total, senders
+
+
+def _internal_strides(wn, perm):
+    """Stride of each dimension in the internal order ``perm``: (d,) int64."""
+    d = len(wn)
+    istr = np.zeros(d, dtype=np.int64)
+    acc = 1
+    for a in range(d - 1, -1, -1):
+        istr[perm[a]] = acc
+        acc *= int(wn[perm[a]])
+    return istr
+
+
+def _outer_sum(parts, dtype=np.int64):
+    """``sum_i parts[i]`` broadcast over the grid of their lengths, flattened
+    row-major (``parts`` are 1-D arrays, one per dimension)."""
+    d = len(parts)
+    out = np.zeros((1,) * d, dtype=dtype)
+    for i, p in enumerate(parts):
+        shape = [1] * d
+        shape[i] = len(p)
+        out = out + np.asarray(p, dtype=dtype).reshape(shape)
+    return out.reshape(-1)
 
 
 # -------------------------------------------------------------- block states
@@ -396,79 +411,68 @@ def _spec(spec_text):
     return s
 
 
-@dataclass
 class BlockState:
-    """One block: its local system and its values (lives on a worker).
+    """One block: its local system, values and solver state (lives on a
+    worker, kept from round to round).
 
-    Successive rounds return new ``BlockState`` objects that share the
-    arrays (values, inputs, counters) and update them in place: values only
-    decrease, so a message read from an older round's object that sees newer
-    values still carries upper bounds of ``V*`` (``docs/distributed.md``).
+    The round tasks update it in place and return it (the same object under
+    a new key): values only decrease, so anything that reads an older
+    round's key sees upper bounds of ``V*`` too; what a round sends is kept
+    per round (:attr:`outs`), so a message task that runs late, or again,
+    returns what that round sent.
     """
 
-    b: int
-    plan: BlockPlan
-    window: Window
-    L: tuple
-    bpos: np.ndarray
-    V: np.ndarray
-    inp: np.ndarray
-    reached: np.ndarray
-    counter: np.ndarray
-    gmin: np.ndarray
-    cellco: np.ndarray
-    classes: dict
-    n_cells: int
-    n_solve: int
-    rounds: int = 0
-    changed: np.ndarray = field(default_factory=lambda: _I64)
-    work: np.ndarray = field(default_factory=lambda: np.zeros(4, dtype=np.int64))
-    received_bytes: int = 0
-    received_cells: int = 0
-    seconds: float = 0.0
+    def __init__(self, **kw):
+        self.__dict__.update(kw)
+        self.rounds = 0
+        self.stats = np.zeros(KB_N_STATS, dtype=np.int64)
+        self.dep_imp = np.zeros(len(self.senders), dtype=np.int64)
+        self.outs = {}
+        self.rinfo = {}
+        self.received_bytes = 0
+        self.received_cells = 0
+        self.sent_cells = 0
+        self.seconds = 0.0
+        self.sendto = {}
+        self.inp = None
+        self.chg = np.empty(1024, dtype=np.int64)
 
-    def shallow(self):
-        """A new round's object sharing the arrays."""
-        new = BlockState(**{k: getattr(self, k) for k in self.__dataclass_fields__})
-        new.work = self.work.copy()
-        return new
+    def __sizeof__(self):
+        # what dask's scheduler weighs when it places the round tasks: the
+        # arrays (so that it never moves a block between workers lightly)
+        tot = 0
+        for v in self.__dict__.values():
+            if isinstance(v, np.ndarray):
+                tot += v.nbytes
+            elif isinstance(v, tuple):
+                tot += sum(a.nbytes for a in v if isinstance(a, np.ndarray))
+        return int(tot) + 1024
+
+    @property
+    def heap_top(self):
+        return float(self.hv[0]) if self.n > 0 else math.inf
 
     # ------------------------------------------------------------ geometry
-    def global_ids(self, local):
-        """Global flat cell ids of window cells: (M,) int64."""
+    def block_local(self, gco):
+        """Window indices of global cells ``gco`` (d, M) that lie in the
+        block (internal order), and the mask of those: ((K,) int64, (M,) bool)."""
         w = self.window
-        local = np.asarray(local, dtype=np.int64)
-        if w.kind == "finite":
-            return w.gids[local]
-        counts = self.plan.counts
-        flat = np.zeros(local.shape[0], dtype=np.int64)
-        for i in range(len(counts)):  # one column at a time (memory)
-            gi = self.cellco[local, i].astype(np.int64) + w.wlo[i]
-            if self.plan.periodic[i]:
-                gi = np.mod(gi, counts[i])
-            flat *= counts[i]
-            flat += gi
-        return flat
-
-    def block_cells(self):
-        """Window ids of the block's own cells (row-major order): (M,) int64."""
-        w = self.window
-        if w.kind == "finite":
-            return np.arange(self.n_cells, dtype=np.int64)
-        d = len(w.wn)
-        flat = np.zeros((1,) * d, dtype=np.int64)
-        stride = 1
-        for i in range(d - 1, -1, -1):
-            shape = [1] * d
-            shape[i] = w.bhi[i] - w.blo[i]
-            flat = flat + (np.arange(w.blo[i], w.bhi[i], dtype=np.int64) * stride).reshape(shape)
-            stride *= w.wn[i]
-        return flat.reshape(-1)
+        counts, per = self.plan.counts, self.plan.periodic
+        ok = np.ones(gco.shape[1], dtype=bool)
+        loc = np.zeros(gco.shape[1], dtype=np.int64)
+        for i in range(len(counts)):
+            ok &= (gco[i] >= w.lo[i]) & (gco[i] < w.hi[i])
+            li = w.dim_index(i, gco[i], counts[i], per[i])
+            loc += np.maximum(li, 0) * w.istr[i]
+        return loc[ok], ok
 
 
 def _box_block(spec, plan, b):
-    """Set up block ``b`` of a grid: local abstraction, window, arrays."""
-    from .kernels import boxes as KB
+    """Set up block ``b`` of a grid: local abstraction, window (internal
+    layout of the box solver), codes, counters, and the window's targets
+    finalized (:func:`symctl.kernels.blocks.box_start`)."""
+    from .kernels import blocks as KBk
+    from .kernels import boxsolve as KS
     from .kernels import inverse as KI
 
     grid = Grid.from_states(spec.states)
@@ -480,6 +484,8 @@ def _box_block(spec, plan, b):
     radius = growth_radii(spec, grid, U)
     lo, hi = plan.block_range(b)
     dep = np.array(sorted(spec.f_deps), dtype=np.int64)
+    trans = np.array([i for i in range(d) if i not in set(dep.tolist())], dtype=np.int64)
+    perm = np.concatenate([dep, trans]).astype(np.int64)
     dep_mask = np.zeros(d, dtype=np.uint8)
     dep_mask[dep] = 1
     # the block's classes: its index ranges in the dependent dimensions
@@ -509,9 +515,7 @@ def _box_block(spec, plan, b):
             wlo[i], wn[i] = a, z - a + 1
     blo = lo - wlo
     bhi = blo + (hi - lo)
-    wstr = np.ones(d, dtype=np.int64)
-    for i in range(d - 2, -1, -1):
-        wstr[i] = wstr[i + 1] * wn[i + 1]
+    istr = _internal_strides(wn, perm)
     Nw = int(np.prod(wn))
     # local classes: the window's sub-grid of the dependent dimensions
     cstr = subgrid_strides(wn, dep)
@@ -546,46 +550,69 @@ def _box_block(spec, plan, b):
             lc[:, i] = np.mod(lc[:, i], counts[i])
     lc[:, ~cmask] = 0
     l_cost[(lc * ccstr[None, :]).sum(axis=1)] = cost
-    # window cells: indices, sets, codes
+    # per window cell (internal order): cost class and code
+    ccls = _outer_sum([np.arange(wn[i]) * ccstr[i] for i in perm], np.int32)
     wg = []
     for i in range(d):
         g = wlo[i] + np.arange(wn[i])
         wg.append(np.mod(g, counts[i]) if per[i] else g)
-    cellco = np.ascontiguousarray(np.indices(tuple(int(n) for n in wn), dtype=np.int32)
-                                  .reshape(d, -1).T)
     z = spec.measurement_error
-    tgt = region_mask(grid, spec.targets, True, margin=z, index=wg)
-    obs = region_mask(grid, spec.obstacles, False, margin=z, index=wg)
-    classes_raw_tgt = np.packbits(tgt)
-    tgt &= ~obs
-    inblock = np.ones(Nw, dtype=bool)
-    for i in range(d):
-        inblock &= (cellco[:, i] >= blo[i]) & (cellco[:, i] < bhi[i])
-    bpos = np.full(Nw, HALO, dtype=np.int32)
-    solve = inblock & ~tgt & ~obs
-    bpos[solve] = np.arange(int(solve.sum()), dtype=np.int32)
-    bpos[obs] = OBSTACLE
-    bpos[tgt] = TARGET
-    V = np.full(Nw, np.inf)
-    V[tgt] = 0.0
-    inp = np.full(Nw, -1, dtype=np.int32)
-    # the window's predecessor index (the kernels of the in-process solver)
+
+    def internal(mask):
+        return np.ascontiguousarray(mask.reshape(tuple(int(v) for v in wn)).transpose(perm)
+                                    ).reshape(-1)
+
+    tgt_raw = internal(region_mask(grid, spec.targets, True, margin=z, index=wg))
+    obs = internal(region_mask(grid, spec.obstacles, False, margin=z, index=wg))
+    target_bits = np.packbits(tgt_raw)
+    tgt = tgt_raw & ~obs
+    del tgt_raw
+    inb_dim = [((np.arange(wn[i]) >= blo[i]) & (np.arange(wn[i]) < bhi[i])) for i in perm]
+    inblock = _outer_sum([~m for m in inb_dim], np.int8) == 0
+    # owners of the halo cells (their block), by the plan's piece bounds
+    pstride = np.ones(d, dtype=np.int64)
+    for i in range(d - 2, -1, -1):
+        pstride[i] = pstride[i + 1] * plan.pieces[i + 1]
+    piece = [np.searchsorted(np.asarray(plan.bounds[i][1:]), wg[i], side="right") for i in perm]
+    owner = _outer_sum([piece[a] * pstride[perm[a]] for a in range(d)], np.int32)
+    st = np.full(Nw, KBk.INNER, dtype=np.uint8)
+    senders = sorted(int(v) for v in np.unique(owner[~inblock]))
+    slot = np.zeros(plan.n_blocks, dtype=np.int64)
+    slot[senders] = np.arange(len(senders))
+    halo = ~inblock
+    st[halo] = (KBk.HALO + slot[owner[halo]]).astype(np.uint8)
+    del owner, halo
+    st[obs] = KBk.OBSTACLE
+    st[tgt] = KBk.TARGET
+    if len(senders) > 255 - KBk.HALO:
+        raise InputError(f"block {b} has {len(senders)} neighbours; at most {255 - KBk.HALO}: "
+                         "cut into fewer blocks")
+    # the box solver's tables on the window
     counts_w = wn.astype(np.int64)
+    off_n, ext_n, vol = KS.box_tables(counts_w, wper, dep_mask, cls_coords, l_off, l_ext, l_valid)
     inv_ptr, inv_k = KI.build_inverse(counts_w, wper, dep, cls_coords, l_off, l_ext, l_valid)
-    dptr, delta, ylo, yhi = KI.build_inverse_deltas(counts_w, wper, wstr, dep_mask, cls_coords,
-                                                    l_off, l_ext, inv_ptr, inv_k)
-    per_qu = dptr[inv_ptr[1:]] - dptr[inv_ptr[:-1]]
-    maxpred = int(per_qu.max()) if per_qu.size else 1
-    maxsucc = int(KB.max_box_volume(l_ext))
-    Mb = int(solve.sum())
-    ctype = np.int16 if maxsucc < np.iinfo(np.int16).max else np.int32
-    counter = np.zeros(Mb * nu, dtype=ctype)
-    L = (0, nu, Nw, Mb, counts_w, wper, wstr, blo.astype(np.int64), bhi.astype(np.int64),
-         dep_mask, cstr, ccstr, cls_coords, l_off, l_ext, l_valid, l_cost, inv_ptr, inv_k, dptr,
-         delta, ylo, yhi, cellco, _I64, _I64, _I64, _I64, _F64, maxsucc, maxpred)
+    del l_off, l_ext
+    tcount, tper, ts, T, tof, tex, tlo, thi = KS.trans_tables(counts_w, wper, trans, off_n, ext_n)
+    gminc = KS.gmin_per_class(l_cost)
+    predw, room = KS.pred_room(inv_ptr, inv_k, ext_n, trans, nu, nc)
+    pc = counts_w[perm].copy()
+    pp = wper[perm].copy()
+    pst = np.ones(d, dtype=np.int64)
+    for a in range(d - 2, -1, -1):
+        pst[a] = pst[a + 1] * pc[a + 1]
+    ctype = _counter_type(int(vol.max(initial=0)))
+    cnt = np.empty(Nw * nu, dtype=ctype)
+    words = (Nw >> 6) + 2
+    act = np.zeros(words, dtype=np.uint64)
+    R = np.zeros(words, dtype=np.uint64)
+    V = np.empty(Nw)
+    S = (nu, int(T), len(trans), trans, tcount, tper, ts, tof, tex, tlo, thi, inv_ptr, inv_k,
+         ccls, l_cost, gminc, dep, cls_coords, off_n, ext_n, vol, perm, pc, pp, pst, predw,
+         int(max(room, 1)))
     win = Window("ode", tuple(int(v) for v in wlo), tuple(int(v) for v in wn),
                  tuple(int(v) for v in wper), tuple(int(v) for v in blo),
-                 tuple(int(v) for v in bhi), tuple(int(v) for v in lo), tuple(int(v) for v in hi))
+                 tuple(int(v) for v in bhi), tuple(int(v) for v in lo), tuple(int(v) for v in hi),
+                 tuple(int(v) for v in istr))
     # transitions of the block's cells (as synthesis.count_transitions counts them)
     o64, e64 = off.astype(np.int64), ext.astype(np.int64)
     ok = np.ones(off.shape[:2], dtype=np.int64) * valid
@@ -604,15 +631,29 @@ def _box_block(spec, plan, b):
     classes = {"gcoords": gcoords, "off_lo": off, "ext": ext, "valid": valid, "transitions": n_trans,
                "ccoords": ccoords, "cost": cost, "any_valid": bool(valid.any()),
                "dep_mask": dep_mask.astype(bool), "cost_mask": cmask,
-               "target_bits": classes_raw_tgt, "radius": radius}
-    return BlockState(b=b, plan=plan, window=win, L=L, bpos=bpos, V=V, inp=inp,
-                      reached=np.zeros(Nw, dtype=np.uint8), counter=counter,
-                      gmin=np.full(Mb, np.inf), cellco=cellco, classes=classes,
-                      n_cells=int(inblock.sum()), n_solve=Mb)
+               "target_bits": target_bits, "radius": radius}
+    st_ = BlockState(b=b, plan=plan, window=win, kind="ode", S=S, st=st, V=V, cnt=cnt, act=act,
+                     R=R, classes=classes, senders=tuple(senders),
+                     n_cells=int(np.prod(hi - lo)), n_solve=int((st == KBk.INNER).sum()),
+                     M=0.0)
+    t0 = time.perf_counter()
+    st_.hv, st_.hx, st_.n, st_.tv, st_.tx, st_.tn = KBk.box_start(S, st, V, cnt, act, R,
+                                                                   st_.stats)
+    st_.seconds += time.perf_counter() - t0
+    return st_
+
+
+def _counter_type(vmax):
+    for dt in (np.uint8, np.uint16, np.int32):
+        if vmax <= np.iinfo(dt).max:
+            return dt
+    return np.int64
 
 
 def _csr_block(spec, plan, b):
     """Set up block ``b`` of a finite system: local successor lists."""
+    from .kernels import blocks as KBk
+
     nu = spec.n_inputs
     lo, hi = (int(v[0]) for v in plan.block_range(b))
     Mb = hi - lo
@@ -638,161 +679,247 @@ def _csr_block(spec, plan, b):
     ob = np.asarray(spec.obstacles, bool)[gids]
     raw_tgt = np.packbits(tg)
     tg &= ~ob
-    bpos = np.full(Nw, HALO, dtype=np.int32)
-    solve = np.zeros(Nw, dtype=bool)
-    solve[:Mb] = ~tg[:Mb] & ~ob[:Mb]
-    bpos[solve] = np.flatnonzero(solve).astype(np.int32)
-    bpos[ob] = OBSTACLE
-    bpos[tg] = TARGET
-    V = np.full(Nw, np.inf)
-    V[tg] = 0.0
+    owner = np.searchsorted(np.asarray(plan.bounds[0][1:]), gids, side="right")
+    senders = sorted(int(v) for v in np.unique(owner[Mb:]))
+    slot = np.zeros(plan.n_blocks, dtype=np.int64)
+    slot[senders] = np.arange(len(senders))
+    if len(senders) > 255 - KBk.HALO:
+        raise InputError(f"block {b} has {len(senders)} neighbours; at most {255 - KBk.HALO}: "
+                         "cut into fewer blocks")
+    st = np.full(Nw, KBk.INNER, dtype=np.uint8)
+    st[Mb:] = (KBk.HALO + slot[owner[Mb:]]).astype(np.uint8)
+    st[ob] = KBk.OBSTACLE
+    st[tg] = KBk.TARGET
     maxsucc = int(lens.max()) if lens.size else 1
-    maxpred = int(np.diff(pred_ptr).max()) if Nw * nu else 1
-    ctype = np.int16 if maxsucc < np.iinfo(np.int16).max else np.int32
-    e2 = np.zeros((0, 0), dtype=np.int64)
-    L = (1, nu, Nw, Mb, np.zeros(1, np.int64), np.zeros(1, np.uint8), np.ones(1, np.int64),
-         np.zeros(1, np.int64), np.ones(1, np.int64), np.zeros(1, np.uint8),
-         np.zeros(1, np.int64), np.zeros(1, np.int64), e2, np.zeros((0, 0, 0), np.int32),
-         np.zeros((0, 0, 0), np.int32), np.zeros((0, 0), np.uint8), np.zeros((0, 0)), _I64,
-         _I32, _I64, _I64, e2, e2, np.zeros((0, 0), np.int32), lptr, lsucc, pred_ptr, pred_x,
-         cost, maxsucc, maxpred)
+    cnt = np.zeros(Mb * nu, dtype=_counter_type(maxsucc))
+    V = np.empty(Nw)
+    R = np.zeros((Nw >> 6) + 2, dtype=np.uint64)
     win = Window("finite", lo=(lo,), hi=(hi,), gids=gids)
-    return BlockState(b=b, plan=plan, window=win, L=L, bpos=bpos, V=V,
-                      inp=np.full(Nw, -1, dtype=np.int32), reached=np.zeros(Nw, dtype=np.uint8),
-                      counter=np.zeros(Mb * nu, dtype=ctype), gmin=np.full(Mb, np.inf),
-                      cellco=np.zeros((Nw, 0), dtype=np.int32),
-                      classes={"target_bits": raw_tgt, "transitions": int(lptr[-1])},
-                      n_cells=Mb,
-                      n_solve=int(solve.sum()))
+    st_ = BlockState(b=b, plan=plan, window=win, kind="finite",
+                     C=(nu, lptr, lsucc, cost, pred_ptr, pred_x), st=st, V=V, cnt=cnt, R=R,
+                     classes={"target_bits": raw_tgt, "transitions": int(lptr[-1])},
+                     senders=tuple(senders), n_cells=Mb,
+                     n_solve=int(((st == KBk.INNER)).sum()), M=0.0, tv=None, tx=None, tn=0)
+    st_.hv, st_.hx, st_.n = KBk.csr_start(nu, lptr, lsucc, cost, pred_ptr, pred_x, st, V, cnt, R,
+                                         st_.stats)
+    return st_
 
 
-#: A later round that does more work than this fraction of the block's round 1
-#: (predecessor entries plus scanned box cells) stops, and the block is solved
-#: afresh with its current halo: a round of decreases costs at most about
-#: (1 + REDO_AFTER) times a fresh solve.
-REDO_AFTER = 0.25
-#: ... but never below this much work.
-REDO_MIN = 1 << 16
+def _connect(st, windows):
+    """The cells of block ``st`` that lie in other blocks' windows (code
+    EDGE), and for each such block their indices in its window
+    (``st.sendto[n] = (own window indices sorted, theirs)``)."""
+    from .kernels import blocks as KBk
+
+    plan, w = st.plan, st.window
+    B = plan.n_blocks
+    for n in range(B):
+        if n == st.b:
+            continue
+        wn_ = windows[n]
+        if plan.kind == "finite":
+            lo, hi = w.lo[0], w.hi[0]
+            g = wn_.gids
+            mb = wn_.hi[0] - wn_.lo[0]
+            halo = g[mb:]
+            mine = (halo >= lo) & (halo < hi)
+            if not mine.any():
+                continue
+            own = (halo[mine] - lo).astype(np.int64)
+            theirs = (mb + np.flatnonzero(mine)).astype(np.int64)
+        else:
+            counts, per = plan.counts, plan.periodic
+            own_d, their_d = [], []
+            for i in range(len(counts)):
+                li = np.arange(w.blo[i], w.bhi[i], dtype=np.int64)
+                g = li + w.wlo[i]
+                if per[i]:
+                    g = np.mod(g, counts[i])
+                ti = wn_.dim_index(i, g, counts[i], per[i])
+                ok = ti >= 0
+                own_d.append(li[ok] * w.istr[i])
+                their_d.append(ti[ok] * wn_.istr[i])
+            if not all(len(o) for o in own_d):
+                continue
+            perm = [int(i) for i in st.S[21]]
+            own = _outer_sum([own_d[i] for i in perm])
+            theirs = _outer_sum([their_d[i] for i in perm])
+        order = np.argsort(own, kind="stable")
+        own, theirs = own[order], theirs[order]
+        solve = (st.st[own] == KBk.INNER) | (st.st[own] == KBk.EDGE)
+        own, theirs = own[solve], theirs[solve]
+        if own.shape[0]:
+            st.st[own] = KBk.EDGE
+            st.sendto[n] = (own, theirs)
 
 
-def _round(st, first, seeds):
-    import time
+KB_N_STATS = 7
 
-    from .kernels.blocks import block_round
+
+def _round(st, r, ctrl, msgs):
+    """Run round ``r`` of block ``st`` (in place)."""
+    from .kernels import blocks as KBk
 
     t0 = time.perf_counter()
-    stats = np.zeros(5, dtype=np.int64)
-    budget = -1 if first else max(int(REDO_AFTER * st.classes.get("first_work", 0)), REDO_MIN)
-    ch = block_round(st.L, first, st.bpos, st.V, st.inp, st.reached, st.counter, st.gmin,
-                     np.ascontiguousarray(seeds, dtype=np.int64), stats, budget)
-    if stats[4]:
-        # too many decreases: solve the block afresh, given the current halo
-        solve = st.bpos >= 0
-        st.V[solve] = np.inf
-        st.inp[solve] = -1
-        st.reached[:] = 0
-        st.counter[:] = 0
-        st.classes["redos"] = st.classes.get("redos", 0) + 1
-        s2 = np.zeros(5, dtype=np.int64)
-        ch = block_round(st.L, True, st.bpos, st.V, st.inp, st.reached, st.counter, st.gmin,
-                         _I64, s2, -1)
-        stats[:4] += s2[:4]
-    elif first:
-        st.classes["first_work"] = int(stats[0] + stats[1])
-    st.changed = ch
-    st.work = st.work + stats[:4]
+    c0 = time.thread_time()
+    if ctrl.get("windows") is not None and not st.sendto and st.rounds == 0:
+        _connect(st, ctrl["windows"])
+    # the halo values that arrived, and the bound of the round
+    theta = math.inf
+    parts_i, parts_v = [], []
+    bound = dict(ctrl.get("bound", ()))
+    for m in msgs:
+        idx, val, a, src = m
+        st.received_bytes += idx.nbytes + val.nbytes + 16
+        st.received_cells += idx.shape[0]
+        if idx.shape[0]:
+            parts_i.append(idx)
+            parts_v.append(val)
+        if src in bound:
+            theta = min(theta, a + bound[src])
+    if r == 1 and bound:
+        # no sender has reported yet: each has reached at least 0
+        theta = min(bound.values())
+    hidx = np.concatenate(parts_i).astype(np.int64) if parts_i else _I64
+    hval = np.concatenate(parts_v) if parts_v else _F64
+    budget = int(ctrl.get("budget", -1))
+    work0 = int(st.stats[KBk.ST_WORK])
+    if st.kind == "ode":
+        (st.hv, st.hx, st.n, st.tv, st.tx, st.tn, st.M, st.chg, nch) = KBk.box_round(
+            st.S, st.st, st.V, st.cnt, st.act, st.R, st.hv, st.hx, st.n, st.tv, st.tx, st.tn,
+            st.M, theta, budget, hidx, hval, st.stats, st.dep_imp, st.chg)
+    else:
+        nu, lptr, lsucc, cost, pred_ptr, pred_x = st.C
+        st.hv, st.hx, st.n, st.M, st.chg, nch = KBk.csr_round(
+            nu, lptr, lsucc, cost, pred_ptr, pred_x, st.st, st.V, st.cnt, st.R, st.hv, st.hx,
+            st.n, st.M, theta, budget, hidx, hval, st.stats, st.dep_imp, st.chg)
+    # what this round sends: the popped EDGE cells, per receiving block
+    ch = np.sort(st.chg[:nch])
+    outs = {}
+    for n, (own, theirs) in st.sendto.items():
+        if ch.shape[0] == 0:
+            outs[n] = (_I32, _F64)
+            continue
+        pos = np.minimum(np.searchsorted(own, ch), own.shape[0] - 1)
+        hit = own[pos] == ch
+        outs[n] = (theirs[pos[hit]].astype(np.int32), st.V[ch[hit]].copy())
+        st.sent_cells += int(hit.sum())
+    st.outs[r] = outs
     st.rounds += 1
-    st.seconds += time.perf_counter() - t0
-    return st
+    dt = time.perf_counter() - t0
+    st.seconds += dt
+    st.cpu_seconds = getattr(st, "cpu_seconds", 0.0) + time.thread_time() - c0
+    st.rinfo[r] = {"b": st.b, "round": r, "theta": theta, "reached": st.heap_top, "budget": budget,
+                   "M": float(st.M), "idle": st.n == 0, "sent": int(nch),
+                   "work": int(st.stats[KBk.ST_WORK]) - work0, "seconds": dt,
+                   "dep": {int(st.senders[s]): int(v) for s, v in enumerate(st.dep_imp) if v},
+                   "stats": st.stats.tolist(), "received": len(hidx),
+                   "rx_bytes": st.received_bytes, "rx_cells": st.received_cells,
+                   "total_seconds": st.seconds, "total_cpu_seconds": st.cpu_seconds,
+                   "heap": [int(st.n), int(st.hv.shape[0]),
+                            int(st.tn), int(st.tv.shape[0]) if st.tv is not None else 0]}
 
 
 # ------------------------------------------------ task functions (picklable)
 def start_block(spec_text, plan, b):
-    """Build block ``b`` (its abstraction and window) and solve round 1."""
+    """Build block ``b`` (its abstraction and window) and finalize its
+    window's targets."""
+    t0 = time.perf_counter()
     spec = _spec(spec_text)
     st = _box_block(spec, plan, b) if plan.kind == "ode" else _csr_block(spec, plan, b)
-    return _round(st, True, _I64)
+    st.start_seconds = time.perf_counter() - t0
+    return st
 
 
-def block_info(st):
-    """What the driver needs to know of a block after a round (small)."""
-    return {"b": st.b, "window": st.window, "changed": int(st.changed.shape[0]),
-            "rounds": st.rounds, "work": st.work.tolist(), "cells": st.n_cells,
-            "solve_cells": st.n_solve, "window_cells": int(st.V.shape[0]),
-            "received_bytes": st.received_bytes, "received_cells": st.received_cells,
-            "seconds": st.seconds, "any_valid": st.classes.get("any_valid", True),
-            "transitions": st.classes.get("transitions", 0), "redos": st.classes.get("redos", 0),
-            "radius": st.classes.get("radius")}
+def start_info(st):
+    """What the driver needs to know of a block after its start (small)."""
+    return {"b": st.b, "window": st.window, "cells": st.n_cells, "solve_cells": st.n_solve,
+            "window_cells": int(st.V.shape[0]), "any_valid": st.classes.get("any_valid", True),
+            "transitions": st.classes.get("transitions", 0), "radius": st.classes.get("radius"),
+            "senders": st.senders, "bytes": st.__sizeof__(), "seconds": st.start_seconds,
+            "cost_median": float(np.median(st.classes["cost"])) if "cost" in st.classes
+            else float(np.median(st.C[3])) if st.C[3].size else 1.0}
 
 
-def outbox(st, win):
-    """The cells of ``st`` that changed in its last round and lie in the
-    window ``win`` of another block: (window ids in ``win``, values)."""
-    ch = st.changed
-    if ch.shape[0] == 0:
-        return _I64, _F64
-    gid = st.global_ids(ch)
-    if win.kind == "finite":
-        # the receiver's window: its own states, then its halo (sorted)
-        mb = win.hi[0] - win.lo[0]
-        halo = win.gids[mb:]
-        if halo.shape[0] == 0:
-            return _I64, _F64
-        pos = np.minimum(np.searchsorted(halo, gid), halo.shape[0] - 1)
-        ok = halo[pos] == gid
-        return (mb + pos[ok]).astype(np.int64), st.V[ch[ok]].copy()
-    gco = np.array(np.unravel_index(gid, st.plan.counts))
-    loc = win.local_of_global(gco, st.plan.counts, st.plan.periodic)
-    ok = loc >= 0
-    return loc[ok], st.V[ch[ok]].copy()
+def step_block(st, r, ctrl, *msgs):
+    """Round ``r`` of block ``st``: apply the neighbours' messages of round
+    ``r - 1`` (:func:`outbox`), pop up to the round's bound (``ctrl``:
+    ``budget``, the neighbours to ``wait`` for, ``windows`` in round 1) and
+    keep what to send.  Returns ``st`` (updated in place)."""
+    if r not in st.outs:  # (a task that runs again after a lost result finds it done)
+        _round(st, r, ctrl, msgs)
+    return st
 
 
-def step_block(st, *msgs):
-    """Apply the neighbours' messages (lower halo values) and solve a round."""
-    new = st.shallow()
-    seeds = []
-    nbytes = ncells = 0
-    for idx, val in msgs:
-        nbytes += idx.nbytes + val.nbytes
-        ncells += idx.shape[0]
-        if idx.shape[0] == 0:
-            continue
-        lower = val < new.V[idx]
-        if lower.any():
-            ii = idx[lower]
-            new.V[ii] = np.minimum(new.V[ii], val[lower])
-            seeds.append(ii)
-    new.received_bytes += nbytes
-    new.received_cells += ncells
-    seeds = np.unique(np.concatenate(seeds)) if seeds else _I64
-    if seeds.shape[0] == 0:
-        new.changed = _I64
-        new.rounds += 1
-        return new
-    return _round(new, False, seeds)
+def outbox(st, r, n):
+    """What block ``st`` sent to block ``n`` in round ``r``: (window indices
+    in ``n``'s window, values, the value ``st`` reached, ``st``'s index)."""
+    idx, val = st.outs[r].get(n, (_I32, _F64))
+    return idx, val, st.rinfo[r]["reached"], st.b
+
+
+def round_info(st, r):
+    """The statistics of round ``r`` of block ``st`` (small)."""
+    return st.rinfo[r]
+
+
+def finish_block(st):
+    """The block's inputs by the rule of :func:`symctl.solver.canonical_inputs`
+    (from its final values and its halo's), computed once."""
+    if st.inp is not None:
+        return st
+    from .kernels import blocks as KBk
+    from .kernels import boxsolve as KS
+
+    # the round state is no longer needed (a finished block is never stepped again)
+    st.cnt = st.act = None
+    st.hv = st.hx = st.tv = st.tx = None
+    state = np.zeros(st.st.shape[0], dtype=np.uint8)
+    state[(st.st == KBk.INNER) | (st.st == KBk.EDGE)] = 1
+    state[st.st == KBk.TARGET] = 2
+    inp = np.empty(st.st.shape[0], dtype=np.int32)
+    if st.kind == "ode":
+        S = st.S
+        trans, cls_coords, off_n, ext_n, vol = S[3], S[17], S[18], S[19], S[20]
+        dep = S[16]
+        counts_w = np.array(st.window.wn, dtype=np.int64)
+        wper = np.array(st.window.wper, dtype=np.uint8)
+        bad = KS.canonical_box(counts_w, wper, dep, trans, off_n, ext_n, vol, cls_coords, S[13],
+                               S[14], st.V, state, inp)
+    else:
+        nu, lptr, lsucc, cost, _, _ = st.C
+        bad = KS.canonical_csr(nu, lptr, lsucc, cost, st.V, state, inp)
+    if bad:
+        raise RuntimeError(f"block {st.b}: {bad} cells have a finite value that no input "
+                           "attains (the rounds did not reach the fixpoint: a bug)")
+    st.inp = inp
+    st.raw_target = np.unpackbits(st.classes["target_bits"], count=st.V.shape[0]).astype(bool)
+    return st
 
 
 def block_piece(st, a, z):
     """The block's results on the global cells ``a <= id < z``: (positions
     relative to ``a``, value, input, target, obstacle)."""
-    cache = st.classes.get("_piece_ids")
-    if cache is None:  # the block's cells sorted by global id, kept while the file is written
-        cells = st.block_cells()
-        gid = st.global_ids(cells)
-        order = np.argsort(gid, kind="stable")
-        cache = st.classes["_piece_ids"] = (cells[order], gid[order])
-    cells, gid = cache
-    lo_, hi_ = np.searchsorted(gid, a), np.searchsorted(gid, z)
-    cells, gid = cells[lo_:hi_], gid[lo_:hi_]
-    sel = np.ones(cells.shape[0], dtype=bool)
-    cells, gid = cells[sel], gid[sel]
-    code = st.bpos[cells]
+    from .kernels import blocks as KBk
+
+    finish_block(st)
+    if st.kind == "finite":
+        lo, hi = st.window.lo[0], st.window.hi[0]
+        a2, z2 = max(a, lo), min(z, hi)
+        if z2 <= a2:
+            return _I64, _F64, _I32, np.zeros(0, bool), np.zeros(0, bool)
+        cells = np.arange(a2 - lo, z2 - lo, dtype=np.int64)
+        gid = cells + lo
+    else:
+        gid = np.arange(a, z, dtype=np.int64)
+        gco = np.array(np.unravel_index(gid, st.plan.counts))
+        cells, ok = st.block_local(gco)
+        gid = gid[ok]
+        del gco
+    code = st.st[cells]
     V = st.V[cells].copy()
     inp = st.inp[cells].copy()
-    inp[code == TARGET] = -2
-    inp[~np.isfinite(V)] = -1
-    raw = np.unpackbits(st.classes["target_bits"], count=st.V.shape[0]).astype(bool)[cells]
-    return gid - a, V, inp, raw, code == OBSTACLE
+    return gid - a, V, inp, st.raw_target[cells], code == KBk.OBSTACLE
 
 
 def class_piece(st, which, a, z):
@@ -848,6 +975,130 @@ class LocalExecutor:
         return [f.value for f in futures]
 
 
+# ------------------------------------------------------------------ the schedule
+#: Seconds of work per block and round the schedule aims at.
+ROUND_SECONDS = 0.3
+#: Work (predecessor cells visited and box cells scanned) of a block's first
+#: round; the next EARLY_ROUNDS rounds double it, then each block's budget
+#: follows its measured seconds per round towards ROUND_SECONDS (by a factor
+#: of at most 4 per round).
+FIRST_BUDGET = 1 << 21
+EARLY_ROUNDS = 3
+#: A block waits for a neighbour when that neighbour's halo values improved
+#: at least DEPENDS times more of its cells than its values improved of the
+#: neighbour's (and at least DEPENDS_MIN cells).
+DEPENDS = 2.0
+DEPENDS_MIN = 16
+
+
+class Schedule:
+    """The rounds' bounds: per block a work budget and a value bound
+    ``theta``, the least over some of its senders ``c`` of the value ``c``
+    has reached plus an allowance (0: *waits* for ``c``; ``window``: a value
+    window).
+
+    At first every block keeps within a value window of its senders (so
+    that no block runs far ahead of the others on values that they will
+    lower), each window starting at the median running cost and doubling
+    while the block runs out of work before its budget.  The statistics then
+    show which way the values flow: block ``n`` *depends* on a sender ``c``
+    when ``c``'s halo values improved many more of ``n``'s cells than the
+    other way round; then ``n`` waits for ``c`` and ``c`` no longer keeps
+    within a window of ``n`` (a pipeline: ``c`` works on the values above,
+    ``n`` on the values that ``c`` has passed, and the halo values ``n``
+    receives arrive in order).  Waits follow a potential (the net
+    improvements a block received), so they never form a cycle.  A block
+    whose senders have all finished (nothing left, nothing sent) runs to the
+    end.  Any schedule gives the same values: it decides only how much work
+    is done twice and how long the workers wait.
+    """
+
+    def __init__(self, senders, budget=None, seconds=None, wait="auto", window=1.0):
+        """``budget``: a fixed work budget per round (tests); ``wait``:
+        ``"auto"`` (by the statistics), ``"none"`` (no bounds), ``"window"``
+        (value windows only) or ``"index"`` (every block waits for its
+        senders of lower index and is free of the others: tests);
+        ``window``: the first value window."""
+        self.B = len(senders)
+        self.senders = senders
+        self.dep = [dict() for _ in range(self.B)]
+        self.budget = [FIRST_BUDGET] * self.B
+        self.fixed = budget
+        self.seconds = ROUND_SECONDS if seconds is None else seconds
+        self.mode = wait
+        self.free = False
+        self.finished = [False] * self.B
+        self.seen = 0
+        self.window = [float(window)] * self.B
+        # per block, per sender: "wait", "window" or "free"
+        if wait == "index":
+            self.edge = [{c: ("wait" if c < n else "free") for c in senders[n]}
+                         for n in range(self.B)]
+        elif wait == "none":
+            self.edge = [{c: "free" for c in senders[n]} for n in range(self.B)]
+        else:
+            self.edge = [{c: "window" for c in senders[n]} for n in range(self.B)]
+
+    @property
+    def waits(self):
+        return [tuple(c for c, e in self.edge[n].items() if e == "wait") for n in range(self.B)]
+
+    def update(self, infos):
+        """Take the statistics of the latest round read (one dict per block)."""
+        self.seen += 1
+        for i in infos:
+            b = i["b"]
+            self.dep[b] = dict(i["dep"])
+            self.finished[b] = bool(i["idle"] and not i["sent"])
+            used = i["budget"]
+            if used is None or used < 0 or i["seconds"] <= 0:
+                continue
+            if i["work"] < used // 2 and not i["idle"] and i["theta"] < math.inf:
+                self.window[b] *= 2.0  # the window held too little work
+            if self.seen <= EARLY_ROUNDS:
+                self.budget[b] = 2 * used
+            elif i["work"] >= used:  # the round used its budget: scale it to the target time
+                f = min(4.0, max(0.25, self.seconds / i["seconds"]))
+                self.budget[b] = int(max(FIRST_BUDGET, used * f))
+        if self.mode == "auto":
+            self._orient()
+        # a round in which nobody could pop while some heaps are not empty
+        # (waits that block each other): the next round is free
+        self.free = (not all(i["idle"] for i in infos) and not any(i["work"] for i in infos)
+                     and not any(i["sent"] for i in infos))
+
+    def _orient(self):
+        B = self.B
+        D = self.dep
+        pot = [sum(D[n].get(c, 0) - D[c].get(n, 0) for c in self.senders[n]) for n in range(B)]
+        for n in range(B):
+            for c in self.senders[n]:
+                mine, theirs = D[n].get(c, 0), D[c].get(n, 0)
+                if mine >= DEPENDS_MIN and mine > DEPENDS * theirs and (pot[n], n) > (pot[c], c):
+                    self.edge[n][c] = "wait"
+                    if n in self.edge[c]:
+                        self.edge[c][n] = "free"
+
+    def ctrl(self, b, r, windows=None):
+        """The round's arguments of block ``b``: ``budget`` (work; -1: no
+        limit), ``bound`` (pairs ``(sender, allowance)``) and, in round 1, the
+        ``windows`` of every block."""
+        if self.fixed is not None:
+            budget = self.fixed
+        elif not self.senders[b] or all(self.finished[c] for c in self.senders[b]):
+            budget = -1  # no halo to wait for: the block's values come final
+        else:
+            budget = int(self.budget[b])
+        bound = ()
+        if not self.free:
+            bound = tuple((c, 0.0 if e == "wait" else self.window[b])
+                          for c, e in self.edge[b].items() if e != "free")
+        out = {"budget": budget, "bound": bound}
+        if windows is not None:
+            out["windows"] = windows
+        return out
+
+
 # ------------------------------------------------------------------ the loop
 @dataclass
 class RoundReport:
@@ -857,7 +1108,6 @@ class RoundReport:
     cut: str
     transitions: int
     rounds: int
-    block_rounds: int
     boundary_cells: int
     bytes_exchanged: int
     cells_exchanged: int
@@ -865,18 +1115,26 @@ class RoundReport:
     cells: int
     work: dict
     per_round: list
+    waits: list
 
     def as_dict(self):
         return {"blocks": self.blocks, "cut": self.cut, "rounds": self.rounds,
-                "block_rounds": self.block_rounds, "boundary_cells": self.boundary_cells,
+                "boundary_cells": self.boundary_cells,
                 "bytes_exchanged": self.bytes_exchanged, "cells_exchanged": self.cells_exchanged,
-                "window_cells": self.window_cells, "halo_ratio": self.window_cells / max(self.cells, 1),
-                "work": self.work, "work_per_transition": self.work["pred_entries"]
-                / max(self.transitions, 1), "per_round": self.per_round}
+                "window_cells": self.window_cells,
+                "halo_ratio": self.window_cells / max(self.cells, 1),
+                "work": self.work,
+                "work_per_transition": self.work["total"] / max(self.transitions, 1),
+                "waits": self.waits, "per_round": self.per_round}
 
 
-def run_rounds(spec_text, plan, ex, progress=None, submit_kw=None):
+def run_rounds(spec_text, plan, ex, progress=None, submit_kw=None, schedule=None):
     """Solve the blocks of ``plan`` round by round until no value changes.
+
+    Each round submits, per block, its round task (it takes the block's
+    state and its neighbours' messages of the round before), the messages it
+    sends and its statistics; the next round is submitted before this one's
+    statistics are read, so the workers never wait for the caller.
 
     Parameters
     ----------
@@ -886,65 +1144,100 @@ def run_rounds(spec_text, plan, ex, progress=None, submit_kw=None):
         ``ex.submit(fn, *args, **submit_kw)`` -> future, ``ex.gather(futures)``.
     progress : callable, optional
         ``progress(round, changed_cells)`` after each round.
+    submit_kw : dict, optional
+        Keyword arguments of every submit (``keys=True``: unique task keys;
+        ``worker_of``: ``worker_of(b)`` -> submit keywords that place block
+        ``b``'s first task).
+    schedule : dict, optional
+        Keyword arguments of :class:`Schedule` (budgets and waits).
 
     Returns
     -------
     (list of futures of BlockState, list of dict, RoundReport)
-        The blocks' final states (on the workers), their last infos, and
+        The blocks' final states (on the workers), their start infos, and
         the report.
     """
     kw = dict(submit_kw or {})
+    place = kw.pop("worker_of", None)
     B = plan.n_blocks
-    sts = [ex.submit(start_block, spec_text, plan, b, **_kw(kw, "start", b)) for b in range(B)]
-    infos = ex.gather([ex.submit(block_info, s, **_kw(kw, "info", b)) for b, s in enumerate(sts)])
+
+    def sub(fn, what, b, *args):
+        k = _kw(kw, what, b)
+        if what == "start" and place is not None:
+            k.update(place(b))
+        return ex.submit(fn, *args, **k)
+
+    t0 = time.perf_counter()
+    sts = [sub(start_block, "start", b, spec_text, plan, b) for b in range(B)]
+    infos = ex.gather([sub(start_info, "info", b, s) for b, s in enumerate(sts)])
+    t_start = time.perf_counter() - t0
     if plan.kind == "ode" and not any(i["any_valid"] for i in infos):
         raise SynthesisError("the dynamics are not finite at any cell and input: check the "
                              "dynamics expressions")
     windows = [i["window"] for i in infos]
     bcells, senders = boundary_cells(plan, windows)
-    per_round = [{"round": 1, "blocks": B, "changed": sum(i["changed"] for i in infos)}]
-    if progress:
-        progress(1, per_round[-1]["changed"])
-    block_rounds = B
-    rounds = 1
-    last = list(infos)
+    receivers = [[n for n in range(B) if b in senders[n]] for b in range(B)]
+    skw = dict(schedule or {})
+    skw.setdefault("window", float(np.median([i["cost_median"] for i in infos])))
+    sched = Schedule(senders, **skw)
+    outs = {}
+    pending = {}
+    per_round = []
+    last = None
+    r = 0
     while True:
-        active = {b for b in range(B) if last[b]["changed"] > 0}
-        todo = {}
+        r += 1
         for n in range(B):
-            srcs = [b for b in senders[n] if b in active]
-            if not srcs:
-                continue
-            msgs = [ex.submit(outbox, sts[b], windows[n], **_kw(kw, "outbox", b)) for b in srcs]
-            todo[n] = ex.submit(step_block, sts[n], *msgs, **_kw(kw, "step", n))
-        if not todo:
+            msgs = [outs[(c, r - 1, n)] for c in senders[n]] if r > 1 else []
+            ctrl = sched.ctrl(n, r, windows if r == 1 else None)
+            sts[n] = sub(step_block, "step", n, sts[n], r, ctrl, *msgs)
+        for b in range(B):
+            for n in receivers[b]:
+                outs[(b, r, n)] = sub(outbox, "outbox", b, sts[b], r, n)
+        pending[r] = [sub(round_info, "info", b, sts[b], r) for b in range(B)]
+        # the statistics of the round before (this one is queued behind it)
+        done = False
+        for q in sorted(k for k in pending if k < r):
+            got = ex.gather(pending.pop(q))
+            sched.update(got)
+            last = got
+            per_round.append(_round_summary(q, got))
+            if progress:
+                progress(q, sum(g["sent"] for g in got))
+            if all(g["idle"] for g in got) and not any(g["sent"] for g in got):
+                done = True
+        if done:
             break
-        rounds += 1
-        block_rounds += len(todo)
-        for n, f in todo.items():
-            sts[n] = f
-        got = ex.gather([ex.submit(block_info, todo[n], **_kw(kw, "info", n)) for n in todo])
-        for n in range(B):
-            last[n] = dict(last[n], changed=0)
-        for i in got:
-            last[i["b"]] = i
-        per_round.append({"round": rounds, "blocks": len(todo),
-                          "changed": sum(i["changed"] for i in got)})
-        if progress:
-            progress(rounds, per_round[-1]["changed"])
-    work = np.sum([i["work"] for i in last], axis=0).tolist()
+    # the round submitted last has nothing to do; wait for it
+    for q in sorted(pending):
+        got = ex.gather(pending.pop(q))
+        last = got
+        per_round.append(_round_summary(q, got))
+    from .kernels.blocks import ST_HALO, ST_HALO_LATE, ST_LATE, ST_POPS, ST_SCAN, ST_WORK
+
+    tot = np.sum([g["stats"] for g in last], axis=0)
     rep = RoundReport(
         blocks=B, cut=plan.describe(), transitions=int(sum(i["transitions"] for i in infos)),
-        rounds=rounds, block_rounds=block_rounds,
-        boundary_cells=bcells, bytes_exchanged=int(sum(i["received_bytes"] for i in last)),
-        cells_exchanged=int(sum(i["received_cells"] for i in last)),
-        window_cells=int(sum(i["window_cells"] for i in last)),
-        cells=int(sum(i["cells"] for i in last)),
-        work={"pred_entries": work[0], "box_cells_scanned": work[1], "pops": work[2],
-              "pair_evaluations": work[3], "fresh_solves": int(sum(i["redos"] for i in last)),
-              "block_seconds": float(sum(i["seconds"] for i in last))},
-        per_round=per_round)
-    return sts, last, rep
+        rounds=r, boundary_cells=bcells,
+        bytes_exchanged=int(sum(g["rx_bytes"] for g in last)),
+        cells_exchanged=int(sum(g["rx_cells"] for g in last)),
+        window_cells=int(sum(i["window_cells"] for i in infos)),
+        cells=int(sum(i["cells"] for i in infos)),
+        work={"total": int(tot[ST_WORK]), "pops": int(tot[ST_POPS]),
+              "late_pops": int(tot[ST_LATE]), "box_cells_scanned": int(tot[ST_SCAN]),
+              "halo_pops": int(tot[ST_HALO]), "late_halo_pops": int(tot[ST_HALO_LATE]),
+              "block_seconds": [round(float(i["total_seconds"]), 3) for i in last],
+              "block_cpu_seconds": [round(float(i["total_cpu_seconds"]), 3) for i in last],
+              "start_seconds": round(t_start, 3),
+              "rounds_seconds": round(time.perf_counter() - t0 - t_start, 3)},
+        per_round=per_round, waits=[list(w) for w in sched.waits])
+    return sts, infos, rep
+
+
+def _round_summary(q, got):
+    return {"round": q, "work": [g["work"] for g in got], "theta": [g["theta"] for g in got],
+            "reached": [g["reached"] for g in got], "sent": sum(g["sent"] for g in got),
+            "late": [g["stats"][1] for g in got], "seconds": [round(g["seconds"], 4) for g in got]}
 
 
 def _kw(kw, what, b):
@@ -1008,7 +1301,8 @@ def write_blocks(path, spec, plan, sts, ex, meta=None, progress=None, infos=None
     summ = {"inputs": int(nu), "winning_cells": 0, "target_cells": 0, "obstacle_cells": 0}
 
     def fill(f):
-        cuts = piece_bounds(N, B, _RAW_CHUNK)
+        # pieces of one HDF5 chunk: what a worker and the client hold at a time
+        cuts = piece_bounds(N, -(-N // _RAW_CHUNK), _RAW_CHUNK)
         for t, (a, z) in enumerate(zip(cuts[:-1], cuts[1:])):
             V = np.full(z - a, np.inf)
             inp = np.full(z - a, -1, dtype=np.int32)

@@ -102,30 +102,11 @@ def n_workers(client):
 
 def warm_kernels():
     """Compile (or load) the block kernels once in this process, so that
-    local workers find them in numba's on-disk cache."""
-    from .blocks import LocalExecutor, plan_blocks, run_rounds
-    from .spec import load_spec
+    local workers find them in numba's on-disk cache
+    (:func:`symctl.warmup.warm`, group ``blocks``)."""
+    from . import warmup
 
-    spec = load_spec(_WARM_SPEC, source="(warm-up)")
-    run_rounds(spec.text, plan_blocks(spec, 2), LocalExecutor())
-
-
-_WARM_SPEC = """\
-symctl: 1
-name: warm-up
-states:
-  - {name: x, lower: 0, upper: 1, width: 0.125}
-  - {name: h, lower: 0, upper: 1, cells: 4, periodic: true}
-inputs:
-  - {name: v, values: [-0.25, 0.25]}
-sampling_time: 1
-dynamics: {x: v, h: 0}
-growth_bound: {}
-target:
-  - {x: [0, 0.25]}
-obstacles:
-  - {x: [0.5, 0.6], h: [0, 0.2]}
-"""
+    warmup.warm(["blocks"])
 
 
 def _cluster_error(e, what):
@@ -174,7 +155,17 @@ def synthesize_blocks(spec, client, output, n_blocks=None, cut=None, progress=No
     workers = n_workers(client) if client is not None else 1
     B = n_blocks or workers
     plan = BL.plan_blocks(spec, B, cut)
-    kw = {"pure": False, "keys": True} if client is not None else None
+    kw = None
+    if client is not None:
+        addrs = sorted(client.scheduler_info().get("workers", {}))
+
+        def place(b):
+            # block b's first task on worker b mod W; the rounds follow its state
+            # (loosely: if that worker dies, Dask rebuilds the block elsewhere)
+            return ({"workers": [addrs[b % len(addrs)]], "allow_other_workers": True}
+                    if addrs else {})
+
+        kw = {"pure": False, "keys": True, "worker_of": place}
     cb = (lambda r, ch: progress("rounds", r, None)) if progress else None
     what = f"{spec.name}: distributed synthesis"
     try:

@@ -174,4 +174,10 @@ def growth_radius_batch(L, r0, w, tau):
     E = _expm_upper_nonneg_batch(B) * np.exp(-s * tau)[:, None, None] * (1.0 + 1e-14)
     v = np.concatenate([np.broadcast_to(np.asarray(r0, dtype=np.float64), (P, d)),
                         np.ones((P, 1))], axis=1)
-    return np.einsum("pij,pj->pi", E, v)[:, :d]
+    # E v, summed in one fixed order per row (elementwise operations only:
+    # einsum's order depends on the stack's size, and a block of a decomposed
+    # grid must compute the same bits as the whole grid)
+    out = E[:, :d, 0] * v[:, 0:1]
+    for j in range(1, d + 1):
+        out = out + E[:, :d, j] * v[:, j:j + 1]
+    return out

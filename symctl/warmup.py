@@ -23,6 +23,10 @@ Groups (:data:`GROUPS`):
     :func:`symctl.simulation.simulate` with obstacles injected during the
     run (the simulation itself is numpy; its injections run the insertion
     kernels).
+``blocks``
+    the block kernels of a decomposed synthesis (``--workers``,
+    :mod:`symctl.blocks`) on the same two problems cut into two blocks,
+    with every counter type.
 
 ``python -m symctl.warmup [GROUP ...]`` warms the named groups (default: all)
 and prints one line per group to stderr; ``make install`` runs it to fill
@@ -45,7 +49,7 @@ import time
 from .errors import InputError
 
 #: The kernel groups, in the order :func:`warm` runs them.
-GROUPS = ("solver", "insertion", "simulation")
+GROUPS = ("solver", "insertion", "simulation", "blocks")
 
 #: Modules that hold numba kernels.
 def _kernel_modules():
@@ -176,7 +180,40 @@ def _simulation():
                  injections=[Injection(step=1, boxes=(Box(_BOX_OBSTACLE),), mode=mode)])
 
 
-_RUN = {"solver": _solver, "insertion": _insertion, "simulation": _simulation}
+def _blocks():
+    """The block kernels of a decomposed synthesis (:mod:`symctl.blocks`):
+    the box and finite systems in two blocks each, every counter type."""
+    import numpy as np
+
+    from . import blocks as BL
+    from .kernels import blocks as KBk
+    from .spec import load_spec
+
+    for text in (_BOX_SPEC, _FINITE_SPEC):
+        spec = load_spec(text, source="symctl.warmup")
+        plan = BL.plan_blocks(spec, 2)
+        ex = BL.LocalExecutor()
+        sts, infos, _ = BL.run_rounds(spec.text, plan, ex, schedule={"budget": 50})
+        BL.gather_controller(plan, sts, ex)
+    # the other counter types (a box's largest volume decides: 1, 2 or 4 bytes)
+    st = BL.start_block(_BOX_SPEC, BL.plan_blocks(load_spec(_BOX_SPEC), 2), 0)
+    fst = BL.start_block(_FINITE_SPEC, BL.plan_blocks(load_spec(_FINITE_SPEC), 2), 0)
+    e64, f64 = np.zeros(0, dtype=np.int64), np.zeros(0)
+    stats = np.zeros(KBk.N_STATS, dtype=np.int64)
+    for dt in (np.uint8, np.uint16, np.int32):
+        cnt = st.cnt.astype(dt)
+        h = KBk.box_start(st.S, st.st, st.V.copy(), cnt, st.act.copy(), st.R.copy(), stats)
+        KBk.box_round(st.S, st.st, st.V.copy(), cnt, st.act.copy(), st.R.copy(), *h, 0.0,
+                      np.inf, -1, e64, f64, stats, st.dep_imp.copy(), st.chg)
+        fc = fst.cnt.astype(dt)
+        nu, lptr, lsucc, cost, pptr, px = fst.C
+        hv, hx, n = KBk.csr_start(nu, lptr, lsucc, cost, pptr, px, fst.st, fst.V.copy(), fc,
+                                  fst.R.copy(), stats)
+        KBk.csr_round(nu, lptr, lsucc, cost, pptr, px, fst.st, fst.V.copy(), fc, fst.R.copy(),
+                      hv, hx, n, 0.0, np.inf, -1, e64, f64, stats, fst.dep_imp.copy(), fst.chg)
+
+
+_RUN = {"solver": _solver, "insertion": _insertion, "simulation": _simulation, "blocks": _blocks}
 
 
 def warm(groups=None, progress=None):

@@ -27,20 +27,20 @@ from symctl.synthesis import synthesize
 
 
 # ------------------------------------------------------------------ oracle
-def block_solve(spec, n_blocks, cut=None, out=None):
+def block_solve(spec, n_blocks, cut=None, out=None, schedule=None):
     plan = BL.plan_blocks(spec, n_blocks, cut)
     ex = BL.LocalExecutor()
-    sts, infos, rep = BL.run_rounds(spec.text, plan, ex)
+    sts, infos, rep = BL.run_rounds(spec.text, plan, ex, schedule=schedule)
     if out is not None:
         BL.write_blocks(out, spec, plan, sts, ex, infos=infos)
     return BL.gather_controller(plan, sts, ex) + (rep, plan)
 
 
-def check_against_inprocess(spec, n_blocks, cut=None):
+def check_against_inprocess(spec, n_blocks, cut=None, schedule=None):
     art, srep = synthesize(spec)
     with tempfile.TemporaryDirectory() as tmp:
         out = os.path.join(tmp, "blocks.h5")
-        V, inp, tgt, obs, rep, plan = block_solve(spec, n_blocks, cut, out=out)
+        V, inp, tgt, obs, rep, plan = block_solve(spec, n_blocks, cut, out=out, schedule=schedule)
         got = artifact.load(out)
     assert plan.n_blocks == n_blocks or spec.kind == "finite"
     np.testing.assert_array_equal(V, art.controller.value)  # bit for bit (inf included)
@@ -221,47 +221,61 @@ def test_block_window_reach_covers_every_successor():
     spec = load_spec("specs/tiny/bicycle-small.yaml")
     art, _ = synthesize(spec)
     ab = art.abstraction
+    g = ab.grid
     plan = BL.plan_blocks(spec, 4)
     for b in range(plan.n_blocks):
-        st_ = BL._box_block(spec, plan, b)
-        w = st_.window
-        cells = st_.global_ids(st_.block_cells())
+        w = BL._box_block(spec, plan, b).window
+        lo, hi = plan.block_range(b)
+        cells = np.ravel_multi_index(np.meshgrid(*[np.arange(lo[i], hi[i]) for i in range(g.ndim)],
+                                                 indexing="ij"), tuple(g.counts)).reshape(-1)
         for x in cells[:: max(1, cells.size // 200)]:
             for u in range(ab.n_inputs):
-                lo, ext, ok = ab.successor_box(int(x), u)
+                blo, ext, ok = ab.successor_box(int(x), u)
                 if not ok:
                     continue
-                box = np.array(np.meshgrid(*[np.arange(lo[i], lo[i] + ext[i])
-                                             for i in range(len(lo))], indexing="ij"))
-                gco = box.reshape(len(lo), -1)
-                gco = np.where(ab.grid.periodic[:, None], np.mod(gco, ab.grid.counts[:, None]),
-                               gco)
-                assert (w.local_of_global(gco, plan.counts, plan.periodic) >= 0).all()
-
-
-def test_rounds_that_solve_afresh_give_the_same_controller(monkeypatch):
-    # every later round stops at once and the block is solved afresh with its
-    # current halo: still the least fixpoint, and the same inputs
-    monkeypatch.setattr(BL, "REDO_AFTER", 0.0)
-    monkeypatch.setattr(BL, "REDO_MIN", 0)
-    for path, nb in (("specs/tiny/demo.yaml", 4), ("specs/fig3.yaml", 3)):
-        rep = check_against_inprocess(load_spec(path), nb)
-        assert rep.rounds > 1 and rep.work["fresh_solves"] > 0
+                for i in range(g.ndim):
+                    idx = np.arange(blo[i], blo[i] + ext[i])
+                    if g.periodic[i]:
+                        idx = np.mod(idx, g.counts[i])
+                    assert (w.dim_index(i, idx, g.counts[i], g.periodic[i]) >= 0).all()
 
 
 @pytest.mark.property
-@prop_settings(25)
-@given(ode_specs())
-def test_random_ode_specs_solved_afresh(case):
+@prop_settings(60)
+@given(ode_specs(), st.sampled_from([1, 5, 40, 1000]), st.sampled_from(["none", "index", "auto"]))
+def test_random_ode_specs_any_schedule(case, budget, wait):
+    # tiny work budgets: many rounds, blocks far ahead of each other, halo
+    # values that arrive late (the late path), waits: the same controller
     text, nb = case
     spec = load_spec(text)
     try:
         plan = BL.plan_blocks(spec, nb)
     except InputError:
         return
-    saved = BL.REDO_AFTER, BL.REDO_MIN
-    BL.REDO_AFTER, BL.REDO_MIN = 0.0, 0
-    try:
-        check_against_inprocess(spec, plan.n_blocks)
-    finally:
-        BL.REDO_AFTER, BL.REDO_MIN = saved
+    check_against_inprocess(spec, plan.n_blocks, schedule={"budget": budget, "wait": wait})
+
+
+@pytest.mark.property
+@prop_settings(60)
+@given(finite_specs(), st.sampled_from([1, 3, 1000]), st.sampled_from(["none", "index", "auto"]))
+def test_random_finite_specs_any_schedule(case, budget, wait):
+    text, nb = case
+    check_against_inprocess(load_spec(text), nb, schedule={"budget": budget, "wait": wait})
+
+
+def test_late_halo_values_are_exercised():
+    # the blocks race (no waits, small budgets): halo values arrive after the
+    # block has passed them, and the late path repairs the values
+    spec = load_spec("specs/tiny/demo.yaml")
+    rep = check_against_inprocess(spec, 4, schedule={"budget": 200, "wait": "none"})
+    assert rep.work["late_halo_pops"] > 0 and rep.work["late_pops"] > rep.work["late_halo_pops"]
+    assert rep.rounds > 5
+
+
+def test_waiting_blocks_receive_halo_values_in_order():
+    # a pipeline along x1 (every block waits for the lower ones): what a block
+    # receives it has not passed yet, so its halo values arrive in order
+    spec = load_spec("specs/tiny/demo.yaml")
+    rep = check_against_inprocess(spec, 3, BL.parse_cut("x1", spec.state_names),
+                                  schedule={"budget": 500, "wait": "index"})
+    assert rep.work["halo_pops"] > 0

@@ -226,6 +226,26 @@ def test_cli_simulate_batches_equal_in_process(tmp_path):
     assert json.loads(j.stdout)["runs"] == 300
 
 
+@pytest.mark.cli
+def test_cli_simulate_batches_with_noise_and_injections(tmp_path):
+    # every option of simulate together with batches: the measurement noise
+    # (a controller with a measurement error) and an obstacle injected
+    # mid-run (each batch patches its own copy; on a worker after the
+    # warm-up): the same runs in-process and on the cluster
+    out = tmp_path / "noisy.h5"
+    assert _run("synthesize", "specs/tiny/noisy-corridor.yaml", "-o", out, "-q").returncode == 0
+    args = ["simulate", out, "--runs", "60", "--seed", "3", "--batch-size", "25", "--steps", "40",
+            "--measurement-noise", "worst-corner", "--inject", "4:x1=0.5:0.9,x2=0.5:0.9"]
+    a = _run(*args, "-o", tmp_path / "a.csv")
+    b = _run(*args, "--workers", "2", "-o", tmp_path / "b.csv")
+    assert a.returncode == 0 and b.returncode == 0, a.stderr + b.stderr
+    text = (tmp_path / "a.csv").read_text()
+    assert text == (tmp_path / "b.csv").read_text()
+    assert "measured_x1" in text.splitlines()[0] and ",injected" in text
+    j = json.loads(_run(*args, "--workers", "2", "--json").stdout)
+    assert j["runs"] == 60 and j["insertions"] and j["insertions"][0]["latency_ms"] > 0
+
+
 def test_simulate_batches_function(client, tmp_path):
     from symctl.simulation import batches, concat, simulate, winning_starts
 

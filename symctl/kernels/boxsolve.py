@@ -274,6 +274,120 @@ def _grow(hv, hx, n, room):
 
 
 @njit(cache=True, nogil=True)
+def trans_tables(counts, periodic, trans, off_n, ext_n):
+    """The translation sub-grid of the internal layout and its box tables.
+
+    Returns ``tcount``, ``tper``, ``ts`` (ntd,) (counts, periodicity and
+    strides of the translation dimensions, ``ntd = max(nt, 1)``), ``T`` (the
+    number of cells of the sub-grid), ``tof``/``tex`` (C * nu * ntd,) int32 (the
+    offsets and extents of the translation dimensions per (class, input),
+    ``[(k * nu + u) * nt + b]``) and ``tlo``/``thi`` (the same shape: the
+    translation indices whose box stays inside the domain).
+    """
+    C, nu, d = ext_n.shape
+    nt = trans.shape[0]
+    ntd = max(nt, 1)
+    T = 1
+    for b in range(nt):
+        T *= counts[trans[b]]
+    tcount = np.ones(ntd, dtype=np.int64)
+    tper = np.zeros(ntd, dtype=np.uint8)
+    ts = np.ones(ntd, dtype=np.int64)
+    for b in range(nt):
+        tcount[b] = counts[trans[b]]
+        tper[b] = periodic[trans[b]]
+    for b in range(nt - 2, -1, -1):
+        ts[b] = ts[b + 1] * tcount[b + 1]
+    tof = np.empty(C * nu * ntd, dtype=np.int32)
+    tex = np.empty(C * nu * ntd, dtype=np.int32)
+    for k in range(C):
+        for u in range(nu):
+            for b in range(nt):
+                tof[(k * nu + u) * nt + b] = off_n[k, u, trans[b]]
+                tex[(k * nu + u) * nt + b] = ext_n[k, u, trans[b]]
+    tlo = np.zeros(C * nu * ntd, dtype=np.int32)
+    thi = np.zeros(C * nu * ntd, dtype=np.int32)
+    for k in range(C):
+        for u in range(nu):
+            for b in range(nt):
+                ku = (k * nu + u) * nt + b
+                nb = tcount[b]
+                if tper[b]:
+                    tlo[ku] = 0
+                    thi[ku] = nb - 1
+                else:
+                    tlo[ku] = max(0, -tof[ku])
+                    thi[ku] = min(nb - 1, nb - tof[ku] - tex[ku])
+    return tcount, tper, ts, T, tof, tex, tlo, thi
+
+
+@njit(cache=True, nogil=True)
+def gmin_per_class(cost):
+    """The least cost of each cost class over all inputs (a lower bound of
+    the available ones): (n_cost_class,) float64."""
+    nc, nu = cost.shape
+    gminc = np.empty(nc, dtype=np.float64)
+    for c in range(nc):
+        g = INF
+        for u in range(nu):
+            if cost[c, u] < g:
+                g = cost[c, u]
+        gminc[c] = g
+    return gminc
+
+
+@njit(cache=True, nogil=True)
+def pred_room(inv_ptr, inv_k, ext_n, trans, nu, C):
+    """Predecessor cells per cell of each class, over all inputs (an upper
+    bound: the boxes before clipping at the domain): ``(per class (C,) int64,
+    their maximum)``; the heaps' headroom per finalized cell."""
+    nt = trans.shape[0]
+    per = np.zeros(C, dtype=np.int64)
+    room = 0
+    for q in range(C):
+        m = 0
+        for u in range(nu):
+            for e in range(inv_ptr[q * nu + u], inv_ptr[q * nu + u + 1]):
+                w = 1
+                for b in range(nt):
+                    w *= ext_n[inv_k[e], u, trans[b]]
+                m += w
+        per[q] = m
+        if m > room:
+            room = m
+    return per, room
+
+
+@njit(cache=True, nogil=True)
+def init_counters(vol, tcount, tlo, thi, nt, T, cnt):
+    """Counters ``cnt[x * nu + u]`` in the internal layout: the box volume
+    where the pair does not fail, else 0 (per pair, the translation indices
+    whose box stays inside the domain; ``nt`` translation dimensions, ``T``
+    cells in their sub-grid, tables of :func:`trans_tables`)."""
+    C, nu = vol.shape
+    tj = np.zeros(max(nt, 1), dtype=np.int64)
+    x = 0
+    for k in range(C):
+        for b in range(nt):
+            tj[b] = 0
+        for t in range(T):
+            for u in range(nu):
+                cv = vol[k, u]
+                ku = (k * nu + u) * nt
+                for b in range(nt):
+                    if tj[b] < tlo[ku + b] or tj[b] > thi[ku + b]:
+                        cv = 0
+                        break
+                cnt[x] = cv
+                x += 1
+            for b in range(nt - 1, -1, -1):
+                tj[b] += 1
+                if tj[b] < tcount[b]:
+                    break
+                tj[b] = 0
+
+
+@njit(cache=True, nogil=True)
 def dijkstra_box(counts, periodic, dep, trans, off_n, ext_n, vol, inv_ptr, inv_k, ccls, cost,
                  state, V, cnt, prog):
     """Worst-case shortest paths to the target on a whole grid, values only:
@@ -312,88 +426,17 @@ def dijkstra_box(counts, periodic, dep, trans, off_n, ext_n, vol, inv_ptr, inv_k
     """
     C, nu, d = ext_n.shape
     nt = trans.shape[0]
-    T = 1
-    for b in range(nt):
-        T *= counts[trans[b]]
+    tcount, tper, ts, T, tof, tex, tlo, thi = trans_tables(counts, periodic, trans, off_n, ext_n)
     N = C * T
     ntd = max(nt, 1)
-    tcount = np.ones(ntd, dtype=np.int64)
-    tper = np.zeros(ntd, dtype=np.uint8)
-    ts = np.ones(ntd, dtype=np.int64)
-    for b in range(nt):
-        tcount[b] = counts[trans[b]]
-        tper[b] = periodic[trans[b]]
-    for b in range(nt - 2, -1, -1):
-        ts[b] = ts[b + 1] * tcount[b + 1]
-    # gmin per cost class (over all inputs: a lower bound of the available ones)
-    nc = cost.shape[0]
-    gminc = np.empty(nc, dtype=np.float64)
-    for c in range(nc):
-        g = INF
-        for u in range(nu):
-            if cost[c, u] < g:
-                g = cost[c, u]
-        gminc[c] = g
-    # offsets and extents of the translation dimensions, per (class, input)
-    tof = np.empty(C * nu * ntd, dtype=np.int32)
-    tex = np.empty(C * nu * ntd, dtype=np.int32)
-    for k in range(C):
-        for u in range(nu):
-            for b in range(nt):
-                tof[(k * nu + u) * nt + b] = off_n[k, u, trans[b]]
-                tex[(k * nu + u) * nt + b] = ext_n[k, u, trans[b]]
-    # predecessors per cell (all inputs): the heaps' headroom
-    room = 1
-    for q in range(C):
-        m = 0
-        for u in range(nu):
-            for e in range(inv_ptr[q * nu + u], inv_ptr[q * nu + u + 1]):
-                w = 1
-                for b in range(nt):
-                    w *= ext_n[inv_k[e], u, trans[b]]
-                m += w
-        if m > room:
-            room = m
+    gminc = gmin_per_class(cost)
+    room = max(1, pred_room(inv_ptr, inv_k, ext_n, trans, nu, C)[1])
     sj = np.zeros(ntd, dtype=np.int64)
     plo = np.zeros(ntd, dtype=np.int64)
     pex = np.zeros(ntd, dtype=np.int64)
     idx = np.zeros(ntd, dtype=np.int64)
-    tj = np.zeros(ntd, dtype=np.int64)
-
     # ---- counters: the box volume where the pair does not fail, else 0
-    # (per pair, the translation indices whose box stays inside the domain)
-    tlo = np.zeros(C * nu * ntd, dtype=np.int32)
-    thi = np.zeros(C * nu * ntd, dtype=np.int32)
-    for k in range(C):
-        for u in range(nu):
-            for b in range(nt):
-                ku = (k * nu + u) * nt + b
-                nb = tcount[b]
-                if tper[b]:
-                    tlo[ku] = 0
-                    thi[ku] = nb - 1
-                else:
-                    tlo[ku] = max(0, -tof[ku])
-                    thi[ku] = min(nb - 1, nb - tof[ku] - tex[ku])
-    x = 0
-    for k in range(C):
-        for b in range(nt):
-            tj[b] = 0
-        for t in range(T):
-            for u in range(nu):
-                cv = vol[k, u]
-                ku = (k * nu + u) * nt
-                for b in range(nt):
-                    if tj[b] < tlo[ku + b] or tj[b] > thi[ku + b]:
-                        cv = 0
-                        break
-                cnt[x] = cv
-                x += 1
-            for b in range(nt - 1, -1, -1):
-                tj[b] += 1
-                if tj[b] < tcount[b]:
-                    break
-                tj[b] = 0
+    init_counters(vol, tcount, tlo, thi, nt, T, cnt)
 
     # ---- the active bitmap, values, targets
     nw = (N >> 6) + 2
