@@ -28,6 +28,20 @@ the controller sees a measurement within ``z`` of the true state.
 Beyond SCOTS, the radius is inflated by an estimate of the RK4 truncation
 error (twice the difference between ``substeps`` and ``2*substeps``), and the
 growth bound is integrated by an upper-bounding matrix exponential.
+
+Affine dynamics
+---------------
+When ``f`` is affine in the state for every input (its symbolic Jacobian
+reads no state, and no state enters a function that is undefined somewhere:
+a divisor, a power, ``log``, ``sqrt``, ...), one RK4 step is an affine map,
+and so are ``substeps`` of them: ``phi(x) = phi(c) + P (x - c)``.
+:func:`affine_maps` computes ``P`` and ``phi(c)`` per input from ``d + 1``
+integrated points (``c`` the domain's centre), for ``substeps`` and
+``2*substeps``, and the abstraction applies them to every cell centre
+instead of integrating each one (SCOTS's dcdc converter: 1.3 million pairs).
+The result differs from integrating each centre by rounding only; a bound
+of that rounding (``64`` ulps of the terms of the affine map) is added to
+the truncation estimate.
 """
 
 from __future__ import annotations
@@ -36,9 +50,19 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .derivative import NotDifferentiable, depends, diff
 from .dynamics import growth_radius, growth_radius_batch, rk4
 from .errors import SynthesisError
 from .grid import Grid
+
+#: Functions (and operators) whose argument may not be a state in an affine
+#: vector field handled by :func:`affine_maps`: undefined or discontinuous
+#: somewhere (a state there would make some cell's successor undefined).
+_PARTIAL = frozenset({"/", "**", "%", "log", "log10", "sqrt", "asin", "acos", "tan", "atan2",
+                      "mod", "floor", "ceil", "sign"})
+
+#: Rounding allowance of the affine maps, in units of the terms' magnitude.
+AFFINE_ULPS = 64
 
 #: Relative inflation of the radius at the start and at the end (SCOTS: 1e-10).
 MARGIN = 1e-10
@@ -181,6 +205,71 @@ def _box_offsets(disp, radius, width, counts, periodic):
     return lo.astype(np.int32), ext.astype(np.int32)
 
 
+def is_affine(trees, state_names):
+    """Whether the vector field (trees with definitions inlined) is affine in
+    the state for every fixed input: every partial derivative reads no
+    state, and no state enters a function in :data:`_PARTIAL` (a divisor
+    that reads a state counts; a numerator does not).  bool."""
+    states = set(state_names)
+
+    def partial_of_state(n):
+        if not n.args:
+            return False
+        if n.op == "/":
+            if n.args[1].names() & states:
+                return True
+        elif n.op in _PARTIAL and any(a.names() & states for a in n.args):
+            return True
+        return any(partial_of_state(a) for a in n.args)
+
+    for t in trees:
+        if partial_of_state(t):
+            return False
+        for x in state_names:
+            try:
+                dt = diff(t, x)
+            except NotDifferentiable:
+                return False
+            if any(depends(dt, y) for y in state_names):
+                return False
+    return True
+
+
+def affine_maps(spec, U, centre, scale):
+    """The RK4 maps of an affine vector field, per input, for ``substeps``
+    and ``2 * substeps``: ``phi(x) = phi_c + P (x - centre)``.
+
+    Parameters
+    ----------
+    spec : OdeSpec
+    U : ndarray (nu, m)
+    centre : ndarray (d,)
+    scale : ndarray (d,)
+        Step of the difference quotients per dimension (the domain's width).
+
+    Returns
+    -------
+    (P1, c1, P2, c2, mag) : ndarray (nu, d, d), (nu, d), (nu, d, d), (nu, d), (nu, d)
+        ``mag`` bounds the magnitude of the terms (``|phi_c| + |P| scale``),
+        for the rounding allowance.
+    """
+    nu, d = U.shape[0], centre.shape[0]
+    pts = np.repeat(centre[:, None], d + 1, axis=1)  # (d, d + 1)
+    pts[np.arange(d), np.arange(1, d + 1)] += scale
+    x0 = np.repeat(pts[None], nu, axis=0).transpose(1, 0, 2).reshape(d, nu * (d + 1))
+    uu = np.repeat(U.T, d + 1, axis=1)
+    out = []
+    with np.errstate(all="ignore"):
+        for n in (spec.substeps, 2 * spec.substeps):
+            x1 = rk4(spec.f, x0, uu, spec.tau, n).reshape(d, nu, d + 1).transpose(1, 0, 2)
+            phi_c = x1[:, :, 0]  # (nu, d)
+            P = (x1[:, :, 1:] - phi_c[:, :, None]) / scale[None, None, :]
+            out += [P, phi_c]
+    P1, c1, P2, c2 = out
+    mag = np.abs(c1) + np.abs(c2) + (np.abs(P1) + np.abs(P2)) @ scale
+    return P1, c1, P2, c2, mag
+
+
 def build_abstraction(spec, progress=None, chunk=1 << 18):
     """Compute the growth-bound abstraction of an :class:`~symctl.spec.OdeSpec`.
 
@@ -234,36 +323,54 @@ def build_abstraction(spec, progress=None, chunk=1 << 18):
     off_lo = np.empty((n_class, nu, d), dtype=np.int32)
     ext = np.empty((n_class, nu, d), dtype=np.int32)
     valid = np.empty((n_class, nu), dtype=bool)
-    pair_cls = np.repeat(np.arange(n_class), nu)
-    pair_u = np.tile(np.arange(nu), n_class)
-    done = 0
+    trees = getattr(spec, "dynamics_trees", None)
+    affine = None
+    if trees is not None and total > 64 and is_affine(trees, spec.state_names):
+        mid = (grid.lower + grid.upper) / 2
+        affine = (mid,) + affine_maps(spec, U, mid, grid.upper - grid.lower)
+        if not all(np.all(np.isfinite(a)) for a in affine[1:]):
+            affine = None  # (undefined for some input: integrate each pair)
+    eps = np.finfo(np.float64).eps
+    step = max(1, chunk // nu)  # classes per chunk, every input
     with np.errstate(all="ignore"):
-        for s in range(0, total, chunk):
-            e = min(total, s + chunk)
-            kc, ku = pair_cls[s:e], pair_u[s:e]
-            x0 = centres[kc].T
-            uu = U[ku].T
-            x1 = rk4(spec.f, x0, uu, spec.tau, spec.substeps)
-            x2 = rk4(spec.f, x0, uu, spec.tau, 2 * spec.substeps)
-            disp = (x1 - x0).T
-            trunc = 2.0 * np.abs(x1 - x2).T
-            ok = np.all(np.isfinite(disp), axis=1) & np.all(np.isfinite(trunc), axis=1)
-            disp = np.where(ok[:, None], disp, 0.0)
-            trunc = np.where(ok[:, None], trunc, 0.0)
+        for s in range(0, n_class, step):
+            e = min(n_class, s + step)
+            nc = e - s
+            c = centres[s:e]  # (nc, d)
+            if affine is not None:
+                mid, P1, c1, P2, c2, mag = affine
+                dx = c - mid
+                x1 = c1[None] + np.einsum("uij,cj->cui", P1, dx)  # (nc, nu, d)
+                x2 = c2[None] + np.einsum("uij,cj->cui", P2, dx)
+                disp = x1 - c[:, None, :]
+                trunc = 2.0 * np.abs(x1 - x2) + AFFINE_ULPS * eps * (mag[None] + np.abs(c)[:, None])
+            else:
+                x0 = np.repeat(c, nu, axis=0).T  # (d, nc * nu), class-major
+                uu = np.tile(U, (nc, 1)).T
+                x1 = rk4(spec.f, x0, uu, spec.tau, spec.substeps)
+                x2 = rk4(spec.f, x0, uu, spec.tau, 2 * spec.substeps)
+                disp = (x1 - x0).T.reshape(nc, nu, d)
+                trunc = 2.0 * np.abs(x1 - x2).T.reshape(nc, nu, d)
+            ok = np.all(np.isfinite(disp), axis=2) & np.all(np.isfinite(trunc), axis=2)
+            if not ok.all():
+                disp = np.where(ok[..., None], disp, 0.0)
+                trunc = np.where(ok[..., None], trunc, 0.0)
             if per_class:
+                kc = np.repeat(np.arange(s, e), nu)
+                ku = np.tile(np.arange(nu), nc)
                 bl, bh = gb.initial_boxes(centres[kc], r_cls)
-                Lp, _, _ = gb.bound(bl, bh, uu)
+                Lp, _, _ = gb.bound(bl, bh, U[ku].T)
                 rp = growth_radius_batch(Lp, r0, w, spec.tau) + MARGIN * width + z
                 np.maximum.at(radius, ku, rp)
+                rp = rp.reshape(nc, nu, d)
             else:
-                rp = radius[ku]
+                rp = radius[None]
             lo, ex = _box_offsets(disp, rp + trunc, width, grid.counts, grid.periodic)
-            off_lo[kc, ku] = lo
-            ext[kc, ku] = ex
-            valid[kc, ku] = ok
-            done = e
+            off_lo[s:e] = lo
+            ext[s:e] = ex
+            valid[s:e] = ok
             if progress:
-                progress(done, total)
+                progress(e * nu, total)
 
     if not valid.any():
         k, u = 0, 0

@@ -30,11 +30,16 @@ from . import __version__
 from .abstraction import BoxAbstraction
 from .errors import ArtifactError, ArtifactWriteError
 from .grid import Grid
+from .safety import SafetyController
 from .solver import Controller, CsrArrays
 
 FORMAT_NAME = "symctl-controller"
 FORMAT_MAJOR = 1
-FORMAT_MINOR = 1
+FORMAT_MINOR = 2
+
+#: Objectives a controller file may hold (root attribute ``objective``, since
+#: format 1.2; absent: reach-avoid).
+OBJECTIVES = ("reach-avoid", "safety")
 
 #: HDF5 file format versions written: those of HDF5 1.10, whose metadata
 #: (superblock, object headers with the attributes, chunk indexes) carry
@@ -63,21 +68,31 @@ class Artifact:
     state_names, input_names : tuple of str
     target, obstacle : ndarray (N,), bool
         ``obstacle`` includes every obstacle inserted since synthesis.
-    controller : Controller
+        ``target`` is all false for a safety controller.
+    controller : Controller or SafetyController
+        A :class:`~symctl.safety.SafetyController` (the permissive input sets)
+        when ``objective == "safety"``.
     optimal : bool
         Whether ``controller.value`` is the optimal value function of the
-        current obstacle set (false after a stopgap insertion).
-    value_semantics : {"optimal", "lower-bound", "closed-loop", "stale"}
+        current obstacle set (false after a stopgap insertion); for a safety
+        controller, whether it is the maximal one (always true: an insertion
+        shrinks it to the maximal one again).
+    value_semantics : {"optimal", "lower-bound", "closed-loop", "stale", "safety"}
         What ``controller.value`` is: the optimal values; after stopgap
         insertions into an optimal file, a lower bound of the new optimum
         (exact ``inf`` where the symbol was lost); with re-evaluation, the
         worst-case cost of the patched closed loop; "stale" when stopgap
         insertions with and without re-evaluation were mixed (the values are
-        neither).
+        neither); "safety" for a safety controller (0 on the winning set,
+        ``inf`` elsewhere).
     history : list of dict
         Inserted obstacles, oldest first.
     meta : dict
         Root attributes read from the file (versions, creation time, ...).
+    objective : {"reach-avoid", "safety"}
+    safe : ndarray (N,), bool, or None
+        A safety controller's safe set (inner approximation, obstacles not
+        removed); ``None`` for reach-avoid.
     """
 
     kind: str
@@ -94,6 +109,13 @@ class Artifact:
     value_semantics: str = "optimal"
     history: list = field(default_factory=list)
     meta: dict = field(default_factory=dict)
+    objective: str = "reach-avoid"
+    safe: Optional[np.ndarray] = None
+
+    @property
+    def safety(self) -> bool:
+        """Whether this is a safety (invariance) controller."""
+        return self.objective == "safety"
 
     @property
     def n_cells(self) -> int:
@@ -149,6 +171,27 @@ def _input_dtype(n_inputs):
     return np.int32
 
 
+def pack_allowed(allowed):
+    """The permissive input sets as stored in ``/controller/allowed``: bit
+    ``u % 8`` of byte ``u // 8`` of row ``x`` is input ``u`` at cell ``x``
+    (little bit order), padding bits 0.
+
+    Parameters
+    ----------
+    allowed : ndarray (N, nu), bool
+
+    Returns
+    -------
+    ndarray (N, ceil(nu / 8)), uint8
+    """
+    return np.packbits(np.asarray(allowed, dtype=bool), axis=1, bitorder="little")
+
+
+def unpack_allowed(packed, nu):
+    """Inverse of :func:`pack_allowed`: (N, nu) bool."""
+    return np.unpackbits(packed, axis=1, count=nu, bitorder="little").astype(bool)
+
+
 def _write(f, a: Artifact):
     f.attrs["format"] = FORMAT_NAME
     f.attrs["format_major"] = FORMAT_MAJOR
@@ -162,6 +205,7 @@ def _write(f, a: Artifact):
     f.attrs["spec_sha256"] = a.spec_sha256
     f.attrs["state_names"] = json.dumps(list(a.state_names))
     f.attrs["input_names"] = json.dumps(list(a.input_names))
+    f.attrs["objective"] = a.objective
     for k in ("synthesis_seconds",):
         if k in a.meta:
             f.attrs[k] = a.meta[k]
@@ -196,6 +240,8 @@ def _write(f, a: Artifact):
     sets = f.create_group("sets")
     _ds(sets, "target", a.target.astype(np.uint8))
     _ds(sets, "obstacle", a.obstacle.astype(np.uint8))
+    if a.safety:
+        _ds(sets, "safe", a.safe.astype(np.uint8))
     c = f.create_group("controller")
     c.attrs["optimal"] = bool(a.optimal)
     c.attrs["value_semantics"] = a.value_semantics
@@ -204,6 +250,8 @@ def _write(f, a: Artifact):
     # patching a large controller in place
     _ds(c, "value", a.controller.value, compress=False)
     _ds(c, "input", a.controller.input.astype(_input_dtype(a.n_inputs)))
+    if a.safety:
+        _ds(c, "allowed", pack_allowed(a.controller.allowed))
     h = f.create_group("history")
     h.attrs["insertions"] = json.dumps(a.history, default=_json_default)
     # the attributes' own checksum (variable-length strings live in HDF5's
@@ -287,7 +335,10 @@ _REQUIRED = {
     "finite": {"transitions/succ_ptr": 1, "transitions/succ": 1, "transitions/cost": 1},
 }
 #: Datasets a file may hold (absent: the default the reader documents).
-_OPTIONAL = {"ode": {"transitions/measurement_error": 1}, "finite": {}}
+_OPTIONAL = {"ode": {"transitions/measurement_error": 1, "sets/safe": 1, "controller/allowed": 2},
+             "finite": {"sets/safe": 1, "controller/allowed": 2}}
+#: Optional datasets a safety controller must hold.
+_SAFETY = ("sets/safe", "controller/allowed")
 _COMMON = {"sets/target": 1, "sets/obstacle": 1, "controller/value": 1, "controller/input": 1}
 
 #: What each dataset must hold: "int", "float" or "bool" (an integer type holding 0/1).
@@ -298,14 +349,15 @@ _KINDS = {"grid/lower": "float", "grid/upper": "float", "grid/counts": "int",
           "transitions/radius": "float", "transitions/succ_ptr": "int",
           "transitions/succ": "int", "sets/target": "bool", "sets/obstacle": "bool",
           "controller/value": "float", "controller/input": "int",
-          "transitions/measurement_error": "float"}
+          "transitions/measurement_error": "float", "sets/safe": "bool",
+          "controller/allowed": "int"}
 
 #: The largest grid (cells) and the most inputs a controller file may have:
 #: the kernels index cells and classes with 32-bit integers.
 MAX_CELLS = 2**31 - 1
 MAX_INPUTS = 2**31 - 1
 
-VALUE_SEMANTICS = ("optimal", "lower-bound", "closed-loop", "stale")
+VALUE_SEMANTICS = ("optimal", "lower-bound", "closed-loop", "stale", "safety")
 
 
 class _Damaged(Exception):
@@ -553,6 +605,52 @@ def _validate_common(arrays, N, nu):
                  f"-2 (target), -1 (no input) or an input 0 .. {nu - 1}")
 
 
+def _validate_safety(arrays, N, nu, semantics):
+    """The datasets of a safety controller: the safe set, the packed
+    permissive input sets, and the views derived from them (value 0 exactly
+    on the cells with an allowed input, ``inf`` elsewhere; the stored input
+    an allowed one, -1 off the winning set; no target).  Returns the
+    (N, nu) bool allowed sets."""
+    for key in _SAFETY:
+        if key not in arrays:
+            raise _Damaged(f"dataset /{key} is missing (a safety controller holds it)")
+    if semantics != "safety":
+        raise _Damaged(f"attribute /controller value_semantics is {semantics!r}, expected "
+                       "'safety' for a safety controller")
+    safe = arrays["sets/safe"]
+    if safe.shape[0] != N:
+        raise _Damaged(f"dataset /sets/safe has {safe.shape[0]} entries, expected {N} "
+                       "(one per cell)")
+    packed = arrays["controller/allowed"]
+    nb = (nu + 7) // 8
+    if packed.shape != (N, nb):
+        raise _Damaged(f"dataset /controller/allowed has shape {packed.shape}, expected "
+                       f"{(N, nb)} (cells x ceil(inputs / 8) bytes)")
+    _check_range("controller/allowed", packed, 0, 255, "a byte 0 .. 255")
+    packed = packed.astype(np.uint8, copy=False)
+    if nu % 8 and packed.size and (packed[:, -1] >> (nu % 8)).any():
+        row = int(np.argmax((packed[:, -1] >> (nu % 8)) != 0))
+        raise _Damaged(f"dataset /controller/allowed: row {row} sets a bit beyond input "
+                       f"{nu - 1}")
+    allowed = unpack_allowed(packed, nu)
+    win = allowed.any(axis=1)
+    value, inp = arrays["controller/value"], arrays["controller/input"]
+    bad = np.where(win, value != 0, value != np.inf)
+    if bad.any():
+        _first_bad("controller/value", value, bad,
+                   "0 where the cell has an allowed input, inf elsewhere (a safety controller)")
+    if arrays["sets/target"].any():
+        _first_bad("sets/target", arrays["sets/target"], arrays["sets/target"] != 0,
+                   "0 (a safety controller has no target)")
+    ok = np.where(win, inp >= 0, inp == -1)
+    sel = np.flatnonzero(ok & win)
+    ok[sel] = allowed[sel, inp[sel].astype(np.int64)]
+    if not ok.all():
+        _first_bad("controller/input", inp, ~ok,
+                   "an allowed input of the cell (-1 where none is allowed)")
+    return allowed
+
+
 def _attrs(obj):
     return {k: (v.decode() if isinstance(v, bytes) else v) for k, v in obj.attrs.items()}
 
@@ -636,6 +734,11 @@ def _parse(raw, path):
     else:
         N, nu = _validate_finite(raw["transitions"], arrays, state_names, input_names)
     _validate_common(arrays, N, nu)
+    objective = _attr_str(attrs, "objective", "reach-avoid")
+    if objective not in OBJECTIVES:
+        raise ArtifactError(f"{path}: controller objective {objective!r} is unknown to this "
+                            f"symctl ({__version__}, which reads: {', '.join(OBJECTIVES)}); "
+                            "upgrade symctl")
     state_names = _names(state_names, "state_names", len(state_names))
     input_names = _names(input_names, "input_names", len(input_names))
     history = _json_list(raw["history"], "insertions")
@@ -647,6 +750,11 @@ def _parse(raw, path):
     if semantics not in VALUE_SEMANTICS:
         raise _Damaged(f"attribute /controller value_semantics is {semantics!r}, expected one of "
                        + ", ".join(VALUE_SEMANTICS))
+    if objective == "safety":
+        allowed = _validate_safety(arrays, N, nu, semantics)
+    elif semantics == "safety":
+        raise _Damaged("attribute /controller value_semantics is 'safety' in a reach-avoid "
+                       "controller")
     if kind == "ode":
         grid = Grid(lower=arrays["grid/lower"].astype(np.float64, copy=False),
                     upper=arrays["grid/upper"].astype(np.float64, copy=False),
@@ -666,13 +774,19 @@ def _parse(raw, path):
         ab = None
         system = CsrArrays(N, nu, arrays["transitions/succ_ptr"], arrays["transitions/succ"],
                            arrays["transitions/cost"])
-    ctrl = Controller(arrays["controller/value"].astype(np.float64, copy=False),
-                      arrays["controller/input"].astype(np.int32, copy=False))
+    if objective == "safety":
+        ctrl = SafetyController(allowed)
+        safe = arrays["sets/safe"].astype(bool, copy=False)
+    else:
+        ctrl = Controller(arrays["controller/value"].astype(np.float64, copy=False),
+                          arrays["controller/input"].astype(np.int32, copy=False))
+        safe = None
     return Artifact(kind=kind, name=name, spec_text=spec_text, abstraction=ab, system=system,
                     state_names=state_names, input_names=input_names,
                     target=arrays["sets/target"].astype(bool, copy=False),
                     obstacle=arrays["sets/obstacle"].astype(bool, copy=False), controller=ctrl,
-                    optimal=optimal, value_semantics=semantics, history=history, meta=meta)
+                    optimal=optimal, value_semantics=semantics, history=history, meta=meta,
+                    objective=objective, safe=safe)
 
 
 def load(path) -> Artifact:

@@ -111,6 +111,8 @@ class InsertionReport:
     full_resolve : bool
         The optimal mode had to re-solve everything (the file was not
         optimal any more after a stopgap insertion).
+    pairs_removed : int
+        Safety controllers: the (cell, input) pairs no longer allowed.
     seconds : dict
     """
 
@@ -124,6 +126,7 @@ class InsertionReport:
     table_waves: int = 0
     row_rounds: int = 0
     full_resolve: bool = False
+    pairs_removed: int = 0
     seconds: dict = field(default_factory=dict)
 
     def as_dict(self):
@@ -575,6 +578,8 @@ def insert(art, new_mask, mode="stopgap", evaluate=False):
     """
     if mode not in MODES:
         raise InputError(f"unknown mode {mode!r}; expected one of: {', '.join(MODES)}")
+    if getattr(art, "safety", False):
+        return _insert_safety(art, new_mask, mode, evaluate)
     if evaluate and mode != "stopgap":
         raise InputError("--evaluate applies to --mode stopgap (the optimal mode's values are "
                          "exact)")
@@ -696,6 +701,53 @@ def insert(art, new_mask, mode="stopgap", evaluate=False):
     art.target = target
     art.optimal = optimal
     art.value_semantics = semantics
+    return rep
+
+
+def _insert_safety(art, new_mask, mode, evaluate):
+    """Insertion into a safety controller: Alg. 1 in its native setting
+    (:func:`symctl.safety.shrink`).  The cells that keep an allowed input
+    are the greatest fixpoint inside the old winning set minus the obstacle
+    -- the maximal invariant subset, what a re-synthesis gives -- and every
+    cell keeps exactly the inputs whose successors all stay in it.  So the
+    stopgap and the optimal mode are the same computation here.
+
+    Report: ``lost_symbol`` the cells that left the winning set,
+    ``newly_forbidden`` those plus the obstacle's new cells, ``switched``
+    the winning cells whose first allowed input (``input``) changed,
+    ``affected`` the cells whose allowed inputs changed, ``pairs_removed``
+    the (cell, input) pairs no longer allowed."""
+    from .safety import shrink
+
+    if evaluate:
+        raise InputError("--evaluate applies to reach-avoid controllers; a safety controller has "
+                         "no costs to re-evaluate")
+    t0 = time.perf_counter()
+    old = art.controller
+    H = np.flatnonzero(new_mask & ~art.obstacle).astype(np.int64)
+    rep = InsertionReport(mode=mode, obstacle_cells=int(H.size))
+    t = time.perf_counter()
+    arr = system_arrays(art)
+    rep.seconds["prepare"] = time.perf_counter() - t
+    t1 = time.perf_counter()
+    forbidden = np.zeros(old.allowed.shape[0], dtype=bool)
+    forbidden[H] = True
+    new, lost = shrink(arr, old, forbidden)
+    rep.seconds["algorithm1"] = time.perf_counter() - t1
+    t2 = time.perf_counter()
+    changed = np.flatnonzero((old.allowed != new.allowed).any(axis=1))
+    rep.affected = int(changed.size)
+    rep.pairs_removed = int(old.allowed[changed].sum() - new.allowed[changed].sum())
+    rep.lost_symbol = int(lost.size)
+    keep = changed[new.winning[changed]]
+    rep.switched = int((old.input[keep] != new.input[keep]).sum())
+    rep.newly_forbidden = int(H.size + (~new_mask[lost]).sum())
+    rep.seconds["summary"] = time.perf_counter() - t2
+    rep.seconds["total"] = time.perf_counter() - t0
+    art.controller = new
+    art.obstacle = art.obstacle | new_mask
+    art.optimal = True
+    art.value_semantics = "safety"
     return rep
 
 

@@ -107,11 +107,17 @@ def value_at(art, point):
 
 
 def check_same_grid(named):
-    """Raise InputError unless all artifacts share one grid."""
+    """Raise InputError unless all artifacts are reach-avoid controllers
+    (recognition and planning read their values as costs to the target) and
+    share one grid."""
     items = list(named.items())
     if not items:
         raise InputError("no controllers given (--controller NAME=FILE.h5)")
     for n, a in items:
+        if getattr(a, "safety", False):
+            raise InputError(f"controller {n}: is a safety controller (objective: safety), which "
+                             "has no target and no costs; plan recognition and mission planning "
+                             "read a reach-avoid controller's values as costs to its target")
         if a.kind != "ode":
             raise InputError(f"controller {n}: needs a grid controller (kind: ode); this one "
                              "is a finite system")

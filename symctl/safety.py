@@ -21,13 +21,17 @@ those whose successors all stay in the new winning set
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 
 
-@dataclass
+@dataclass(eq=False)
 class SafetyController:
     """A permissive controller with its winning set.
+
+    The derived views (``winning``, ``value``, ``input``) are computed once:
+    treat ``allowed`` as read-only (:func:`shrink` returns a new controller).
 
     Attributes
     ----------
@@ -38,18 +42,18 @@ class SafetyController:
 
     allowed: np.ndarray
 
-    @property
+    @cached_property
     def winning(self):
         """(N,) bool: the maximal controlled-invariant set."""
         return self.allowed.any(axis=1)
 
-    @property
+    @cached_property
     def value(self):
         """(N,) float64: 0 on the winning set, ``inf`` elsewhere (the value of
         the safety game with the cost "infinity once the safe set is left")."""
         return np.where(self.winning, 0.0, np.inf)
 
-    @property
+    @cached_property
     def input(self):
         """(N,) int32: the first allowed input per cell, -1 outside the
         winning set (the input ``symctl simulate`` starts with)."""
@@ -61,19 +65,85 @@ class SafetyController:
         return SafetyController(self.allowed.copy())
 
 
-def _run(S, allowed, seeds, win, progress, total):
-    from .kernels.safety import invariance
+#: Force the predecessor enumeration of box systems: ``"explicit"`` (lists
+#: built for the allowed pairs) or ``"factored"`` (the factored index); None
+#: chooses (:func:`_explicit`).  For tests: both give the same controller.
+ENGINE = None
 
+
+def _explicit(arr):
+    """Whether a box system gets explicit predecessor lists: when every cell
+    is its own class (the vector field reads every state), the factored
+    index holds one entry per transition anyway, with more tables."""
+    if ENGINE is not None:
+        return ENGINE == "explicit"
+    return hasattr(arr, "cls_of") and arr.off_lo.shape[0] == arr.n_cells
+
+
+def _available(arr, safe_u8):
+    """(N * nu,) uint8: the available pairs of the safe cells."""
+    N = arr.n_cells
+    if hasattr(arr, "cls_of"):
+        from .kernels.safety import box_available
+
+        nu = arr.off_lo.shape[1]
+        allowed = np.empty(N * nu, dtype=np.uint8)
+        box_available(arr.counts, arr.periodic, arr.cellco, arr.cls_of, arr.off_lo, arr.ext,
+                      arr.valid, safe_u8, allowed)
+        return allowed
+    lens = np.diff(arr.succ_ptr).reshape(N, arr.n_inputs)
+    return ((lens > 0) & safe_u8.astype(bool)[:, None]).reshape(-1).astype(np.uint8)
+
+
+def _kernel(arr, allowed):
+    """The fixpoint kernel for ``arr``: ``run(allowed, seeds, win, prog)``.
+    Explicit predecessor lists (built for the pairs ``allowed`` holds now, a
+    superset of every later permissive set; cached on ``arr``) for finite
+    systems and for box systems whose cells are their own classes; the
+    factored index otherwise."""
+    from .kernels import safety as K
+
+    if hasattr(arr, "cls_of") and not _explicit(arr):
+        S = arr.system()
+        return lambda a, seeds, win, prog: K.invariance(S, a, seeds, win, prog)
+    cached = getattr(arr, "_safety_preds", None)
+    if cached is not None and cached[1] is not None and (allowed > cached[1]).any():
+        cached = None  # pairs the cached lists do not hold
+    if cached is None:
+        if hasattr(arr, "cls_of"):
+            preds = K.box_predecessors(arr.counts, arr.periodic, arr.strides, arr.cellco,
+                                       arr.cls_of, arr.off_lo, arr.ext, allowed)
+            cached = (preds, allowed.copy())
+        else:
+            S = arr.system()
+            cached = ((S[22], S[23].astype(np.int32)), None)
+        arr._safety_preds = cached
+    preds = cached[0]
+    nu = arr.off_lo.shape[1] if hasattr(arr, "cls_of") else arr.n_inputs
+    ptr, px = preds
+    return lambda a, seeds, win, prog: K.invariance_csr(ptr, px, nu, a, seeds, win, prog)
+
+
+def prepare(arr, ctrl):
+    """Build what an insertion into the safety controller ``ctrl`` needs
+    (the predecessor lists or the factored index of ``arr``), so that the
+    insertion itself pays only for what changes (``symctl simulate
+    --inject``, :func:`symctl.warmup.prepare`)."""
+    allowed = np.ascontiguousarray(ctrl.allowed, dtype=np.uint8).reshape(-1)
+    _kernel(arr, allowed)
+
+
+def _run(run, allowed, seeds, win, progress, total):
     prog = np.zeros(1, dtype=np.int64)
     if progress is None:
-        return invariance(S, allowed, seeds, win, prog)
+        return run(allowed, seeds, win, prog)
     import threading
 
     out, err = [], []
 
     def work():
         try:
-            out.append(invariance(S, allowed, seeds, win, prog))
+            out.append(run(allowed, seeds, win, prog))
         except BaseException as e:  # pragma: no cover - re-raised below
             err.append(e)
 
@@ -104,18 +174,15 @@ def solve_safety(arr, safe, progress=None):
     -------
     SafetyController
     """
-    from .kernels.safety import available_pairs
-
-    S = arr.system()
-    N, nu = int(S[2]), int(S[1])
+    N = arr.n_cells
     safe_u8 = np.ascontiguousarray(safe, dtype=np.uint8)
-    allowed = np.empty(N * nu, dtype=np.uint8)
-    available_pairs(S, safe_u8, allowed)
+    allowed = _available(arr, safe_u8)
+    nu = allowed.shape[0] // max(N, 1)
     win = allowed.reshape(N, nu).any(axis=1)
     seeds = np.flatnonzero(~win).astype(np.int64)
     win_u8 = win.astype(np.uint8)
-    _run(S, allowed, seeds, win_u8, progress, N)
-    return SafetyController(allowed.reshape(N, nu).astype(bool))
+    _run(_kernel(arr, allowed), allowed, seeds, win_u8, progress, N)
+    return SafetyController(allowed.reshape(N, nu).view(bool))
 
 
 def shrink(arr, ctrl, forbidden):
@@ -135,12 +202,12 @@ def shrink(arr, ctrl, forbidden):
     SafetyController, ndarray (K,) int64
         The new controller and the cells that left the winning set.
     """
-    S = arr.system()
     N, nu = ctrl.allowed.shape
-    allowed = np.ascontiguousarray(ctrl.allowed.reshape(-1), dtype=np.uint8).copy()
+    allowed = np.ascontiguousarray(ctrl.allowed, dtype=np.uint8).reshape(-1).copy()
     win = ctrl.winning
     seeds = np.flatnonzero(np.asarray(forbidden, bool) & win).astype(np.int64)
     win_u8 = win.astype(np.uint8)
-    _run(S, allowed, seeds, win_u8, None, N)
+    if seeds.size:
+        _run(_kernel(arr, allowed), allowed, seeds, win_u8, None, N)
     lost = np.flatnonzero(win & (win_u8 == 0)).astype(np.int64)
-    return SafetyController(allowed.reshape(N, nu).astype(bool)), lost
+    return SafetyController(allowed.reshape(N, nu).view(bool)), lost

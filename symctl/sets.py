@@ -132,3 +132,40 @@ def region_mask(grid, boxes, inner, margin=None):
             m &= predicate_mask(grid, b, inner, margin)
         mask |= m
     return mask
+
+
+def contains(grid, boxes, points):
+    """Whether each point lies in a set (a union of entries), exactly: the
+    closed boxes (read modulo the period in periodic dimensions) and the
+    conditions evaluated pointwise in float64 (an undefined condition is
+    false).  For checking states against the spec's own sets (``symctl
+    simulate``), not for deciding cells.
+
+    Parameters
+    ----------
+    grid : Grid
+    boxes : sequence of Box
+    points : array_like (M, d)
+
+    Returns
+    -------
+    ndarray (M,), bool
+    """
+    X = np.atleast_2d(np.asarray(points, dtype=np.float64))
+    names = list(grid.names)
+    out = np.zeros(X.shape[0], dtype=bool)
+    with np.errstate(all="ignore"):
+        for b in boxes:
+            m = np.ones(X.shape[0], dtype=bool)
+            for i, (lo, hi) in enumerate(b.bounds):
+                x = X[:, i]
+                if grid.periodic[i] and np.isfinite(lo) and np.isfinite(hi):
+                    P = grid.upper[i] - grid.lower[i]
+                    if hi - lo < P:
+                        m &= np.mod(x - lo, P) <= hi - lo
+                else:
+                    m &= (x >= lo) & (x <= hi)
+            if getattr(b, "where", None) is not None:
+                m &= b.where({n: X[:, names.index(n)] for n in b.where.names})
+            out |= m
+    return out

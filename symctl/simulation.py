@@ -7,6 +7,16 @@ target cell, at a cell without a control symbol, when it leaves the domain,
 when it enters an obstacle cell, or after ``steps`` steps.  Obstacles can be
 inserted into the operating controller at given steps.
 
+A safety controller (``objective: safety``) allows several inputs per cell;
+the run picks by the **input rule**: keep the input applied last while the
+(measured) cell allows it, else take the allowed input with the smallest
+index (at the first step: the smallest allowed index).  Keeping the input
+avoids needless switching (chattering between allowed inputs).  Such runs
+have no target: they stop at ``steps`` with the outcome ``safe``, or earlier
+when the true state leaves the spec's safe set (``unsafe``: checked on the
+state itself, pointwise, not on cells), enters an obstacle cell, leaves the
+domain, or reaches a cell without an allowed input.
+
 With a measurement error ``z`` (the spec's ``measurement_error``) the
 controller does not see the state ``x`` but a measurement ``x + e`` with
 ``|e_i| <= z_i`` (drawn per sampling instant: uniform, a random corner of the
@@ -32,6 +42,7 @@ import numpy as np
 
 from .errors import InputError
 from .insertion import insert, obstacle_cells
+from .sets import contains
 from .solver import NO_INPUT, TARGET
 
 DISTURBANCES = ("random", "none", "worst-corner")
@@ -42,6 +53,9 @@ MEASUREMENTS = ("random", "worst-corner", "none")
 #: Outcomes of a run and the ``mode`` column of the CSV.
 RUNNING, REACHED, NO_SYMBOL, LOST, EXITED, HIT, MAX_STEPS = (
     "running", "target", "no-symbol", "lost-symbol", "domain-exit", "obstacle-hit", "max-steps")
+#: Outcomes of a run under a safety controller: it stayed in the safe set for
+#: all ``steps``, or its true state left the safe set.
+SAFE, UNSAFE = "safe", "unsafe"
 
 
 @dataclass
@@ -75,6 +89,10 @@ class Trajectories:
     bound : ndarray (M,), float64
         ``V`` of the initial cell: the guaranteed upper bound of ``cost``.
     injected_at : list of int
+    switches : ndarray (M,), int64
+        How often each run changed its input (the input rule of a safety
+        controller keeps it while allowed).
+    objective : str
     """
 
     states: np.ndarray
@@ -86,6 +104,8 @@ class Trajectories:
     bound: np.ndarray
     injections: list = field(default_factory=list)
     measured: np.ndarray = None
+    switches: np.ndarray = None
+    objective: str = "reach-avoid"
 
 
 def _disturbance(kind, w, shape, rng):
@@ -163,6 +183,9 @@ def simulate(art, spec, x0, steps=300, disturbance="random", seed=None, injectio
     period = g.upper - g.lower
     ccls_stride = ab.cost_stride
     inj = sorted(injections, key=lambda i: i.step)
+    safety = bool(getattr(art, "safety", False))
+    cur = np.full(M, -1, dtype=np.int64)  # the input applied last (safety input rule)
+    switches = np.zeros(M, dtype=np.int64)
 
     states = np.full((steps + 1, M, d), np.nan)
     measured = np.full((steps + 1, M, d), np.nan)
@@ -214,18 +237,30 @@ def simulate(art, spec, x0, steps=300, disturbance="random", seed=None, injectio
             active &= ~lost
         exited = active & (c < 0)
         hit = active & ~exited & art.obstacle[c_safe]
-        reached = active & ~exited & ~hit & (cm >= 0) & (inp[cm_safe] == TARGET)
+        if safety:
+            # the true state against the spec's safe set, pointwise
+            reached = active & ~exited & ~hit & ~contains(g, spec.safe, X)
+            outcome[reached] = UNSAFE
+        else:
+            reached = active & ~exited & ~hit & (cm >= 0) & (inp[cm_safe] == TARGET)
+            outcome[reached] = REACHED
         nosym = active & ~exited & ~hit & ~reached & ((cm < 0) | (inp[cm_safe] == NO_INPUT))
         outcome[exited] = EXITED
         outcome[hit] = HIT
-        outcome[reached] = REACHED
         outcome[nosym] = NO_SYMBOL
         active &= ~(exited | hit | reached | nosym)
         if t == steps or not active.any():
-            outcome[active] = MAX_STEPS
+            outcome[active] = SAFE if safety else MAX_STEPS
             break
         idx = np.flatnonzero(active)
         cu = inp[cm[idx]]
+        if safety:
+            # keep the input applied last while the cell allows it
+            prev = cur[idx]
+            keep = (prev >= 0) & art.controller.allowed[cm[idx], np.maximum(prev, 0)]
+            cu = np.where(keep, prev, cu)
+            switches[idx] += (prev >= 0) & (cu != prev)
+            cur[idx] = cu
         u = U[cu]  # (A, m)
         inputs[t, idx] = u
         j = g.unravel(cm[idx])
@@ -249,7 +284,8 @@ def simulate(art, spec, x0, steps=300, disturbance="random", seed=None, injectio
     T = int(nsteps.max()) if M else 0
     return Trajectories(states=states[:T + 1], inputs=inputs[:T], cells=cells[:T + 1],
                         outcome=list(outcome), steps=nsteps, cost=cost, bound=bound,
-                        injections=list(inj), measured=measured[:T + 1])
+                        injections=list(inj), measured=measured[:T + 1], switches=switches,
+                        objective="safety" if safety else "reach-avoid")
 
 
 def _measurable(art, X, z):
@@ -353,6 +389,22 @@ def summary(tr):
         if a.size == 0:
             return None
         return {"mean": float(a.mean()), "min": float(a.min()), "max": float(a.max())}
+
+    if tr.objective == "safety":
+        safe = oc == SAFE
+        return {
+            "objective": "safety",
+            "runs": int(oc.size),
+            "success_rate": float(safe.mean()) if oc.size else None,
+            "stayed_safe": int(safe.sum()),
+            "unsafe": int((oc == UNSAFE).sum()),
+            "obstacle_hits": int((oc == HIT).sum()),
+            "domain_exits": int((oc == EXITED).sum()),
+            "no_symbol": int((oc == NO_SYMBOL).sum()),
+            "lost_symbol_at_injection": int((oc == LOST).sum()),
+            "steps": stats(tr.steps),
+            "input_switches": stats(tr.switches),
+        }
 
     return {
         "runs": int(oc.size),

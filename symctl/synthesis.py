@@ -1,4 +1,6 @@
-"""From a spec to a controller artifact: abstraction, sets, solver.
+"""From a spec to a controller artifact: abstraction, sets, solver (the
+reach-avoid solver of :mod:`symctl.solver`, or the safety game of
+:mod:`symctl.safety` for ``objective: safety``).
 
 The core pipeline behind ``symctl synthesize``; it reports progress through
 an optional callback and never prints.
@@ -14,6 +16,7 @@ import numpy as np
 from .abstraction import build_abstraction
 from .artifact import Artifact
 from .grid import Grid
+from .safety import solve_safety
 from .sets import region_mask
 from .solver import BoxArrays, CsrArrays, solve_boxes, solve_finite
 
@@ -30,30 +33,50 @@ class SynthesisReport:
     target_cells: int
     obstacle_cells: int
     seconds: dict = field(default_factory=dict)
+    objective: str = "reach-avoid"
+    safe_cells: int = None
+    allowed_pairs: int = None
 
     def as_dict(self):
-        return {"cells": self.cells, "inputs": self.inputs, "pairs": self.pairs,
-                "transitions": self.transitions, "winning_cells": self.winning_cells,
-                "target_cells": self.target_cells, "obstacle_cells": self.obstacle_cells,
-                "seconds": {k: round(v, 6) for k, v in self.seconds.items()}}
+        d = {"objective": self.objective, "cells": self.cells, "inputs": self.inputs,
+             "pairs": self.pairs, "transitions": self.transitions,
+             "winning_cells": self.winning_cells, "target_cells": self.target_cells,
+             "obstacle_cells": self.obstacle_cells}
+        if self.objective == "safety":
+            d.update(safe_cells=self.safe_cells, allowed_pairs=self.allowed_pairs)
+        d["seconds"] = {k: round(v, 6) for k, v in self.seconds.items()}
+        return d
 
 
 def count_transitions(ab):
-    """Number of (cell, input, successor) triples of non-failing pairs: int."""
+    """Number of (cell, input, successor) triples of non-failing pairs: int.
+
+    Per class, input and dimension: how many of the class's positions keep
+    the box inside the domain (all of them in a periodic dimension; the
+    class's own position in a dimension ``f`` reads); the product over the
+    dimensions, times the box volume, summed."""
     g = ab.grid
-    lo = ab.off_lo.astype(np.int64)
-    ex = ab.ext.astype(np.int64)
-    n = g.counts[None, None, :]
-    coords = ab.cls_coords[:, None, :]
+    n = g.counts
     dep = np.zeros(g.ndim, dtype=bool)
     dep[ab.dep_dims] = True
-    # per class, input and dimension: how many of the class's positions keep the box inside
-    inv_ok = np.clip(np.minimum(n - 1, n - lo - ex) - np.maximum(0, -lo) + 1, 0, None)
-    dep_ok = ((coords + lo >= 0) & (coords + lo + ex <= n)).astype(np.int64)
-    ok = np.where(dep[None, None, :], dep_ok, inv_ok)
-    ok = np.where(g.periodic[None, None, :], np.where(dep, 1, n), ok)
-    cells = np.prod(ok, axis=2) * ab.valid
-    return int((cells * np.prod(ex, axis=2)).sum())
+    coords = ab.cls_coords
+    shape = ab.ext.shape[:2]
+    cells = ab.valid.astype(np.int64)
+    vol = np.ones(shape, dtype=np.int64)
+    for i in range(g.ndim):
+        lo = ab.off_lo[:, :, i].astype(np.int64)
+        ex = ab.ext[:, :, i].astype(np.int64)
+        vol *= ex
+        if g.periodic[i]:
+            if not dep[i]:
+                cells *= int(n[i])
+            continue
+        if dep[i]:
+            first = coords[:, i, None] + lo
+            cells *= (first >= 0) & (first + ex <= n[i])
+        else:
+            cells *= np.clip(np.minimum(n[i] - 1, n[i] - lo - ex) - np.maximum(0, -lo) + 1, 0, None)
+    return int((cells * vol).sum())
 
 
 def synthesize(spec, progress=None):
@@ -71,12 +94,19 @@ def synthesize(spec, progress=None):
     """
     t = {}
     t0 = time.perf_counter()
+    safety = getattr(spec, "objective", "reach-avoid") == "safety"
+    safe = None
+    cb = (lambda done, total: progress("solve", done, total)) if progress else None
     if spec.kind == "finite":
         system = CsrArrays.from_spec(spec)
         t["abstraction"] = time.perf_counter() - t0
         target, obstacle = spec.targets.astype(bool), spec.obstacles.astype(bool)
         t1 = time.perf_counter()
-        ctrl = solve_finite(system, target, obstacle)
+        if safety:
+            safe = spec.safe.astype(bool)
+            ctrl = solve_safety(system, safe & ~obstacle, progress=cb)
+        else:
+            ctrl = solve_finite(system, target, obstacle)
         t["solve"] = time.perf_counter() - t1
         ab = None
         n_inputs = spec.n_inputs
@@ -88,13 +118,20 @@ def synthesize(spec, progress=None):
         t1 = time.perf_counter()
         grid: Grid = ab.grid
         z = spec.measurement_error
-        target = region_mask(grid, spec.targets, inner=True, margin=z)
         obstacle = region_mask(grid, spec.obstacles, inner=False, margin=z)
+        if safety:
+            # the safe set is inner-approximated (shrunk by z, as a target)
+            safe = region_mask(grid, spec.safe, inner=True, margin=z)
+            target = np.zeros(grid.size, dtype=bool)
+        else:
+            target = region_mask(grid, spec.targets, inner=True, margin=z)
         t["sets"] = time.perf_counter() - t1
         t1 = time.perf_counter()
         arr = BoxArrays.from_abstraction(ab)
-        cb = (lambda done, total: progress("solve", done, total)) if progress else None
-        ctrl = solve_boxes(arr, target, obstacle, progress=cb)
+        if safety:
+            ctrl = solve_safety(arr, safe & ~obstacle, progress=cb)
+        else:
+            ctrl = solve_boxes(arr, target, obstacle, progress=cb)
         t["solve"] = time.perf_counter() - t1
         system = None
         n_inputs = ab.n_inputs
@@ -102,12 +139,17 @@ def synthesize(spec, progress=None):
     art = Artifact(kind=spec.kind, name=spec.name, spec_text=spec.text, abstraction=ab,
                    system=system, state_names=tuple(spec.state_names),
                    input_names=tuple(spec.input_names), target=target, obstacle=obstacle,
-                   controller=ctrl)
+                   controller=ctrl, objective="safety" if safety else "reach-avoid", safe=safe,
+                   value_semantics="safety" if safety else "optimal")
     t["total"] = time.perf_counter() - t0
     art.meta["synthesis_seconds"] = t["total"]
     n = art.n_cells
     rep = SynthesisReport(cells=n, inputs=n_inputs, pairs=n * n_inputs, transitions=transitions,
                           winning_cells=int(np.isfinite(ctrl.value).sum()),
                           target_cells=int((target & ~obstacle).sum()),
-                          obstacle_cells=int(obstacle.sum()), seconds=t)
+                          obstacle_cells=int(obstacle.sum()), seconds=t,
+                          objective=art.objective)
+    if safety:
+        rep.safe_cells = int((safe & ~obstacle).sum())
+        rep.allowed_pairs = int(ctrl.allowed.sum())
     return art, rep

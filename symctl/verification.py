@@ -11,6 +11,19 @@ insertion kernels: it expands successor boxes on its own and checks
   other winning cells, ``V(x) <= g(x, u) + max V(F(x, u))`` for every input
   (so ``mu`` is a minimizer), and every input of a losing cell fails or has a
   losing successor.
+
+For a safety controller (``objective: safety``, :func:`verify_safety`), with
+``W`` the cells with an allowed input and ``S`` the safe cells that are not
+obstacles:
+
+* ``W ⊆ S``;
+* invariance and exact permissive sets: at every cell of ``S``, an input is
+  allowed exactly when its pair stays in the domain and all its successors
+  lie in ``W`` (so every closed loop that picks allowed inputs stays in
+  ``W`` forever, and ``W = S ∩ Pre(W)`` is a fixpoint);
+* the greatest fixpoint: the Kleene iteration ``R := {x ∈ R : some input
+  keeps x in W ∪ R}`` from ``R = S \\ W`` ends empty (no cell outside ``W``
+  can be kept in ``S`` forever).
 """
 
 from __future__ import annotations
@@ -29,6 +42,10 @@ class VerifyReport:
     optimal_checked: bool = False
     violations: list = field(default_factory=list)
     violation_count: int = 0
+    objective: str = "reach-avoid"
+    #: safety controllers: the greatest-fixpoint iteration ran (its rounds)
+    maximal_checked: bool = False
+    rounds: int = 0
 
     @property
     def ok(self):
@@ -42,9 +59,12 @@ class VerifyReport:
             self.violations.append({"kind": kind, "cell": int(c), "input": int(u)})
 
     def as_dict(self):
-        return {"ok": self.ok, "checked_cells": self.checked_cells,
-                "checked_pairs": self.checked_pairs, "optimal_checked": self.optimal_checked,
-                "violation_count": self.violation_count, "violations": self.violations}
+        d = {"ok": self.ok, "objective": self.objective, "checked_cells": self.checked_cells,
+             "checked_pairs": self.checked_pairs, "optimal_checked": self.optimal_checked,
+             "violation_count": self.violation_count, "violations": self.violations}
+        if self.objective == "safety":
+            d.update(maximal_checked=self.maximal_checked, rounds=self.rounds)
+        return d
 
 
 def _box_successors(ab, cells, inputs):
@@ -128,8 +148,87 @@ def _max_over_successors(art, cells, inputs, values, ok_mask=None):
     return fail, mx, allok
 
 
+def _expand(art, cells, inputs):
+    """Explicit successor lists of the pairs (cells[i], inputs[i]):
+    (fail (M,) bool, succ (K, M) int64, active (K, M) bool)."""
+    succ_fn = _box_successors if art.kind == "ode" else _csr_successors
+    fail, gen = succ_fn(art.abstraction if art.kind == "ode" else art.system, cells, inputs)
+    rows = list(gen)
+    if not rows:
+        return fail, np.zeros((0, cells.size), np.int64), np.zeros((0, cells.size), bool)
+    return fail, np.stack([s for _, s in rows]), np.stack([a for a, _ in rows])
+
+
+def verify_safety(art, chunk=1 << 16, progress=None):
+    """Check a safety controller (see the module docstring); returns a
+    :class:`VerifyReport`."""
+    rep = VerifyReport(objective="safety")
+    A = np.asarray(art.controller.allowed, dtype=bool)
+    N, nu = A.shape
+    W = A.any(axis=1)
+    S = np.asarray(art.safe, dtype=bool) & ~np.asarray(art.obstacle, dtype=bool)
+    out = np.flatnonzero(W & ~S)
+    if out.size:
+        rep.add("winning cell outside the safe set (or in an obstacle)", out,
+                np.argmax(A[out], axis=1))
+    cand = np.flatnonzero(S)
+    rep.checked_cells = int(cand.size)
+    total = cand.size * nu
+    done = 0
+    for s in range(0, cand.size, chunk):
+        c = cand[s:s + chunk]
+        for u in range(nu):
+            uu = np.full(c.size, u, dtype=np.int64)
+            fail, _, allin = _max_over_successors(art, c, uu, np.zeros(N), W)
+            keeps = ~fail & allin
+            al = A[c, u]
+            bad = al & ~keeps
+            if bad.any():
+                rep.add("an allowed input leaves the winning set or the domain (not invariant)",
+                        c[bad], uu[bad])
+            miss = ~al & keeps & W[c]
+            if miss.any():
+                rep.add("an input that keeps the cell in the winning set is not allowed (the "
+                        "permissive set is not exact)", c[miss], uu[miss])
+            out = ~al & keeps & ~W[c]
+            if out.any():
+                rep.add("a safe cell outside the winning set has an input that keeps it in the "
+                        "winning set (not a fixpoint)", c[out], uu[out])
+            rep.checked_pairs += int(c.size)
+            done += c.size
+        if progress:
+            progress(done, total)
+    # the greatest fixpoint: nothing outside W can stay in S forever
+    R = np.flatnonzero(S & ~W)
+    if R.size:
+        cells = np.repeat(R, nu)
+        inputs = np.tile(np.arange(nu, dtype=np.int64), R.size)
+        fail, succ, active = _expand(art, cells, inputs)
+        alive = ~fail
+        inR = np.zeros(N, dtype=bool)
+        inR[R] = True
+        while True:
+            rep.rounds += 1
+            keep = W | inR
+            ok = alive & np.all(~active | keep[succ], axis=0)
+            alive = ok
+            still = ok.reshape(R.size, nu).any(axis=1)
+            if np.array_equal(still, inR[R]):
+                break
+            inR[R] = still
+        rest = R[inR[R]]
+        if rest.size:
+            rep.add("cells outside the winning set can be kept in the safe set forever (not the "
+                    "greatest fixpoint)", rest, np.argmax(alive.reshape(R.size, nu)[inR[R]],
+                                                          axis=1))
+    rep.maximal_checked = True
+    return rep
+
+
 def verify(art, chunk=1 << 16, progress=None):
     """Check a loaded artifact; returns a :class:`VerifyReport`."""
+    if getattr(art, "safety", False):
+        return verify_safety(art, chunk, progress)
     rep = VerifyReport()
     ctrl = art.controller
     inp, V = ctrl.input, ctrl.value

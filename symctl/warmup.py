@@ -23,6 +23,10 @@ Groups (:data:`GROUPS`):
     :func:`symctl.simulation.simulate` with obstacles injected during the
     run (the simulation itself is numpy; its injections run the insertion
     kernels).
+``safety``
+    the safety game (``objective: safety``): synthesis with explicit
+    predecessor lists and with the factored index, an insertion into each,
+    and a finite safety game.
 
 ``python -m symctl.warmup [GROUP ...]`` warms the named groups (default: all)
 and prints one line per group to stderr; ``make install`` runs it to fill
@@ -45,11 +49,11 @@ import time
 from .errors import InputError
 
 #: The kernel groups, in the order :func:`warm` runs them.
-GROUPS = ("solver", "insertion", "simulation")
+GROUPS = ("solver", "insertion", "simulation", "safety")
 
 #: Modules that hold numba kernels.
 KERNEL_MODULES = ("symctl.kernels.boxes", "symctl.kernels.inverse", "symctl.kernels.dijkstra",
-                  "symctl.kernels.insertion", "symctl.rowsets")
+                  "symctl.kernels.insertion", "symctl.kernels.safety", "symctl.rowsets")
 
 # A kinematic point in a 3-D box (the UAVs' model), 6 x 6 x 20 cells, 27
 # inputs; the long z axis is not read by the dynamics (the bit-row engine's
@@ -102,6 +106,39 @@ transitions:
   13: {0: [10],    1: [9]}
   14: {0: [7, 10], 1: [11, 12]}
 targets: [0, 1, 2, 3]
+"""
+
+# A safety game: a 2-D affine system (each cell its own class) on 8 x 8 cells.
+_SAFETY_SPEC = """\
+symctl: 1
+name: warm-up-safety
+kind: ode
+objective: safety
+states:
+  - {name: x, lower: 0, upper: 1, cells: 8}
+  - {name: y, lower: 0, upper: 1, cells: 8}
+inputs:
+  - {name: u, values: [-1, 1]}
+sampling_time: 0.1
+integration: {substeps: 2}
+dynamics: {x: u * 0.5 - 0.1 * (x - 0.5), y: 0.2 * (0.5 - y) + 0.1 * (x - 0.5)}
+growth_bound: auto
+safe:
+  - {x: [0.05, 0.95], y: [0.05, 0.95]}
+"""
+
+_FINITE_SAFETY = """\
+symctl: 1
+name: warm-up-finite-safety
+kind: finite
+objective: safety
+states: 4
+inputs: 2
+transitions:
+  0: {0: [1], 1: [0, 2]}
+  1: {0: [0], 1: [3]}
+  2: {0: [2, 3]}
+safe: [0, 1, 2]
 """
 
 #: A new obstacle for the box system (in the middle of its winning domain),
@@ -167,7 +204,27 @@ def _simulation():
                  injections=[Injection(step=1, boxes=(Box(_BOX_OBSTACLE),), mode=mode)])
 
 
-_RUN = {"solver": _solver, "insertion": _insertion, "simulation": _simulation}
+def _safety():
+    from . import insertion as I
+    from . import safety as SF
+    from .spec import Box, load_spec
+    from .synthesis import synthesize
+
+    spec = load_spec(_SAFETY_SPEC, source="symctl.warmup")
+    old = SF.ENGINE
+    try:
+        for engine in ("explicit", "factored"):
+            SF.ENGINE = engine
+            art, _ = synthesize(spec)
+            I.insert(art, I.obstacle_cells(art, [Box(((0.4, 0.6), (0.4, 0.6)))]), "stopgap")
+    finally:
+        SF.ENGINE = old
+    fin, _ = synthesize(load_spec(_FINITE_SAFETY, source="symctl.warmup"))
+    I.insert(fin, I.obstacle_cells(fin, states=["1"]), "stopgap")
+
+
+_RUN = {"solver": _solver, "insertion": _insertion, "simulation": _simulation,
+        "safety": _safety}
 
 
 def warm(groups=None, progress=None):
@@ -223,11 +280,20 @@ def prepare(artifacts, groups=("insertion",)):
     """
     from .insertion import system_arrays
 
+    artifacts = list(artifacts)
+    groups = list(groups)
+    if any(getattr(a, "safety", False) for a in artifacts) and "safety" not in groups:
+        groups.append("safety")
     t0 = time.perf_counter()
     warm(groups)
     t1 = time.perf_counter()
     for art in artifacts:
-        system_arrays(art).system()
+        if getattr(art, "safety", False):
+            from .safety import prepare as prepare_safety
+
+            prepare_safety(system_arrays(art), art.controller)
+        else:
+            system_arrays(art).system()
     return t1 - t0, time.perf_counter() - t1
 
 

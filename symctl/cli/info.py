@@ -20,6 +20,7 @@ def summarize(path, a):
         "file": path,
         "spec": a.name,
         "kind": a.kind,
+        "objective": a.objective,
         "format_version": f"{a.meta.get('format_major')}.{a.meta.get('format_minor')}",
         "symctl_version": a.meta.get("symctl_version"),
         "created": a.meta.get("created"),
@@ -39,6 +40,15 @@ def summarize(path, a):
         "input_names": list(a.input_names),
         "insertions": a.history,
     }
+    if a.safety:
+        allowed = ctrl.allowed
+        n_win = int(win.sum())
+        d["safe_cells"] = int((a.safe & ~a.obstacle).sum())
+        d["allowed_pairs"] = int(allowed.sum())
+        d["allowed_inputs_per_winning_cell"] = (
+            {"mean": d["allowed_pairs"] / n_win, "min": int(allowed[win].sum(axis=1).min()),
+             "max": int(allowed[win].sum(axis=1).max())} if n_win else None)
+        del d["max_value"]
     if a.kind == "ode":
         g = a.grid
         d["grid"] = {
@@ -71,6 +81,9 @@ def info_cmd(file, as_json):
         f"file            {file} ({d['file_bytes']} bytes, format {d['format_version']}, "
         f"symctl {d['symctl_version']})",
         f"spec            {d['spec']} ({d['kind']}, sha256 {d['spec_sha256'][:12]})",
+        f"objective       {d['objective']}"
+        + (" (stay in the safe set forever; permissive: every input that keeps the loop in "
+           "the winning set)" if a.safety else ""),
     ]
     if a.kind == "ode":
         g = d["grid"]
@@ -84,14 +97,29 @@ def info_cmd(file, as_json):
         f"cells           {d['cells']}",
         f"inputs          {d['inputs']} ({', '.join(a.input_names)})",
         f"pairs           {d['pairs']}",
-        f"target cells    {d['target_cells']}",
+    ]
+    if a.safety:
+        lines.append(f"safe cells      {d['safe_cells']} (obstacles removed)")
+    else:
+        lines.append(f"target cells    {d['target_cells']}")
+    lines += [
         f"obstacle cells  {d['obstacle_cells']}",
         f"winning cells   {d['winning_cells']} ({100.0 * d['winning_cells'] / max(1, d['cells']):.1f} %)",
-        f"optimal         {'yes' if d['optimal'] else 'no (stopgap insertions since synthesis)'}",
-        f"values          {d['value_semantics']}",
     ]
-    if d["max_value"] is not None:
-        lines.append(f"max value       {d['max_value']:.6g}")
+    if a.safety:
+        per = d["allowed_inputs_per_winning_cell"]
+        lines.append(f"allowed pairs   {d['allowed_pairs']}" + (
+            f" ({per['mean']:.3g} inputs per winning cell, {per['min']} to {per['max']})"
+            if per else ""))
+        lines.append("maximal         yes (the greatest controlled-invariant set; insertions "
+                     "keep it maximal)")
+    else:
+        lines += [
+            f"optimal         {'yes' if d['optimal'] else 'no (stopgap insertions since synthesis)'}",
+            f"values          {d['value_semantics']}",
+        ]
+        if d["max_value"] is not None:
+            lines.append(f"max value       {d['max_value']:.6g}")
     if a.history:
         lines.append(f"insertions      {len(a.history)}")
         for h in a.history:

@@ -48,6 +48,11 @@ def insert_cmd(controller, boxes, box_file, states, mode, evaluate, dry_run, as_
     if the process is killed) under an exclusive lock; every insertion is
     recorded in it (`symctl info` lists them).
 
+    Into a safety controller (objective: safety) both modes do the same:
+    Alg. 1 shrinks the winning set to the greatest invariant set without the
+    obstacle and every cell keeps exactly the inputs that stay in it, which
+    is what a re-synthesis gives.
+
     \b
     Examples:
       symctl insert-obstacle artifacts/vehicle.h5 --box 'x1=20:40,x2=0:4'
@@ -85,6 +90,13 @@ def insert_cmd(controller, boxes, box_file, states, mode, evaluate, dry_run, as_
     d.update(file=controller, dry_run=dry_run)
     if as_json:
         click.echo(json.dumps(d))
+    elif not quiet and art.safety:
+        click.echo(f"symctl: {controller}: {mode} (safety controller: the greatest fixpoint, "
+                   f"the same in both modes): {rep.obstacle_cells} obstacle cells, "
+                   f"{rep.lost_symbol} cells left the winning set, {rep.pairs_removed} "
+                   f"(cell, input) pairs no longer allowed"
+                   f"{' (dry run, file unchanged)' if dry_run else ''}; "
+                   f"{1000 * rep.seconds['total']:.1f} ms", err=True)
     elif not quiet:
         click.echo(f"symctl: {controller}: {mode}: {rep.obstacle_cells} obstacle cells, "
                    f"{rep.newly_forbidden} newly forbidden, {rep.switched} switched input, "

@@ -129,13 +129,19 @@ def simulate_cmd(controller, start, runs, steps, disturbance, measurement, seed,
     the spec, the controller sees x + e (--measurement-noise) and the CSV
     adds the measured state (measured_<state> columns).
 
+    A safety controller (objective: safety) allows several inputs per cell:
+    the run keeps its last input while the cell allows it, else takes the
+    allowed input with the smallest index.  It has no target: it runs for
+    --steps (outcome safe) unless the state leaves the safe set (unsafe).
+
     With --inject the insertion kernels are loaded and the controller's
     kernel arrays built before step 0 (a line on stderr says how long), so
     that each injection's latency counts the insertion alone.
 
     \b
     CSV columns: step,t,<states>,<inputs>,cell,mode  (mode: running, injected,
-    target, no-symbol, lost-symbol, domain-exit, obstacle-hit, max-steps);
+    target, no-symbol, lost-symbol, domain-exit, obstacle-hit, max-steps; for
+    a safety controller safe or unsafe instead of target and max-steps);
     with --runs a
     leading run column.
 
@@ -205,6 +211,10 @@ def simulate_cmd(controller, start, runs, steps, disturbance, measurement, seed,
         if runs is None:
             d = {"steps": int(tr.steps[0]), "outcome": tr.outcome[0], "cost": float(tr.cost[0]),
                  "value_bound": float(tr.bound[0]), "insertions": inj}
+            if art.safety:  # no target, no cost: whether it stayed safe
+                d = {"objective": "safety", "steps": d["steps"], "outcome": d["outcome"],
+                     "stayed_safe": d["outcome"] == "safe",
+                     "input_switches": int(tr.switches[0]), "insertions": inj}
         else:
             d = dict(summary(tr), insertions=inj)
         if warm_s is not None:

@@ -25,6 +25,11 @@ def verify_cmd(controller, as_json, quiet):
     target or a cell with a symbol, inside the domain); for a file marked
     optimal, the stored values also satisfy the Bellman equation.
 
+    For a safety controller (objective: safety): the winning set lies in the
+    safe set, every allowed input keeps its cell in the winning set and
+    every input that does is allowed (invariance, exact permissive sets),
+    and no other safe cell can be kept safe forever (the greatest fixpoint).
+
     Exits with 1 when a violation is found, listing them.
 
     \b
@@ -38,10 +43,14 @@ def verify_cmd(controller, as_json, quiet):
     if as_json:
         click.echo(json.dumps(dict(rep.as_dict(), file=controller)))
     else:
-        what = "safety and Bellman equation" if rep.optimal_checked else "safety"
+        if rep.objective == "safety":
+            what = "invariance, permissive sets, greatest fixpoint"
+            cells = f"{rep.checked_cells} safe cells"
+        else:
+            what = "safety and Bellman equation" if rep.optimal_checked else "safety"
+            cells = f"{rep.checked_cells} cells with a symbol"
         if rep.ok:
-            click.echo(f"{controller}: OK ({what}; {rep.checked_cells} cells with a symbol, "
-                       f"{rep.checked_pairs} pairs checked)")
+            click.echo(f"{controller}: OK ({what}; {cells}, {rep.checked_pairs} pairs checked)")
         else:
             click.echo(f"{controller}: {rep.violation_count} violations ({what})")
             for v in rep.violations:

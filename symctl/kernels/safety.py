@@ -1,45 +1,172 @@
 """The safety (invariance) game: the greatest fixpoint of the controllable
-predecessor inside a safe set, with every input that keeps the loop in it."""
+predecessor inside a safe set, with every input that keeps the loop in it.
+
+Two ways to enumerate predecessors: through the system tuple (the factored
+index of a box system, or a finite system's lists; :func:`invariance`), or
+explicit lists built for the allowed pairs of a box system
+(:func:`box_available`, :func:`box_predecessors`, :func:`invariance_csr`),
+which cost less where the vector field reads every state (each cell its own
+class: the factored index would be as long as the transitions, with extra
+tables per entry)."""
 
 from __future__ import annotations
 
 import numpy as np
 from numba import njit
 
-from .boxes import BOX, box_fails, decode, pred_cells, workspace
+from .boxes import box_cells_s, box_fails, pred_cells, workspace
 
 
 @njit(cache=True, nogil=True)
-def available_pairs(S, safe, allowed):
+def box_available(counts, periodic, cellco, cls_of, off_lo, ext, valid, safe, allowed):
     """``allowed[x * nu + u] = 1`` for every safe cell ``x`` and every input
-    ``u`` whose pair is available (its successor box stays in the domain, or
-    its successor list is not empty), else 0.
+    ``u`` whose successor box stays in the domain (non-periodic dimensions)
+    and whose nominal successor is finite, else 0; the box system's own
+    arrays (:class:`symctl.solver.BoxArrays`), no predecessor index.
 
     Parameters
     ----------
-    S : system tuple (see :mod:`symctl.kernels.boxes`)
+    counts : (d,) int64
+    periodic : (d,) uint8
+    cellco : (N, d) int32
+    cls_of : (N,) int32
+    off_lo, ext : (n_class, nu, d) int32
+    valid : (n_class, nu) uint8
     safe : (N,) uint8
     allowed : (N * nu,) uint8, out
     """
-    (kind, nu, N, counts, periodic, strides, cls_of, cls_coords, dep_mask, off_lo, ext,
-     valid, inv_ptr, inv_k, dptr, delta, ylo, yhi, ccls_of, cost2d, succ_ptr, succ, pred_ptr,
-     pred_x, cost1d, maxsucc, maxpred, cellco) = S
-    j = np.empty(max(counts.shape[0], 1), dtype=np.int64)
+    N = cellco.shape[0]
+    nu = off_lo.shape[1]
+    d = counts.shape[0]
+    j = np.empty(d, dtype=np.int64)
     for x in range(N):
-        if kind == BOX:
-            decode(x, cellco, j)
-            k = cls_of[x]
+        k = cls_of[x]
+        for i in range(d):
+            j[i] = cellco[x, i]
         for u in range(nu):
-            p = x * nu + u
             a = 0
-            if safe[x]:
-                if kind == BOX:
-                    if valid[k, u] and not box_fails(j, off_lo[k, u], ext[k, u], counts,
-                                                     periodic):
-                        a = 1
-                elif succ_ptr[p + 1] > succ_ptr[p]:
-                    a = 1
-            allowed[p] = a
+            if safe[x] and valid[k, u] and not box_fails(j, off_lo[k, u], ext[k, u], counts,
+                                                         periodic):
+                a = 1
+            allowed[x * nu + u] = a
+
+
+@njit(cache=True, nogil=True)
+def box_predecessors(counts, periodic, strides, cellco, cls_of, off_lo, ext, allowed):
+    """Explicit predecessor lists of the allowed pairs of a box system.
+
+    Parameters
+    ----------
+    counts, periodic, strides : (d,) int64, uint8, int64
+    cellco : (N, d) int32
+    cls_of : (N,) int32
+    off_lo, ext : (n_class, nu, d) int32
+    allowed : (N * nu,) uint8
+        Only these pairs are listed (their boxes stay in the domain).
+
+    Returns
+    -------
+    pred_ptr : (N * nu + 1,) int64
+        The cells ``x`` with ``y`` in the box of an allowed pair ``(x, u)``
+        are ``pred_x[pred_ptr[y * nu + u]:pred_ptr[y * nu + u + 1]]``, in
+        increasing order.
+    pred_x : (T,) int32
+    """
+    N = cellco.shape[0]
+    nu = off_lo.shape[1]
+    d = counts.shape[0]
+    maxv = 1
+    for k in range(ext.shape[0]):
+        for u in range(nu):
+            v = 1
+            for i in range(d):
+                v *= ext[k, u, i]
+            if v > maxv:
+                maxv = v
+    buf = np.empty(maxv, dtype=np.int64)
+    lo = np.empty(d, dtype=np.int64)
+    ex = np.empty(d, dtype=np.int64)
+    idx = np.zeros(d, dtype=np.int64)
+    ptr = np.zeros(N * nu + 1, dtype=np.int64)
+    fill = np.zeros(0, dtype=np.int64)
+    pred_x = np.empty(0, dtype=np.int32)
+    for sweep in range(2):
+        if sweep == 1:
+            for t in range(1, ptr.shape[0]):
+                ptr[t] += ptr[t - 1]
+            pred_x = np.empty(ptr[-1], dtype=np.int32)
+            fill = ptr[:-1].copy()
+        for x in range(N):
+            k = cls_of[x]
+            for u in range(nu):
+                if not allowed[x * nu + u]:
+                    continue
+                for i in range(d):
+                    lo[i] = cellco[x, i] + off_lo[k, u, i]
+                    ex[i] = ext[k, u, i]
+                m = box_cells_s(lo, ex, counts, periodic, strides, buf, idx)
+                for t in range(m):
+                    q = buf[t] * nu + u
+                    if sweep == 0:
+                        ptr[q + 1] += 1
+                    else:
+                        pred_x[fill[q]] = x
+                        fill[q] += 1
+    return ptr, pred_x
+
+
+@njit(cache=True, nogil=True)
+def invariance_csr(pred_ptr, pred_x, nu, allowed, seeds, win, prog):
+    """:func:`invariance` over explicit predecessor lists (those of
+    :func:`box_predecessors`, or a finite system's): the same fixpoint, the
+    same contract for ``allowed``, ``seeds``, ``win`` and ``prog``.
+
+    Returns
+    -------
+    int : number of cells removed from ``win`` (seeds included).
+    """
+    N = win.shape[0]
+    cnt = np.zeros(N, dtype=np.int32)
+    for x in range(N):
+        c = 0
+        for u in range(nu):
+            c += allowed[x * nu + u]
+        cnt[x] = c
+    queue = np.empty(N, dtype=np.int64)
+    added = np.zeros(N, dtype=np.uint8)
+    tail = 0
+    for i in range(seeds.shape[0]):
+        y = seeds[i]
+        if not added[y]:
+            added[y] = 1
+            queue[tail] = y
+            tail += 1
+    for x in range(N):
+        if not win[x]:
+            added[x] = 1
+    head = 0
+    while head < tail:
+        y = queue[head]
+        head += 1
+        win[y] = 0
+        for u in range(nu):
+            allowed[y * nu + u] = 0
+        if (head & 1023) == 0:
+            prog[0] = head
+        for u in range(nu):
+            q = y * nu + u
+            for t in range(pred_ptr[q], pred_ptr[q + 1]):
+                x = pred_x[t]
+                p = x * nu + u
+                if allowed[p]:
+                    allowed[p] = 0
+                    cnt[x] -= 1
+                    if cnt[x] == 0 and not added[x]:
+                        added[x] = 1
+                        queue[tail] = x
+                        tail += 1
+    prog[0] = head
+    return tail
 
 
 @njit(cache=True, nogil=True)

@@ -9,12 +9,12 @@ from typing import Optional
 import numpy as np
 
 from .common import common, show
-from .objectives import allowed_keys
+from .objectives import allowed_keys, check_objective_keys
 from .sets import target_key
 
 FINITE_KEYS = (
     "symctl", "name", "description", "kind", "objective", "states", "inputs", "transitions",
-    "targets", "target", "obstacles", "cost",
+    "targets", "target", "safe", "obstacles", "cost",
 )
 
 
@@ -31,6 +31,9 @@ class FiniteSpec:
     succ : ndarray (n_transitions,), int32
     cost : ndarray (n_states * n_inputs,), float64, positive
     targets, obstacles : ndarray (n_states,), bool
+        ``targets`` is all false for ``objective: safety``.
+    safe : ndarray (n_states,), bool, or None
+        ``objective: safety``: the safe states (``None`` otherwise).
     """
 
     name: str
@@ -45,6 +48,7 @@ class FiniteSpec:
     obstacles: np.ndarray
     description: str = ""
     objective: str = "reach-avoid"
+    safe: Optional[np.ndarray] = None
     kind: str = field(default="finite", init=False)
 
     @property
@@ -112,8 +116,13 @@ def _is_int_text(s):
 
 def load_finite(ctx, data, text, objective="reach-avoid"):
     """Parse and validate a ``kind: finite`` spec (``data``, read from ``text``)."""
+    check_objective_keys(ctx, data, objective)
     ctx.check_keys(data, "", allowed_keys(FINITE_KEYS, objective), ("name", "states", "inputs", "transitions"))
-    tkey = target_key(data, ctx)
+    safety = objective == "safety"
+    tkey = None if safety else target_key(data, ctx)
+    if safety and "safe" not in data:
+        ctx.fail("safe", "missing required key 'safe' in spec (objective: safety stays in these "
+                 "states forever)")
     name, desc = common(ctx, data)
     S = _Names(ctx, data["states"], "states", "state")
     U = _Names(ctx, data["inputs"], "inputs", "input")
@@ -167,7 +176,12 @@ def load_finite(ctx, data, text, objective="reach-avoid"):
             mask[S(r, f"{key}[{i}]")] = True
         return mask
 
-    targets = state_set(data[tkey], tkey, True)
+    if safety:
+        targets = np.zeros(N, dtype=bool)
+        safe = state_set(data["safe"], "safe", True)
+    else:
+        targets = state_set(data[tkey], tkey, True)
+        safe = None
     obstacles = state_set(data.get("obstacles"), "obstacles", False)
 
     cost = np.ones(N * nu, dtype=np.float64)
@@ -197,4 +211,5 @@ def load_finite(ctx, data, text, objective="reach-avoid"):
         obstacles=obstacles,
         description=desc,
         objective=objective,
+        safe=safe,
     )

@@ -13,13 +13,13 @@ import numpy as np
 from ..expr import substitute
 from .common import common, show
 from .dynamics import Model, parse_dynamics, parse_growth_bound, parse_inputs, parse_sampling, parse_states
-from .objectives import allowed_keys
+from .objectives import allowed_keys, check_objective_keys
 from .sets import parse_sets, target_key
 
 ODE_KEYS = (
     "symctl", "name", "description", "kind", "objective", "states", "inputs", "sampling_time",
     "integration", "define", "dynamics", "disturbance", "measurement_error", "growth_bound",
-    "target", "targets", "obstacles", "cost",
+    "target", "targets", "safe", "obstacles", "cost",
 )
 
 
@@ -49,7 +49,10 @@ class OdeSpec:
         The cost's value when it is a constant expression (then ``cost`` is
         still callable), else ``None``.
     targets, obstacles : tuple of Box
-        Entries of the sets (boxes, possibly with a ``where`` condition).
+        Entries of the sets (boxes, possibly with a ``where`` condition);
+        ``targets`` is empty for ``objective: safety``.
+    safe : tuple of Box
+        ``objective: safety``: the entries of the safe set (empty otherwise).
     measurement_error : ndarray (d,), float64
         Bound ``z`` of the measurement error per state (0: exact state).
     """
@@ -74,6 +77,7 @@ class OdeSpec:
     objective: str = "reach-avoid"
     measurement_error: Optional[np.ndarray] = None
     dynamics_trees: Optional[list] = None
+    safe: tuple = ()
     kind: str = field(default="ode", init=False)
 
     def __post_init__(self):
@@ -91,9 +95,14 @@ class OdeSpec:
 
 def load_ode(ctx, data, text, objective="reach-avoid"):
     """Parse and validate a ``kind: ode`` spec (``data``, read from ``text``)."""
+    check_objective_keys(ctx, data, objective)
     ctx.check_keys(data, "", allowed_keys(ODE_KEYS, objective),
                    ("name", "states", "inputs", "sampling_time", "dynamics", "growth_bound"))
-    tkey = target_key(data, ctx)
+    safety = objective == "safety"
+    tkey = None if safety else target_key(data, ctx)
+    if safety and "safe" not in data:
+        ctx.fail("safe", "missing required key 'safe' in spec (objective: safety stays in this "
+                 "set forever)")
     name, desc = common(ctx, data)
     used = {}
     states = parse_states(ctx, data, used)
@@ -128,7 +137,12 @@ def load_ode(ctx, data, text, objective="reach-avoid"):
         return out
 
     # sets
-    targets = parse_sets(ctx, data[tkey], tkey, state_names, required=True, model=model)
+    if safety:
+        targets = ()
+        safe = parse_sets(ctx, data["safe"], "safe", state_names, required=True, model=model)
+    else:
+        targets = parse_sets(ctx, data[tkey], tkey, state_names, required=True, model=model)
+        safe = ()
     obstacles = parse_sets(ctx, data.get("obstacles"), "obstacles", state_names, required=False,
                            model=model)
 
@@ -153,4 +167,5 @@ def load_ode(ctx, data, text, objective="reach-avoid"):
         objective=objective,
         measurement_error=z,
         dynamics_trees=trees,
+        safe=safe,
     )
