@@ -55,7 +55,10 @@ class BenchSpec:
 
 #: Specs besides everything under specs/bench/ (added only when the file exists).
 EXTRA_SPECS = [
+    BenchSpec("specs/scots/vehicle.yaml"),
+    BenchSpec("specs/scots/dcdc.yaml"),
     BenchSpec("specs/tiny/vehicle-reduced.yaml"),
+    BenchSpec("specs/scots/aircraft.yaml", heavy=True),
     BenchSpec("specs/vehicle.yaml", heavy=True),
 ]
 
@@ -89,20 +92,10 @@ class Goal:
         return v <= self.limit if self.op == "<=" else v < self.limit
 
 
-#: Reference numbers per spec name (the spec file's stem).  SCOTS v0.2 on this
-#: machine, vehicle maze example: abstraction 2.45 s, synthesis 0.15 s, whole
-#: process 2.6 s, peak RSS about 250 MB.
-ANCHORS = {
-    "vehicle3d": {
-        "reference": "SCOTS v0.2 (this machine)",
-        "values": {"abstraction_s": 2.45, "solve_s": 0.15, "wall_s": 2.6, "peak_rss_mb": 250.0},
-        "goals": [
-            Goal("abstraction + solve", "compute_s", "<=", 1.3, "s"),
-            Goal("whole process", "wall_s", "<", 2.6, "s"),
-            Goal("peak RSS", "peak_rss_mb", "<=", 250.0, "MB"),
-        ],
-    },
-}
+#: Reference numbers and goals per spec name (the spec file's stem): none
+#: here.  Comparisons with SCOTS v0.2 run SCOTS itself beside symctl in the
+#: same run (``bench/scots.py``), so that no SCOTS figure is stored.
+ANCHORS = {}
 
 
 # --------------------------------------------------------------------------- running a child
@@ -162,6 +155,8 @@ class Context:
     warmup: bool
     symctl: str
     out_dir: str = ARTIFACTS
+    #: a SCOTS v0.2 checkout (``--scots``; None: bench/scots.py's default)
+    scots: Optional[str] = None
 
 
 @dataclass
@@ -642,6 +637,7 @@ def bench_mission(ctx: Context) -> Section:
 # benchmarks in modules of their own (bench/*.py), registered here
 sys.modules.setdefault("run", sys.modules[__name__])
 import ca  # noqa: E402
+import scots  # noqa: E402,F401  (registers itself with ``run.benchmark``)
 import startup  # noqa: E402,F401  (registers itself with ``run.benchmark``)
 
 ca.register(benchmark, Section, Column, Check, run_child)
@@ -719,6 +715,10 @@ def main(argv=None):
                     help="where to write the results (default artifacts/bench.json)")
     ap.add_argument("--check", action="store_true",
                     help="exit with status 1 when a goal FAILs (default: report only)")
+    ap.add_argument("--scots", metavar="DIR",
+                    help="a SCOTS v0.2 checkout for the side-by-side benchmark (default: "
+                         "../shared/anchors/scots-v0.2 beside the repository, or "
+                         "/work/shared/anchors/scots-v0.2, when it exists)")
     args = ap.parse_args(argv)
     try:
         sys.stdout.reconfigure(line_buffering=True)  # keep stdout and stderr in order
@@ -734,7 +734,8 @@ def main(argv=None):
     full = args.full or os.environ.get("SYMCTL_BENCH_FULL", "") not in ("", "0")
     os.makedirs(ARTIFACTS, exist_ok=True)
     exe = symctl_exe()
-    ctx = Context(full=full, repeat=args.repeat, warmup=not args.no_warmup, symctl=exe)
+    ctx = Context(full=full, repeat=args.repeat, warmup=not args.no_warmup, symctl=exe,
+                  scots=args.scots)
     selected = [fn for fn in BENCHMARKS if not args.only or fn.bench_name in args.only]
     unknown = set(args.only or ()) - {fn.bench_name for fn in BENCHMARKS}
     if unknown:

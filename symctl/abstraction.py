@@ -64,6 +64,10 @@ _PARTIAL = frozenset({"/", "**", "%", "log", "log10", "sqrt", "asin", "acos", "t
 #: Rounding allowance of the affine maps, in units of the terms' magnitude.
 AFFINE_ULPS = 64
 
+#: Use the affine maps where the vector field is affine (False: integrate
+#: every pair; for tests, which compare the two).
+AFFINE = True
+
 #: Relative inflation of the radius at the start and at the end (SCOTS: 1e-10).
 MARGIN = 1e-10
 
@@ -325,7 +329,7 @@ def build_abstraction(spec, progress=None, chunk=1 << 18):
     valid = np.empty((n_class, nu), dtype=bool)
     trees = getattr(spec, "dynamics_trees", None)
     affine = None
-    if trees is not None and total > 64 and is_affine(trees, spec.state_names):
+    if AFFINE and trees is not None and total > 64 and is_affine(trees, spec.state_names):
         mid = (grid.lower + grid.upper) / 2
         affine = (mid,) + affine_maps(spec, U, mid, grid.upper - grid.lower)
         if not all(np.all(np.isfinite(a)) for a in affine[1:]):

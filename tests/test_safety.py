@@ -12,17 +12,31 @@ Proves, against a greatest-fixpoint oracle written from the definition
   winning cell has an allowed pair);
 * ``shrink`` (Alg. 1 on a safety controller) equals a fresh synthesis with
   the obstacle removed from the safe set, and Theorem III.1 holds: no
-  allowed pair of the patched controller reaches the new obstacle.
+  allowed pair of the patched controller reaches the new obstacle;
+* both predecessor enumerations of box systems (explicit lists, factored
+  index) give the same controller;
+* ``symctl verify``'s independent checker accepts every synthesized
+  controller and finds each kind of crafted defect (a missing or an extra
+  allowed input, a missing winning cell);
+* the closed loop on the real ODE (Monte Carlo with disturbance and
+  measurement noise) never leaves the safe set, and the input rule of
+  ``simulate`` keeps the input while the cell allows it.
 """
+
+import copy
 
 import numpy as np
 import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from conftest import box_abstractions, brute_successors, prop_settings, to_csr
-from symctl.safety import shrink, solve_safety
+import symctl.safety as SF
+from conftest import ROOT, box_abstractions, brute_successors, prop_settings, to_csr
+from symctl import artifact
+from symctl.artifact import Artifact
+from symctl.safety import SafetyController, shrink, solve_safety
 from symctl.solver import BoxArrays, CsrArrays
+from symctl.verification import verify
 
 
 def gfp_oracle(n, nu, lists, safe):
@@ -92,6 +106,14 @@ def test_finite_safety_equals_greatest_fixpoint(game):
     assert not (ctrl.winning & ~safe).any()
 
 
+@pytest.fixture(params=["explicit", "factored"])
+def engine(request):
+    old = SF.ENGINE
+    SF.ENGINE = request.param
+    yield request.param
+    SF.ENGINE = old
+
+
 @pytest.mark.property
 @prop_settings(250)
 @given(box_abstractions())
@@ -100,9 +122,16 @@ def test_box_safety_equals_greatest_fixpoint(case):
     lists = brute_successors(ab)
     n, nu = ab.grid.size, ab.n_inputs
     safe = ~obstacle
-    ctrl = solve_safety(BoxArrays.from_abstraction(ab), safe)
-    assert np.array_equal(ctrl.allowed, gfp_oracle(n, nu, lists, safe))
-    check_invariant(ctrl, nu, lists)
+    want = gfp_oracle(n, nu, lists, safe)
+    old = SF.ENGINE
+    try:
+        for eng in ("explicit", "factored"):
+            SF.ENGINE = eng
+            ctrl = solve_safety(BoxArrays.from_abstraction(ab), safe)
+            assert np.array_equal(ctrl.allowed, want), eng
+            check_invariant(ctrl, nu, lists)
+    finally:
+        SF.ENGINE = old
 
 
 @pytest.mark.property
@@ -135,12 +164,21 @@ def test_shrink_is_alg1_and_equals_resynthesis(game):
 @given(box_abstractions(max_dims=2))
 def test_box_shrink_equals_resynthesis(case):
     ab, target, obstacle = case
-    arr = BoxArrays.from_abstraction(ab)
     safe = ~obstacle
     H = np.random.default_rng(ab.grid.size).random(ab.grid.size) < 0.15
-    ctrl = solve_safety(arr, safe)
-    new, _ = shrink(arr, ctrl, H)
-    assert np.array_equal(new.allowed, solve_safety(arr, safe & ~H).allowed)
+    lists = brute_successors(ab)
+    old = SF.ENGINE
+    try:
+        for eng in ("explicit", "factored"):
+            SF.ENGINE = eng
+            arr = BoxArrays.from_abstraction(ab)
+            ctrl = solve_safety(arr, safe)
+            new, _ = shrink(arr, ctrl, H)
+            want = gfp_oracle(ab.grid.size, ab.n_inputs, lists, ctrl.winning & ~H)
+            assert np.array_equal(new.allowed, want), eng
+            assert np.array_equal(new.allowed, solve_safety(arr, safe & ~H).allowed), eng
+    finally:
+        SF.ENGINE = old
 
 
 def test_controller_views():
@@ -151,3 +189,190 @@ def test_controller_views():
     assert ctrl.allowed.tolist() == [[True, False], [True, False], [False, False]]
     assert ctrl.input.tolist() == [0, 0, -1]
     assert ctrl.value.tolist() == [0.0, 0.0, np.inf]
+
+
+def _pairs_abstraction():
+    """1-D, 4 cells, 1 input: 0 -> 1, 1 -> 0, 2 -> 3, 3 -> 2."""
+    from symctl.abstraction import BoxAbstraction
+    from symctl.grid import Grid
+
+    g = Grid(lower=np.array([0.0]), upper=np.array([4.0]), counts=np.array([4]),
+             periodic=np.array([False]), names=("x",))
+    off = np.array([[[1]], [[-1]], [[1]], [[-1]]], dtype=np.int32)
+    return BoxAbstraction(grid=g, inputs=np.zeros((1, 1)), dep_dims=np.array([0]), off_lo=off,
+                          ext=np.ones((4, 1, 1), np.int32), valid=np.ones((4, 1), bool),
+                          cost_dims=np.zeros(0, np.int64), cost=np.ones((1, 1)),
+                          radius=np.zeros((1, 1)))
+
+
+def test_cached_predecessors_follow_the_safe_set(engine):
+    """The explicit lists are built for the pairs allowed at first use; a
+    later synthesis with a larger safe set on the same arrays rebuilds them."""
+    arr = BoxArrays.from_abstraction(_pairs_abstraction())
+    small = solve_safety(arr, np.array([True, True, True, False]))
+    big = solve_safety(arr, np.ones(4, bool))
+    assert small.allowed[:, 0].tolist() == [True, True, False, False]
+    assert big.allowed[:, 0].tolist() == [True, True, True, True]
+    new, lost = shrink(arr, big, np.array([True, False, False, False]))
+    assert new.allowed[:, 0].tolist() == [False, False, True, True] and lost.tolist() == [0, 1]
+
+
+# -- the independent checker (symctl verify) -----------------------------------
+
+def _artifact(ab, safe, allowed):
+    N = ab.grid.size
+    return Artifact(kind="ode", name="t", spec_text="", abstraction=ab, system=None,
+                    state_names=tuple(ab.grid.names), input_names=("u",),
+                    target=np.zeros(N, bool), obstacle=np.zeros(N, bool),
+                    controller=SafetyController(allowed), objective="safety", safe=safe,
+                    value_semantics="safety")
+
+
+@pytest.mark.property
+@prop_settings(150)
+@given(box_abstractions(max_dims=2), st.integers(0, 2**31))
+def test_verify_accepts_synthesis_and_finds_every_defect(case, seed):
+    ab, _, obstacle = case
+    safe = ~obstacle
+    lists = brute_successors(ab)
+    n, nu = ab.grid.size, ab.n_inputs
+    ctrl = solve_safety(BoxArrays.from_abstraction(ab), safe)
+    rep = verify(_artifact(ab, safe, ctrl.allowed))
+    assert rep.ok and rep.maximal_checked, rep.violations
+    rng = np.random.default_rng(seed)
+    A = ctrl.allowed
+    W = ctrl.winning
+    # an extra input that leaves the winning set (or the domain)
+    bad = [(x, u) for x in np.flatnonzero(W) for u in range(nu)
+           if not A[x, u] and not (lists[x * nu + u] and all(W[y] for y in lists[x * nu + u]))]
+    if bad:
+        x, u = bad[rng.integers(len(bad))]
+        B = A.copy()
+        B[x, u] = True
+        r = verify(_artifact(ab, safe, B))
+        assert not r.ok and any(v["kind"].startswith("an allowed input leaves") for v in r.violations)
+    # a missing allowed input at a cell that keeps another one
+    two = [x for x in np.flatnonzero(W) if A[x].sum() >= 2]
+    if two:
+        x = two[rng.integers(len(two))]
+        B = A.copy()
+        B[x, np.flatnonzero(A[x])[0]] = False
+        r = verify(_artifact(ab, safe, B))
+        assert not r.ok and any("not exact" in v["kind"] for v in r.violations)
+    # a winning cell removed with all its inputs: not a fixpoint, or, where its
+    # predecessors lose their inputs too, not invariant; never accepted
+    if W.any():
+        x = np.flatnonzero(W)[rng.integers(W.sum())]
+        B = A.copy()
+        B[x] = False
+        assert not verify(_artifact(ab, safe, B)).ok
+    # the empty controller: every nonempty gfp is missed
+    if W.any():
+        r = verify(_artifact(ab, safe, np.zeros((n, nu), bool)))
+        assert not r.ok
+
+
+def test_verify_finds_a_non_maximal_fixpoint():
+    """Two cells that keep each other safe, left out of W: W is a fixpoint of
+    the local check (no input of theirs stays in W), only the greatest-fixpoint
+    iteration finds them."""
+    ab = _pairs_abstraction()
+    safe = np.ones(4, bool)
+    full = solve_safety(BoxArrays.from_abstraction(ab), safe)
+    assert full.allowed.all()
+    partial = full.allowed.copy()
+    partial[2:] = False
+    rep = verify(_artifact(ab, safe, partial))
+    assert not rep.ok and rep.rounds >= 1
+    assert [v["cell"] for v in rep.violations] == [2, 3]
+    assert all("greatest" in v["kind"] for v in rep.violations)
+
+
+# -- the closed loop on the real ODE -------------------------------------------
+
+@pytest.fixture(scope="module")
+def dcdc_small():
+    from symctl.spec import load_spec
+    from symctl.synthesis import synthesize
+
+    spec = load_spec(ROOT / "specs" / "tiny" / "dcdc-small.yaml")
+    art, _ = synthesize(spec)
+    return art, spec
+
+
+def test_file_round_trip_and_verify(dcdc_small, tmp_path):
+    art, _ = dcdc_small
+    p = tmp_path / "d.h5"
+    artifact.save(p, art)
+    b = artifact.load(p)
+    assert b.safety and b.meta["format_minor"] == 2
+    assert np.array_equal(b.controller.allowed, art.controller.allowed)
+    assert np.array_equal(b.safe, art.safe) and not b.target.any()
+    assert verify(b).ok
+
+
+def test_monte_carlo_stays_safe(dcdc_small):
+    """1000 runs on the real ODE, worst-corner disturbance and measurement
+    noise within z: no run leaves the safe set, hits the obstacle or the
+    border (the guarantee of the permissive controller)."""
+    from symctl.simulation import SAFE, simulate, summary, winning_starts
+
+    art, spec = dcdc_small
+    assert np.any(spec.measurement_error > 0) and np.any(spec.disturbance > 0)
+    X0 = winning_starts(art, 1000, seed=5)
+    tr = simulate(art, spec, X0, steps=40, seed=6, disturbance="worst-corner",
+                  measurement="worst-corner")
+    s = summary(tr)
+    assert s["runs"] == 1000 and s["stayed_safe"] == 1000, s
+    assert set(tr.outcome) == {SAFE}
+    assert s["unsafe"] == s["obstacle_hits"] == s["domain_exits"] == s["no_symbol"] == 0
+    assert s["input_switches"]["max"] > 0  # the loop does switch: both modes are used
+
+
+def test_input_rule_keeps_the_input_while_allowed(dcdc_small):
+    """The documented rule, checked on the recorded runs: at every step the
+    input is the previous one if the measured cell allows it, else the
+    smallest allowed index."""
+    from symctl.simulation import simulate, winning_starts
+
+    art, spec = dcdc_small
+    X0 = winning_starts(art, 50, seed=7)
+    tr = simulate(art, spec, X0, steps=30, seed=8, measurement="random")
+    A = art.controller.allowed
+    U = art.abstraction.inputs
+    g = art.grid
+    for r in range(X0.shape[0]):
+        prev = None
+        for t in range(int(tr.steps[r])):
+            c = int(g.locate(tr.measured[t, r][None])[0])
+            u = int(np.flatnonzero(np.all(U == tr.inputs[t, r], axis=1))[0])
+            assert A[c, u]
+            if prev is not None and A[c, prev]:
+                assert u == prev
+            else:
+                assert u == int(np.flatnonzero(A[c])[0])
+            prev = u
+
+
+def test_injection_into_a_safety_controller(dcdc_small):
+    """An obstacle inserted mid-run: the patched controller is the one a
+    re-synthesis gives, and runs that keep a symbol stay safe."""
+    from symctl.insertion import insert, obstacle_cells
+    from symctl.simulation import Injection, simulate, summary, winning_starts
+    from symctl.spec import Box
+
+    art, spec = dcdc_small
+    box = Box(((1.36, 1.40), (5.64, 5.70)))
+    a = copy.deepcopy(art)
+    tr = simulate(a, spec, winning_starts(art, 200, seed=9), steps=30, seed=10,
+                  injections=[Injection(step=5, boxes=(box,))])
+    s = summary(tr)
+    assert s["unsafe"] == s["obstacle_hits"] == s["domain_exits"] == 0
+    assert s["stayed_safe"] + s["lost_symbol_at_injection"] == 200
+    b = copy.deepcopy(art)
+    rep = insert(b, obstacle_cells(b, [box]), "optimal")
+    arr = BoxArrays.from_abstraction(art.abstraction)
+    again = solve_safety(arr, art.safe & ~b.obstacle)
+    assert np.array_equal(b.controller.allowed, again.allowed)
+    assert np.array_equal(a.controller.allowed, again.allowed)
+    assert rep.lost_symbol == int((art.controller.winning & ~again.winning).sum())

@@ -1,0 +1,240 @@
+"""SCOTS v0.2's own examples side by side with symctl (registered into
+``bench/run.py`` as the ``scots`` benchmark).
+
+For each example -- the vehicle in a maze (a reach-avoid game), the boost
+DC-DC converter (a safety game) and, with ``--full``, the aircraft landing
+(reach-avoid with a measurement error) -- the C++ example is built from a
+SCOTS checkout (``--scots DIR``; by default ``../shared/anchors/scots-v0.2``
+beside the repository, or ``/work/shared/anchors/scots-v0.2``) with
+
+    g++ -O3 -std=c++11 -include limits -Isrc -Iutils examples/NAME/NAME.cc
+
+(the build is cached in ``artifacts/scots-build/`` and redone when a source
+is newer), and run as a whole process in a temporary directory (each example
+writes ``controller.scs`` into its working directory and exits with status 1
+on success), alternately with ``symctl synthesize specs/scots/NAME.yaml``,
+in the same run.  The section prints
+
+* the winning-set check: SCOTS's count (parsed from its output) against
+  symctl's (its ``--json``; targets excluded for reach-avoid, as SCOTS
+  counts), the number of transitions of both, and cell by cell the winning
+  set SCOTS wrote to ``controller.scs`` against symctl's controller file
+  (for the safety game also every permissive input set);
+* the ratios symctl / SCOTS of the wall time and of the peak RSS of the
+  whole processes (``os.wait4``, as ``run_child``), medians over
+  ``--repeat`` alternating pairs of runs (one pair for the aircraft).
+
+No SCOTS figure is stored in the code: every number is measured in the same
+run.  Without a checkout or without ``g++`` the section is skipped with a
+note.  For the aircraft, whose target symctl decides soundly by interval
+arithmetic where SCOTS uses a hand-written bound, the check also re-solves
+symctl's abstraction with SCOTS's own target cells (in a child process:
+``python bench/scots.py aircraft-check ...``) and compares that winning set
+with SCOTS's cell by cell; the target cells where the two decisions differ
+explain every differing winning cell (docs/specs.md).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import statistics
+import subprocess
+import sys
+import tempfile
+
+import run as R  # bench/run.py (it registers itself under this name before importing us)
+from scots_files import compare_cells, parse_stdout
+
+#: The examples: (name, spec, objective, heavy, goals as (metric, limit)).
+EXAMPLES = [
+    ("vehicle", "specs/scots/vehicle.yaml", "reach-avoid", False,
+     (("wall_ratio", 0.25), ("peak_ratio", 1.0))),
+    ("dcdc", "specs/scots/dcdc.yaml", "safety", False, (("wall_ratio", 1.0),)),
+    ("aircraft", "specs/scots/aircraft.yaml", "reach-avoid", True,
+     (("wall_ratio", 0.1), ("peak_ratio", 0.1))),
+]
+
+COLUMNS = [
+    R.Column("example", "example"),
+    R.Column("cells", "cells", "{:,}"),
+    R.Column("symctl win", "winning", "{:,}"),
+    R.Column("SCOTS win", "scots_winning", "{:,}"),
+    R.Column("same", "same"),
+    R.Column("trans same", "transitions_same"),
+    R.Column("runs", "runs"),
+    R.Column("symctl s", "wall_s", "{:.2f}"),
+    R.Column("SCOTS s", "scots_wall_s", "{:.2f}"),
+    R.Column("wall ratio", "wall_ratio", "{:.3f}"),
+    R.Column("symctl MB", "peak_mb", "{:.0f}"),
+    R.Column("SCOTS MB", "scots_peak_mb", "{:.0f}"),
+    R.Column("peak ratio", "peak_ratio", "{:.3f}"),
+]
+
+
+# --------------------------------------------------------------------------- the checkout
+
+def default_scots_dir():
+    """The SCOTS checkout to use without ``--scots``: beside the repository
+    (``../shared/anchors/scots-v0.2``), else ``/work/shared/anchors/scots-v0.2``,
+    else ``$SYMCTL_SCOTS_DIR``; None when none exists."""
+    for d in (os.environ.get("SYMCTL_SCOTS_DIR"),
+              os.path.join(R.ROOT, "..", "shared", "anchors", "scots-v0.2"),
+              "/work/shared/anchors/scots-v0.2"):
+        if d and os.path.isfile(os.path.join(d, "src", "scots.hh")):
+            return os.path.abspath(d)
+    return None
+
+
+def _sources(scots, name):
+    out = [os.path.join(scots, "examples", name, f"{name}.cc")]
+    for sub in ("src", "utils"):
+        d = os.path.join(scots, sub)
+        out += [os.path.join(d, f) for f in sorted(os.listdir(d))]
+    return out
+
+
+def build(scots, name, out_dir):
+    """Build SCOTS's example ``name`` (cached); returns the binary's path.
+
+    Raises RuntimeError with the compiler's message on failure."""
+    os.makedirs(out_dir, exist_ok=True)
+    exe = os.path.join(out_dir, name)
+    newest = max(os.path.getmtime(p) for p in _sources(scots, name))
+    if os.path.exists(exe) and os.path.getmtime(exe) >= newest:
+        return exe
+    tmp = exe + f".tmp-{os.getpid()}"
+    cmd = ["g++", "-O3", "-std=c++11", "-include", "limits", "-Isrc", "-Iutils",
+           os.path.join("examples", name, f"{name}.cc"), "-o", tmp]
+    r = subprocess.run(cmd, cwd=scots, capture_output=True, text=True)
+    if r.returncode != 0:
+        raise RuntimeError(f"g++ {name}.cc failed: {r.stderr.strip()[-500:]}")
+    os.replace(tmp, exe)
+    return exe
+
+
+# --------------------------------------------------------------------------- the benchmark
+
+def _ratio(a, b):
+    return a / b if a is not None and b else None
+
+
+@R.benchmark("scots")
+def bench_scots(ctx) -> R.Section:
+    """SCOTS v0.2's examples side by side: winning sets, wall and peak ratios"""
+    sec = R.Section("scots", "SCOTS v0.2's examples side by side (whole processes, alternating "
+                    "runs in this run; ratios symctl / SCOTS of the medians; winning cells "
+                    "without targets for reach-avoid, as SCOTS counts)", COLUMNS, [])
+    scots = getattr(ctx, "scots", None)
+    if scots is not None and not os.path.isfile(os.path.join(scots, "src", "scots.hh")):
+        sec.errors.append(f"--scots {scots}: not a SCOTS v0.2 checkout (no src/scots.hh)")
+        return sec
+    scots = scots or default_scots_dir()
+    if scots is None:
+        print("bench: scots: skipped: no SCOTS v0.2 checkout (give --scots DIR)",
+              file=sys.stderr, flush=True)
+        sec.title += " -- skipped: no SCOTS checkout (--scots DIR)"
+        return sec
+    if shutil.which("g++") is None:
+        print("bench: scots: skipped: g++ not found", file=sys.stderr, flush=True)
+        sec.title += " -- skipped: no g++"
+        return sec
+    build_dir = os.path.join(ctx.out_dir, "scots-build")
+    for name, spec, objective, heavy, goals in EXAMPLES:
+        if heavy and not ctx.full:
+            continue
+        try:
+            exe = build(scots, name, build_dir)
+        except RuntimeError as e:
+            sec.errors.append(str(e))
+            continue
+        n = 1 if heavy else max(1, ctx.repeat)
+        print(f"bench: scots: {name}: {'warm-up + ' if ctx.warmup else ''}{n} pair(s) of runs",
+              file=sys.stderr, flush=True)
+        work = tempfile.mkdtemp(prefix=f"symctl-bench-scots-{name}-")
+        try:
+            rec = _pairs(ctx, exe, spec, objective, n, work)
+            if "error" in rec:
+                sec.errors.append(f"{name}: {rec['error']}")
+                continue
+            rec["example"] = name
+            if name == "aircraft":
+                rec.update(_aircraft_check(work))
+            sec.records.append(rec)
+            sec.checks.append(R.Check(
+                subject=name, goal="winning set equal to SCOTS's, cell by cell"
+                + (" (with SCOTS's target cells)" if name == "aircraft" else ""),
+                measured=None, limit=0, unit="", passed=rec.get("same_checked")))
+            for metric, limit in goals:
+                what = "whole process" if metric == "wall_ratio" else "peak RSS"
+                sec.checks.append(R.Check(
+                    subject=name, goal=f"{what} <= {limit:g} x SCOTS", measured=rec.get(metric),
+                    limit=limit, unit="x", passed=(None if rec.get(metric) is None
+                                                   else rec[metric] <= limit)))
+        finally:
+            shutil.rmtree(work, ignore_errors=True)
+    return sec
+
+
+def _pairs(ctx, exe, spec, objective, n, work):
+    """Alternating runs of SCOTS and symctl (plus an unmeasured warm-up pair);
+    the record of the medians and the winning-set check."""
+    scots_dir = os.path.join(work, "scots")
+    os.makedirs(scots_dir)
+    h5 = os.path.join(work, "symctl.h5")
+    argv = [ctx.symctl, "synthesize", spec, "-o", h5, "--json", "--quiet"]
+    runs_s, runs_m = [], []
+    out_s = out_m = None
+    for i in range((1 if ctx.warmup else 0) + n):
+        s = R.run_child([exe], cwd=scots_dir)
+        if s.returncode != 1:  # SCOTS's examples return 1 on success
+            return {"error": f"SCOTS example exited with {s.returncode}: {s.stderr.strip()[-300:]}"}
+        m = R.run_child(argv)
+        if m.returncode != 0:
+            msg = (m.stderr.strip().splitlines() or ["(no message)"])[-1]
+            return {"error": f"symctl synthesize exited with {m.returncode}: {msg}"}
+        out_s, out_m = s.stdout, json.loads(m.stdout)
+        if ctx.warmup and i == 0:
+            continue
+        runs_s.append(s)
+        runs_m.append(m)
+    win_s, trans_s = parse_stdout(out_s)
+    win_m = out_m["winning_cells"] - (out_m["target_cells"] if objective != "safety" else 0)
+    rec = {
+        "spec": spec, "objective": objective, "runs": len(runs_m), "cells": out_m["cells"],
+        "winning": win_m, "scots_winning": win_s, "transitions": out_m["transitions"],
+        "scots_transitions": trans_s, "transitions_same": out_m["transitions"] == trans_s,
+        "wall_s": statistics.median(r.wall_s for r in runs_m),
+        "scots_wall_s": statistics.median(r.wall_s for r in runs_s),
+        "peak_mb": max(r.peak_rss_mb for r in runs_m),
+        "scots_peak_mb": max(r.peak_rss_mb for r in runs_s),
+        "wall_s_all": [round(r.wall_s, 3) for r in runs_m],
+        "scots_wall_s_all": [round(r.wall_s, 3) for r in runs_s],
+    }
+    rec["wall_ratio"] = _ratio(rec["wall_s"], rec["scots_wall_s"])
+    rec["peak_ratio"] = _ratio(rec["peak_mb"], rec["scots_peak_mb"])
+    scs = os.path.join(scots_dir, "controller.scs")
+    cmp = compare_cells(h5, scs, objective) if os.path.exists(scs) else {}
+    rec.update(cmp)
+    same = win_m == win_s and cmp.get("same_cells", False) and cmp.get("same_inputs", True)
+    rec["same"] = "yes" if same else ("count" if win_m == win_s else "no")
+    rec["same_checked"] = same
+    return rec
+
+
+def _aircraft_check(work):
+    """The aircraft's check with SCOTS's target cells, in a child process."""
+    h5, scs = os.path.join(work, "symctl.h5"), os.path.join(work, "scots", "controller.scs")
+    out = os.path.join(work, "check.json")
+    helper = os.path.join(os.path.dirname(os.path.abspath(__file__)), "scots_files.py")
+    r = R.run_child([sys.executable, helper, "aircraft-check", h5, scs, out])
+    if r.returncode != 0 or not os.path.exists(out):
+        return {"aircraft_check_error": r.stderr.strip()[-300:]}
+    with open(out) as fh:
+        d = json.load(fh)
+    same = (d.get("same_cells_with_scots_target") is True
+            and d["winning_with_scots_target"] is not None)
+    d["same_checked"] = same
+    d["same"] = ("with SCOTS's target" if same else "no")
+    return d
