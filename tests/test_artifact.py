@@ -598,3 +598,121 @@ def test_files_written_before_checksums_still_open(tmp_path, ode_artifact, finit
         back = artifact.load(old)
         assert_same(art, back)
         assert back.meta["format_minor"] == 0
+
+
+# ---------------------------------------------------------------- safety controllers (format 1.2)
+SAFETY_FINITE = """\
+symctl: 1
+name: safety-finite
+kind: finite
+objective: safety
+states: 5
+inputs: 10
+transitions:
+  0: {0: [1], 9: [0, 2]}
+  1: {0: [0], 3: [4]}
+  2: {0: [2, 3]}
+safe: [0, 1, 2, 3]
+"""
+
+
+@pytest.fixture(scope="module")
+def safety_artifacts():
+    from conftest import ROOT
+
+    ode = synthesize(load_spec(ROOT / "specs" / "tiny" / "dcdc-small.yaml"))[0]
+    fin = synthesize(load_spec(SAFETY_FINITE))[0]
+    return ode, fin
+
+
+def test_roundtrip_safety(tmp_path, safety_artifacts):
+    for art in safety_artifacts:
+        path = _saved(tmp_path, art, f"{art.kind}.h5")
+        back = artifact.load(path)
+        assert back.safety and back.objective == "safety" and back.value_semantics == "safety"
+        assert np.array_equal(back.controller.allowed, art.controller.allowed)
+        assert np.array_equal(back.safe, art.safe)
+        assert np.array_equal(back.controller.value, art.controller.value)
+        assert np.array_equal(back.controller.input, art.controller.input)
+        with h5py.File(path, "r") as f:
+            packed = f["controller/allowed"][()]
+            assert f.attrs["format_minor"] == 2 and f.attrs["objective"] == "safety"
+        # the documented bit layout: bit u % 8 of byte u // 8
+        nu = art.n_inputs
+        bits = (packed[:, np.arange(nu) // 8] >> (np.arange(nu) % 8)) & 1
+        assert np.array_equal(bits.astype(bool), art.controller.allowed)
+    assert safety_artifacts[1].n_inputs == 10  # two bytes per row, six padding bits
+
+
+SAFETY_CRAFTED = [
+    ("controller/value", 5.0, "0 where the cell has an allowed input"),
+    ("controller/input", -1, "an allowed input of the cell"),
+    ("sets/target", 1, "no target"),
+    ("sets/safe", 2, "0 or 1"),
+]
+
+
+@pytest.mark.parametrize("key, value, needle", SAFETY_CRAFTED,
+                         ids=[f"{k}={v}" for k, v, _ in SAFETY_CRAFTED])
+def test_crafted_safety_entry_is_refused(tmp_path, safety_artifacts, key, value, needle):
+    ode, _ = safety_artifacts
+    path = _saved(tmp_path, ode)
+    first = int(np.flatnonzero(ode.controller.winning)[0])
+    _set_entry(path, key, value, index=first)
+    msg = _load_error(path)
+    assert "damaged" in msg and f"/{key}" in msg and needle in msg, msg
+
+
+def test_crafted_permissive_sets_are_refused(tmp_path, safety_artifacts):
+    _, fin = safety_artifacts
+    path = _saved(tmp_path, fin)
+    with h5py.File(path, "r") as f:
+        packed = f["controller/allowed"][()]
+    bad = packed.copy()
+    bad[0, 1] |= 0x80  # input 15 of 10
+    _replace(path, "controller/allowed", bad)
+    assert "beyond input 9" in _load_error(path)
+    _replace(path, "controller/allowed", packed[:, :1])
+    assert "/controller/allowed" in _load_error(path)
+    _replace(path, "controller/allowed", packed.astype(np.int32) + 256)
+    assert "/controller/allowed" in _load_error(path)
+    path = _saved(tmp_path, fin, "d.h5")
+    with h5py.File(path, "r+") as f:
+        del f["controller/allowed"]
+    assert "/controller/allowed is missing" in _load_error(path)
+    path = _saved(tmp_path, fin, "e.h5")
+    with h5py.File(path, "r+") as f:
+        del f["sets/safe"]
+    assert "/sets/safe is missing" in _load_error(path)
+
+
+@pytest.mark.parametrize("attr, value, needle", [
+    ("objective", "reach-the-moon", "unknown to this symctl"),
+    ("objective", "reach-avoid", "value_semantics is 'safety' in a reach-avoid"),
+])
+def test_crafted_objective(tmp_path, safety_artifacts, attr, value, needle):
+    path = _saved(tmp_path, safety_artifacts[0])
+    with h5py.File(path, "r+") as f:
+        f.attrs[attr] = value
+        f.attrs["attrs_sha256"] = np.bytes_(artifact.attributes_sha256(f))
+    assert needle in _load_error(path)
+
+
+def test_safety_controller_needs_safety_semantics(tmp_path, safety_artifacts):
+    path = _saved(tmp_path, safety_artifacts[0])
+    with h5py.File(path, "r+") as f:
+        f["controller"].attrs["value_semantics"] = "optimal"
+        f.attrs["attrs_sha256"] = np.bytes_(artifact.attributes_sha256(f))
+    assert "expected 'safety'" in _load_error(path)
+
+
+def test_files_of_format_1_1_open_as_reach_avoid(tmp_path, ode_artifact):
+    """A 1.1 file has no objective attribute: it is a reach-avoid controller."""
+    path = _saved(tmp_path, ode_artifact)
+    with h5py.File(path, "r+") as f:
+        del f.attrs["objective"]
+        f.attrs["format_minor"] = 1
+        f.attrs["attrs_sha256"] = np.bytes_(artifact.attributes_sha256(f))
+    back = artifact.load(path)
+    assert back.objective == "reach-avoid" and not back.safety and back.safe is None
+    assert_same(ode_artifact, back)

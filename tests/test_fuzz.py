@@ -1,7 +1,8 @@
 """Damaged and crafted controller files never crash a command.
 
-Mutants of two small controllers (a 2-D grid with a periodic angle, and the
-finite system of Fig. 3): random byte flips anywhere in the file, and single
+Mutants of small controllers (a 2-D grid with a periodic angle, the finite
+system of Fig. 3, and a safety controller of each kind, with their packed
+permissive input sets): random byte flips anywhere in the file, and single
 dataset entries (or attributes) set to extreme values -- the type's min and
 max, -1, 0, NaN, +-inf, the old value +-1.  Every command that reads a
 controller (``info``, ``verify``, ``insert-obstacle`` in both modes,
@@ -58,6 +59,28 @@ target:
 obstacles:
   - {p: [1.4, 1.6], th: [0, 1]}
 cost: "1 + 0.1 * p"
+"""
+
+#: The same grid as a safety game (objective: safety): permissive input sets.
+SAFETY_ODE = ODE.replace("kind: ode\n", "kind: ode\nobjective: safety\n").replace(
+    "target:\n  - {p: [3, 4]}\n", "safe:\n  - {p: [0.3, 3.7]}\n").replace(
+    'cost: "1 + 0.1 * p"\n', "")
+
+SAFETY_FINITE = """\
+symctl: 1
+name: fuzz-safety-finite
+kind: finite
+objective: safety
+states: 8
+inputs: 3
+transitions:
+  0: {0: [1], 1: [2], 2: [0, 3]}
+  1: {0: [0], 2: [4]}
+  2: {0: [2, 3], 1: [5]}
+  3: {1: [0]}
+  5: {0: [5, 6]}
+  6: {0: [6]}
+safe: [0, 1, 2, 3, 5, 6]
 """
 
 #: Per command: seconds a job may take at most.
@@ -164,11 +187,24 @@ def mutants(tmp_path_factory):
     (d / "finite").mkdir()
     ode = make_mutants(good, d / "ode", rng, flips=110)
     finite = make_mutants(good_fin, d / "finite", rng, flips=40)
+    saf = synthesize(load_spec(SAFETY_ODE))[0]
+    assert saf.safety and saf.controller.winning.any()
+    good_saf = d / "good-safety.h5"
+    artifact.save(good_saf, saf)
+    saf_fin = synthesize(load_spec(SAFETY_FINITE))[0]
+    assert saf_fin.controller.winning.any()
+    good_saf_fin = d / "good-safety-finite.h5"
+    artifact.save(good_saf_fin, saf_fin)
+    (d / "safety").mkdir()
+    (d / "safety-finite").mkdir()
+    safety = make_mutants(good_saf, d / "safety", rng, flips=60)
+    safety_finite = make_mutants(good_saf_fin, d / "safety-finite", rng, flips=30)
     obs = d / "obs.csv"
     obs.write_text("t,p,th\n0,0.4,-1.2\n1,0.9,-0.7\n2,,\n3,1.8,0.3\n4,2.3,0.8\n")
     assert len(ode) >= MIN_MUTANTS, len(ode)
     return {"dir": d, "good": good, "good_finite": good_fin, "ode": ode, "finite": finite,
-            "obs": obs}
+            "obs": obs, "good_safety": good_saf, "good_safety_finite": good_saf_fin,
+            "safety": safety, "safety_finite": safety_finite}
 
 
 def run_jobs(jobs, tmp_path, warm=(), workers=2):
@@ -281,6 +317,45 @@ def test_fuzz_simulate_recognize_mission_plan(mutants, tmp_path):
     warm = [{"id": a[0], "args": a} for a in sim_jobs(good, good, obs, True)]
     jobs = [{"id": f"{a[0]}{' (inject)' if i % 2 else ''} {p.name}", "args": a}
             for i, p in enumerate(mutants["ode"]) for a in sim_jobs(p, good, obs, i % 2)]
+    res = run_jobs(jobs, tmp_path, warm=warm)
+    check(res)
+    assert sum(v["code"] == 0 for v in res.values()) > 30
+
+
+def test_fuzz_safety_controllers(mutants, tmp_path):
+    """Every command on mutants of the two safety controllers: info, verify,
+    both insertion modes (patched in place one after the other), simulate
+    with and without an injection, recognize and mission-plan (which refuse
+    a safety controller)."""
+    good, obs = mutants["good"], mutants["obs"]
+    jobs, warm = [], []
+    for key, finite in (("safety", False), ("safety_finite", True)):
+        files = copies(mutants[key], tmp_path / key)
+        w = tmp_path / f"warm-{key}.h5"
+        shutil.copy(mutants[f"good_{key}"], w)
+        if finite:
+            ins = [["insert-obstacle", "{p}", "--state", "1", "-q"],
+                   ["insert-obstacle", "{p}", "--state", "5", "--mode", "optimal", "-q"]]
+            other = []
+        else:
+            ins = [["insert-obstacle", "{p}", "--box", "p=2:2.5", "-q"],
+                   ["insert-obstacle", "{p}", "--box", "p=0.6:0.8,th=-1:0", "--mode", "optimal",
+                    "-q"]]
+            other = [["simulate", "{p}", "--from", "1.875,0.3927", "--steps", "20", "--seed", "1",
+                      "--json"],
+                     ["simulate", "{p}", "--runs", "5", "--steps", "10", "--seed", "1",
+                      "--inject", "2:p=2.6:2.8", "--json"],
+                     ["recognize", str(obs), "--candidate", "A={p}", "--candidate", f"B={good}",
+                      "--horizon", "20", "-q"],
+                     ["mission-plan", "--controller", "A={p}", "--position", "1,0.5",
+                      "--remaining", "A", "--json"]]
+        cmds = [["info", "{p}", "--json"], ["verify", "{p}", "-q"]] + other + ins
+        warm += [{"id": f"{key} {c[0]} {i}", "args": [a.replace("{p}", str(w)) for a in c]}
+                 for i, c in enumerate(cmds) if c[0] in ("simulate", "insert-obstacle")]
+        for p in files:
+            jobs.append([{"id": f"{c[0]} {i} {key}/{p.name}",
+                          "args": [a.replace("{p}", str(p)) for a in c]}
+                         for i, c in enumerate(cmds)])
     res = run_jobs(jobs, tmp_path, warm=warm)
     check(res)
     assert sum(v["code"] == 0 for v in res.values()) > 30

@@ -327,3 +327,30 @@ def test_unknown_objective_names_the_allowed_values(value):
             load_spec(text, source="s.yaml")
         assert ei.value.key == "objective"
         assert "expected one of: reach-avoid" in str(ei.value)
+
+
+def test_safety_objective_reads_safe_sets():
+    text = VEHICLE.replace("kind: ode\n", "kind: ode\nobjective: safety\n")
+    text = text.replace("target:", "safe:")
+    s = load_spec(text)
+    assert s.objective == "safety" and s.targets == () and len(s.safe) >= 1
+    fin = FINITE.replace("kind: finite\n", "kind: finite\nobjective: safety\n")
+    fin = fin.replace("targets:", "safe:").replace("cost: {0: {b: 2.5}}\n", "")
+    f = load_spec(fin)
+    assert f.objective == "safety" and f.safe.any() and not f.targets.any()
+
+
+@pytest.mark.parametrize("objective, key, needle", [
+    ("safety", "target", "no target"), ("safety", "cost", "no running cost"),
+    ("reach-avoid", "safe", "objective: safety"),
+])
+def test_keys_of_another_objective_are_explained(objective, key, needle):
+    text = VEHICLE.replace("kind: ode\n", f"kind: ode\nobjective: {objective}\n")
+    if objective == "safety":
+        text = text.replace("target:", "safe:")
+        text += {"target": "target: [{x1: [0, 1]}]\n", "cost": "cost: 1\n"}[key]
+    else:
+        text += "safe: [{x1: [0, 1]}]\n"
+    with pytest.raises(SpecError) as ei:
+        load_spec(text)
+    assert ei.value.key == key and needle in str(ei.value)

@@ -50,6 +50,22 @@ WORKLOAD = textwrap.dedent("""
                  injections=[Injection(step=2, boxes=(boxes["uav"],), mode=mode)])
     I.insert(copy.deepcopy(fig3), I.obstacle_cells(fig3, states=["6"]), "stopgap")
     I.insert(copy.deepcopy(fig3), I.obstacle_cells(fig3, states=["6"]), "optimal")
+    # safety games: explicit predecessor lists (dcdc: f reads every state),
+    # the factored index (f does not read the position), finite
+    extra = json.loads(sys.argv[2])
+    dc_spec = load_spec("specs/tiny/dcdc-small.yaml")
+    dc, _ = synthesize(dc_spec)
+    vsafe, _ = synthesize(load_spec(extra["factored"]))
+    fsafe, _ = synthesize(load_spec(extra["finite"]))
+    assert dc.controller.winning.any() and vsafe.controller.winning.any()
+    dc_box = Box(((1.3, 1.35), (5.6, 5.65)))
+    for art, H in ((dc, I.obstacle_cells(dc, [dc_box])),
+                   (vsafe, I.obstacle_cells(vsafe, [Box(((1.0, 1.5), (-9, 9)))])),
+                   (fsafe, I.obstacle_cells(fsafe, states=["1"]))):
+        for mode in ("stopgap", "optimal"):
+            I.insert(copy.deepcopy(art), H, mode)
+    simulate(copy.deepcopy(dc), dc_spec, winning_starts(dc, 3, seed=1), steps=10, seed=1,
+             injections=[Injection(step=2, boxes=(dc_box,))])
     after = W.signatures()
     print(json.dumps({"new": {k: [str(s) for s in v if s not in before[k]]
                               for k, v in after.items() if v != before[k]},
@@ -57,8 +73,41 @@ WORKLOAD = textwrap.dedent("""
 """)
 
 
+# A safety game whose f does not read the position (the factored index), and
+# a finite one.
+SAFETY_SPECS = {
+    "factored": textwrap.dedent("""\
+        symctl: 1
+        name: w-factored
+        objective: safety
+        states:
+          - {name: p, lower: 0, upper: 4, cells: 16}
+          - {name: th, lower: -pi, upper: pi, cells: 8, periodic: true}
+        inputs:
+          - {name: v, values: [-1, 0, 1]}
+          - {name: w, values: [-1, 1]}
+        sampling_time: 0.5
+        dynamics: {p: v * (1 + 0.1 * cos(th)), th: w}
+        disturbance: {p: 0.01}
+        growth_bound: {p: {th: 0.1 * abs(v)}}
+        safe: [{p: [0.3, 3.7]}]
+        """),
+    "finite": textwrap.dedent("""\
+        symctl: 1
+        name: w-finite
+        kind: finite
+        objective: safety
+        states: 3
+        inputs: 2
+        transitions: {0: {0: [1], 1: [2]}, 1: {0: [0]}}
+        safe: [0, 1]
+        """),
+}
+
+
 def _workload(groups):
-    r = subprocess.run([sys.executable, "-c", WORKLOAD, json.dumps(groups)], cwd=ROOT,
+    r = subprocess.run([sys.executable, "-c", WORKLOAD, json.dumps(groups),
+                        json.dumps(SAFETY_SPECS)], cwd=ROOT,
                        capture_output=True, text=True, timeout=600)
     assert r.returncode == 0, r.stderr
     return json.loads(r.stdout.splitlines()[-1])
