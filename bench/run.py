@@ -63,9 +63,13 @@ EXTRA_SPECS = [
 ]
 
 
+#: Specs under specs/bench/ that take minutes (with --full only).
+HEAVY_BENCH = {"specs/bench/aircraft-box.yaml"}
+
+
 def bench_specs(full: bool):
-    specs = [BenchSpec(os.path.relpath(p, ROOT))
-             for p in sorted(glob.glob(os.path.join(ROOT, "specs", "bench", "*.yaml")))]
+    specs = [BenchSpec(r, heavy=r in HEAVY_BENCH) for r in (os.path.relpath(p, ROOT) for p in sorted(
+        glob.glob(os.path.join(ROOT, "specs", "bench", "*.yaml")))) if full or r not in HEAVY_BENCH]
     have = {s.path for s in specs}
     for s in EXTRA_SPECS:
         if s.path not in have and os.path.isfile(os.path.join(ROOT, s.path)) and (full or not s.heavy):
@@ -638,6 +642,7 @@ def bench_mission(ctx: Context) -> Section:
 sys.modules.setdefault("run", sys.modules[__name__])
 import ca  # noqa: E402
 import scots  # noqa: E402,F401  (registers itself with ``run.benchmark``)
+import solver  # noqa: E402,F401  (registers itself with ``run.benchmark``)
 import startup  # noqa: E402,F401  (registers itself with ``run.benchmark``)
 
 ca.register(benchmark, Section, Column, Check, run_child)
