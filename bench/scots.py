@@ -22,7 +22,12 @@ in the same run.  The section prints
   (for the safety game also every permissive input set);
 * the ratios symctl / SCOTS of the wall time and of the peak RSS of the
   whole processes (``os.wait4``, as ``run_child``), medians over
-  ``--repeat`` alternating pairs of runs (one pair for the aircraft).
+  ``--repeat`` alternating pairs of runs (one pair for the aircraft), and
+  the *floor ratio*: a bare interpreter importing numpy, h5py, click, yaml
+  and numba (what every synthesis pays before computing) against SCOTS, the
+  least ratio any Python process of symctl can reach on that example;
+* the transitions of both (for the maze those of the non-obstacle cells:
+  SCOTS computes none for the cells its ``avoid`` function marks).
 
 No SCOTS figure is stored in the code: every number is measured in the same
 run.  Without a checkout or without ``g++`` the section is skipped with a
@@ -70,7 +75,13 @@ COLUMNS = [
     R.Column("symctl MB", "peak_mb", "{:.0f}"),
     R.Column("SCOTS MB", "scots_peak_mb", "{:.0f}"),
     R.Column("peak ratio", "peak_ratio", "{:.3f}"),
+    R.Column("floor ratio", "floor_ratio", "{:.3f}"),
 ]
+
+#: The start-up floor of any symctl synthesis: the interpreter importing what
+#: a synthesis imports before its first computation (its ratio to SCOTS bounds
+#: what the whole-process ratio can reach).
+FLOOR = "import numpy, h5py, click, yaml, numba"
 
 
 # --------------------------------------------------------------------------- the checkout
@@ -214,9 +225,15 @@ def _pairs(ctx, exe, spec, objective, n, work):
     }
     rec["wall_ratio"] = _ratio(rec["wall_s"], rec["scots_wall_s"])
     rec["peak_ratio"] = _ratio(rec["peak_mb"], rec["scots_peak_mb"])
+    rec["floor_s"] = statistics.median(R.run_child([sys.executable, "-c", FLOOR]).wall_s
+                                       for _ in range(max(3, len(runs_m))))
+    rec["floor_ratio"] = _ratio(rec["floor_s"], rec["scots_wall_s"])
     scs = os.path.join(scots_dir, "controller.scs")
     cmp = compare_cells(h5, scs, objective) if os.path.exists(scs) else {}
     rec.update(cmp)
+    if "transitions_outside_obstacles" in cmp:
+        # SCOTS computes no transitions for the cells its avoid function marks
+        rec["transitions_same"] = cmp["transitions_outside_obstacles"] == trans_s
     same = win_m == win_s and cmp.get("same_cells", False) and cmp.get("same_inputs", True)
     rec["same"] = "yes" if same else ("count" if win_m == win_s else "no")
     rec["same_checked"] = same

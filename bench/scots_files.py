@@ -91,6 +91,26 @@ def scots_to_flat(ids, counts):
     return np.ravel_multi_index(idx, counts).astype(np.int64)
 
 
+def transitions_outside_obstacles(art):
+    """The transitions of the pairs of non-obstacle cells (SCOTS's vehicle
+    example computes none for the cells its ``avoid`` marks): int."""
+    import numpy as np
+
+    ab = art.abstraction
+    g = ab.grid
+    cells = np.flatnonzero(~art.obstacle)
+    j = np.array(np.unravel_index(cells, tuple(g.counts)))
+    k = (j * ab.cls_stride[:, None]).sum(axis=0)
+    total = 0
+    for u in range(ab.n_inputs):
+        lo = j + ab.off_lo[k, u].T.astype(np.int64)
+        ex = ab.ext[k, u].T.astype(np.int64)
+        n = g.counts[:, None]
+        fail = ~ab.valid[k, u] | np.any(~g.periodic[:, None] & ((lo < 0) | (lo + ex > n)), axis=0)
+        total += int(np.prod(ex, axis=0)[~fail].sum())
+    return total
+
+
 def compare_cells(h5, scs, objective):
     """Cell-by-cell comparison of symctl's controller file with SCOTS's
     ``controller.scs``: dict with ``same_cells`` (the winning sets agree;
@@ -113,6 +133,8 @@ def compare_cells(h5, scs, objective):
     mine = np.isfinite(a.controller.value) & ~a.target
     out = {"same_cells": bool(np.array_equal(mine, theirs)),
            "symctl_only": int((mine & ~theirs).sum()), "scots_only": int((theirs & ~mine).sum())}
+    if a.obstacle.any():
+        out["transitions_outside_obstacles"] = transitions_outside_obstacles(a)
     if objective == "safety":
         icounts = sc["input"]["counts"]
         nu = a.n_inputs

@@ -47,6 +47,7 @@ the truncation estimate.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 
@@ -154,8 +155,10 @@ class BoxAbstraction:
     def cost_stride(self):
         return subgrid_strides(self.grid.counts, self.cost_dims)
 
-    @property
+    @cached_property
     def cls_coords(self):
+        """(n_class, d) int64: the cell coordinates of each class (computed
+        once)."""
         return subgrid_coords(self.grid.counts, self.dep_dims)
 
     def cell_class(self, flat):
@@ -195,17 +198,24 @@ def _box_offsets(disp, radius, width, counts, periodic):
     Cell ``j + o`` (closed) meets ``[c + disp - r, c + disp + r]`` iff
     ``ceil(t_lo) - 1 <= o <= floor(t_hi)`` with ``t = 0.5 + (disp -+ r)/width``.
     """
-    t_lo = 0.5 + (disp - radius) / width
-    t_hi = 0.5 + (disp + radius) / width
-    lo = np.ceil(t_lo) - 1
-    hi = np.floor(t_hi)
-    ext = hi - lo + 1
+    # (in place, in the order of 0.5 + (disp -+ r) / width: the same doubles)
+    lo = np.subtract(disp, radius)
+    lo /= width
+    lo += 0.5
+    np.ceil(lo, out=lo)
+    lo -= 1
+    ext = np.add(disp, radius)
+    ext /= width
+    ext += 0.5
+    np.floor(ext, out=ext)
+    ext -= lo
+    ext += 1
     # a box wider than a non-periodic domain fails at every cell: its extent
     # is capped at counts + 1 (any wider one means the same)
     cap = np.where(periodic, counts, counts + 1).astype(np.float64)
-    ext = np.minimum(ext, cap)
+    np.minimum(ext, cap, out=ext)
     big = np.iinfo(np.int32).max // 4
-    lo = np.clip(lo, -big, big)
+    np.clip(lo, -big, big, out=lo)
     return lo.astype(np.int32), ext.astype(np.int32)
 
 
@@ -344,10 +354,16 @@ def build_abstraction(spec, progress=None, chunk=1 << 18):
             if affine is not None:
                 mid, P1, c1, P2, c2, mag = affine
                 dx = c - mid
-                x1 = c1[None] + np.einsum("uij,cj->cui", P1, dx)  # (nc, nu, d)
-                x2 = c2[None] + np.einsum("uij,cj->cui", P2, dx)
-                disp = x1 - c[:, None, :]
-                trunc = 2.0 * np.abs(x1 - x2) + AFFINE_ULPS * eps * (mag[None] + np.abs(c)[:, None])
+                x1 = np.einsum("uij,cj->cui", P1, dx)  # (nc, nu, d)
+                x1 += c1[None]
+                trunc = np.einsum("uij,cj->cui", P2, dx)
+                trunc += c2[None]
+                trunc -= x1
+                np.abs(trunc, out=trunc)
+                trunc *= 2.0
+                trunc += AFFINE_ULPS * eps * (mag[None] + np.abs(c)[:, None])
+                x1 -= c[:, None, :]
+                disp = x1
             else:
                 x0 = np.repeat(c, nu, axis=0).T  # (d, nc * nu), class-major
                 uu = np.tile(U, (nc, 1)).T
@@ -355,7 +371,10 @@ def build_abstraction(spec, progress=None, chunk=1 << 18):
                 x2 = rk4(spec.f, x0, uu, spec.tau, 2 * spec.substeps)
                 disp = (x1 - x0).T.reshape(nc, nu, d)
                 trunc = 2.0 * np.abs(x1 - x2).T.reshape(nc, nu, d)
-            ok = np.all(np.isfinite(disp), axis=2) & np.all(np.isfinite(trunc), axis=2)
+            if affine is not None:  # (finite maps: finite everywhere)
+                ok = np.ones((nc, nu), dtype=bool)
+            else:
+                ok = np.all(np.isfinite(disp), axis=2) & np.all(np.isfinite(trunc), axis=2)
             if not ok.all():
                 disp = np.where(ok[..., None], disp, 0.0)
                 trunc = np.where(ok[..., None], trunc, 0.0)
@@ -369,7 +388,8 @@ def build_abstraction(spec, progress=None, chunk=1 << 18):
                 rp = rp.reshape(nc, nu, d)
             else:
                 rp = radius[None]
-            lo, ex = _box_offsets(disp, rp + trunc, width, grid.counts, grid.periodic)
+            trunc += rp
+            lo, ex = _box_offsets(disp, trunc, width, grid.counts, grid.periodic)
             off_lo[s:e] = lo
             ext[s:e] = ex
             valid[s:e] = ok

@@ -4,8 +4,6 @@ from __future__ import annotations
 
 import sys
 
-from tqdm import tqdm
-
 
 class PhaseProgress:
     """A callable ``(phase, done, total)`` that draws one bar per phase."""
@@ -21,6 +19,8 @@ class PhaseProgress:
         if phase != self.phase:
             self.close()
             self.phase = phase
+            from tqdm import tqdm  # (imported only when a bar is drawn: -q never pays it)
+
             unit = {"abstraction": "pairs", "solve": "cells", "verify": "pairs"}.get(phase, "")
             self.bar = tqdm(total=total, desc=phase, file=sys.stderr, leave=False,
                             unit=f" {unit}" if unit else "", unit_scale=True,

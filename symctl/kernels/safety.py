@@ -14,7 +14,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from .boxes import box_cells_s, box_fails, pred_cells, workspace
+from .boxes import box_fails, pred_cells, workspace
 
 
 @njit(cache=True, nogil=True)
@@ -75,21 +75,13 @@ def box_predecessors(counts, periodic, strides, cellco, cls_of, off_lo, ext, all
     N = cellco.shape[0]
     nu = off_lo.shape[1]
     d = counts.shape[0]
-    maxv = 1
-    for k in range(ext.shape[0]):
-        for u in range(nu):
-            v = 1
-            for i in range(d):
-                v *= ext[k, u, i]
-            if v > maxv:
-                maxv = v
-    buf = np.empty(maxv, dtype=np.int64)
-    lo = np.empty(d, dtype=np.int64)
-    ex = np.empty(d, dtype=np.int64)
-    idx = np.zeros(d, dtype=np.int64)
     ptr = np.zeros(N * nu + 1, dtype=np.int64)
-    fill = np.zeros(0, dtype=np.int64)
+    idx = np.zeros(d, dtype=np.int64)
+    lo = np.zeros(d, dtype=np.int64)
+    ex = np.zeros(d, dtype=np.int64)
     pred_x = np.empty(0, dtype=np.int32)
+    fill = np.empty(0, dtype=np.int64)
+    last = d - 1
     for sweep in range(2):
         if sweep == 1:
             for t in range(1, ptr.shape[0]):
@@ -99,19 +91,43 @@ def box_predecessors(counts, periodic, strides, cellco, cls_of, off_lo, ext, all
         for x in range(N):
             k = cls_of[x]
             for u in range(nu):
-                if not allowed[x * nu + u]:
+                if allowed[x * nu + u] == 0:
                     continue
+                # the box, wrapped into [0, count) in periodic dimensions (an
+                # allowed pair's box lies inside the others)
                 for i in range(d):
-                    lo[i] = cellco[x, i] + off_lo[k, u, i]
+                    c = cellco[x, i] + off_lo[k, u, i]
+                    if periodic[i]:
+                        c = c % counts[i]
+                    lo[i] = c
                     ex[i] = ext[k, u, i]
-                m = box_cells_s(lo, ex, counts, periodic, strides, buf, idx)
-                for t in range(m):
-                    q = buf[t] * nu + u
-                    if sweep == 0:
-                        ptr[q + 1] += 1
-                    else:
-                        pred_x[fill[q]] = x
-                        fill[q] += 1
+                    idx[i] = 0
+                while True:
+                    q = 0
+                    for i in range(last):
+                        c = lo[i] + idx[i]
+                        if c >= counts[i]:
+                            c -= counts[i]
+                        q += c * strides[i]
+                    for a in range(ex[last]):
+                        c = lo[last] + a
+                        if c >= counts[last]:
+                            c -= counts[last]
+                        y = (q + c * strides[last]) * nu + u
+                        if sweep == 0:
+                            ptr[y + 1] += 1
+                        else:
+                            pred_x[fill[y]] = x
+                            fill[y] += 1
+                    i = last - 1
+                    while i >= 0:
+                        idx[i] += 1
+                        if idx[i] < ex[i]:
+                            break
+                        idx[i] = 0
+                        i -= 1
+                    if i < 0:
+                        break
     return ptr, pred_x
 
 
