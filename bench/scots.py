@@ -31,12 +31,14 @@ in the same run.  The section prints
 
 No SCOTS figure is stored in the code: every number is measured in the same
 run.  Without a checkout or without ``g++`` the section is skipped with a
-note.  For the aircraft, whose target symctl decides soundly by interval
-arithmetic where SCOTS uses a hand-written bound, the check also re-solves
-symctl's abstraction with SCOTS's own target cells (in a child process:
-``python bench/scots.py aircraft-check ...``) and compares that winning set
-with SCOTS's cell by cell; the target cells where the two decisions differ
-explain every differing winning cell (docs/specs.md).
+note.  The aircraft differs from SCOTS's in two ways, both for soundness:
+symctl decides the target's sink-rate condition by interval arithmetic where
+SCOTS uses a hand-written bound, and it computes the growth bound where
+SCOTS hard-codes one that is too small in one entry.  Its check (in a child
+process: ``python bench/scots_files.py aircraft-check ...``) solves the four
+combinations, compares the one with SCOTS's bound and target cells with
+SCOTS's ``controller.scs`` cell by cell, and attributes every other
+differing cell to the bound or to the target (docs/specs.md).
 """
 
 from __future__ import annotations
@@ -171,11 +173,16 @@ def bench_scots(ctx) -> R.Section:
                 continue
             rec["example"] = name
             if name == "aircraft":
-                rec.update(_aircraft_check(work))
+                rec.update(_aircraft_check(work, rec))
+                sec.checks.append(R.Check(
+                    subject=name, goal="every cell that differs from SCOTS explained (its "
+                    "growth bound, its target)", measured=None, limit=0, unit="",
+                    passed=rec.get("explained")))
             sec.records.append(rec)
             sec.checks.append(R.Check(
                 subject=name, goal="winning set equal to SCOTS's, cell by cell"
-                + (" (with SCOTS's target cells)" if name == "aircraft" else ""),
+                + (" (with SCOTS's growth bound and target cells)" if name == "aircraft"
+                   else ""),
                 measured=None, limit=0, unit="", passed=rec.get("same_checked")))
             for metric, limit in goals:
                 what = "whole process" if metric == "wall_ratio" else "peak RSS"
@@ -240,18 +247,27 @@ def _pairs(ctx, exe, spec, objective, n, work):
     return rec
 
 
-def _aircraft_check(work):
-    """The aircraft's check with SCOTS's target cells, in a child process."""
+def _aircraft_check(work, rec):
+    """The aircraft's explanation of every differing cell, in a child process
+    (bench/scots_files.py aircraft-check: SCOTS's growth bound and target
+    cells, in every combination with symctl's, compared with SCOTS's
+    controller.scs)."""
     h5, scs = os.path.join(work, "symctl.h5"), os.path.join(work, "scots", "controller.scs")
     out = os.path.join(work, "check.json")
     helper = os.path.join(os.path.dirname(os.path.abspath(__file__)), "scots_files.py")
     r = R.run_child([sys.executable, helper, "aircraft-check", h5, scs, out])
     if r.returncode != 0 or not os.path.exists(out):
-        return {"aircraft_check_error": r.stderr.strip()[-300:]}
+        return {"aircraft_check_error": r.stderr.strip()[-300:], "same_checked": False}
     with open(out) as fh:
         d = json.load(fh)
-    same = (d.get("same_cells_with_scots_target") is True
-            and d["winning_with_scots_target"] is not None)
+    same = (d.get("same_cells_as_scots") is True
+            and d["winning_scots_l_scots_target"] == rec.get("scots_winning")
+            and d["transitions_scots_l"] == rec.get("scots_transitions"))
     d["same_checked"] = same
-    d["same"] = ("with SCOTS's target" if same else "no")
+    d["same"] = "with SCOTS's L and target" if same else "no"
+    # every differing cell explained: SCOTS-only cells by SCOTS's L, symctl-only
+    # cells by the sound bound or the sound target
+    d["explained"] = (d["scots_only_explained_by_scots_l"] and d["sound_target_monotone"]
+                      and d["symctl_only_by_bound"] + d["symctl_only_by_target"]
+                      == d["symctl_only"])
     return d

@@ -9,8 +9,9 @@ benchmark harness).
   symctl's flat cell indices (last dimension fastest);
 * :func:`compare_cells`: a symctl controller file against a
   ``controller.scs``, cell by cell;
-* :func:`scots_aircraft_target`, :func:`aircraft_check`: SCOTS's
-  hand-written aircraft target and symctl's abstraction solved with it.
+* :func:`scots_aircraft_target`, :data:`AIRCRAFT_SCOTS_L`,
+  :func:`aircraft_check`: SCOTS's hand-written aircraft target and growth
+  bound, and the cells in which symctl's aircraft and SCOTS's differ.
 
 ``python bench/scots_files.py aircraft-check SYMCTL.h5 [controller.scs]
 OUT.json`` runs :func:`aircraft_check` (the benchmark runs it in a child
@@ -179,39 +180,96 @@ def scots_aircraft_target(grid):
     return out
 
 
+#: SCOTS's hard-coded growth bound of the aircraft (its ``radius_post``;
+#: ``L[i][2] = 0``), in symctl's spec syntax: what ``aircraft_scots_l`` puts in
+#: place of ``growth_bound: auto``.  It is not a valid bound (docs/specs.md).
+AIRCRAFT_SCOTS_L = """growth_bound:
+  v: {v: -0.00191867*(2.7 + 3.08*c**2), gam: 9.81}
+  gam: {v: 0.002933 + 0.004802*a, gam: 0.003623}
+  h: {v: 0.07483, gam: 83.22}
+"""
+
+
+def aircraft_scots_l(text):
+    """The aircraft spec's text with SCOTS's hand-written L for its growth
+    bound: str."""
+    if "growth_bound: auto\n" not in text:
+        raise ValueError("the aircraft spec has no 'growth_bound: auto' line to replace")
+    return text.replace("growth_bound: auto\n", AIRCRAFT_SCOTS_L)
+
+
+def _winning_ids(scs, grid):
+    import numpy as np
+
+    sc = read_scots_controller(scs)
+    ids = np.fromiter(sc["inputs"].keys(), dtype=np.int64, count=len(sc["inputs"]))
+    out = np.zeros(grid.size, dtype=bool)
+    out[scots_to_flat(ids, [int(n) for n in grid.counts])] = True
+    return out
+
+
 def aircraft_check(h5, scs=None):
-    """symctl's aircraft controller against SCOTS's target decision: the
-    target cells where they differ, the winning set when symctl's abstraction
-    is solved with SCOTS's target cells (compared with SCOTS's
-    ``controller.scs`` cell by cell when given), and the cells won only
-    through symctl's extra target cells.  Returns a dict."""
+    """Every cell in which symctl's aircraft controller (``h5``: the shipped
+    spec, its sound growth bound and interval-arithmetic target) and SCOTS's
+    winning set differ, explained by the two differences of the problems.
+
+    Four winning sets (targets not counted, as SCOTS counts):
+
+    * ``W1``: SCOTS's hand-written L and SCOTS's target cells -- SCOTS's own
+      problem; equal to SCOTS's ``controller.scs`` cell by cell (when given);
+    * ``W2``: SCOTS's L and symctl's target;
+    * ``W3``: symctl's (the file): the sound bound and symctl's target;
+    * ``W4``: the sound bound and SCOTS's target cells.
+
+    symctl's target contains SCOTS's (a larger target wins at least the same
+    cells on the same abstraction), so ``W4 ⊆ W3 ∪ T``; a cell won by SCOTS
+    and not by symctl is in ``W1 \\ W4``: won only with SCOTS's L.  A cell won
+    by symctl and not by SCOTS is won with the sound bound and SCOTS's target
+    (``W4 \\ W1``: where the sound L is smaller than SCOTS's) or only through
+    symctl's extra target cells (``W3 \\ W4``).  Returns a dict of counts."""
     import numpy as np
 
     from symctl import artifact
     from symctl.solver import BoxArrays, solve
+    from symctl.spec import load_spec
+    from symctl.synthesis import synthesize
 
     a = artifact.load(h5)
-    theirs_t = scots_aircraft_target(a.grid)
-    mine_t = a.target
-    c = solve(BoxArrays.from_abstraction(a.abstraction), theirs_t, a.obstacle)
-    win_t = np.isfinite(c.value)
-    win_m = np.isfinite(a.controller.value)
+    grid = a.grid
+    T_s = scots_aircraft_target(grid)
+    T_m = a.target
+
+    def won(art, target):
+        c = solve(BoxArrays.from_abstraction(art.abstraction), target, art.obstacle)
+        return np.isfinite(c.value) & ~target
+
+    W3 = np.isfinite(a.controller.value) & ~T_m
+    W4 = won(a, T_s)
+    del a
+    b, rep = synthesize(load_spec(aircraft_scots_l(artifact.load(h5).spec_text)))
+    W1 = won(b, T_s)
+    W2 = np.isfinite(b.controller.value) & ~b.target
+    del b
+    scots_only = W1 & ~W3 & ~T_m
+    mine_only = W3 & ~W1 & ~T_s
     out = {
-        "targets_symctl": int(mine_t.sum()), "targets_scots": int(theirs_t.sum()),
-        "targets_symctl_only": int((mine_t & ~theirs_t).sum()),
-        "targets_scots_only": int((theirs_t & ~mine_t).sum()),
-        "winning_with_scots_target": int((win_t & ~theirs_t).sum()),
-        "winning_symctl": int((win_m & ~mine_t).sum()),
-        # every cell won with SCOTS's target is won (or a target) with symctl's
-        "scots_target_win_within_symctl": bool(not (win_t & ~win_m).any()),
-        "won_only_with_symctl_target": int((win_m & ~win_t).sum()),
+        "targets_symctl": int(T_m.sum()), "targets_scots": int(T_s.sum()),
+        "targets_symctl_only": int((T_m & ~T_s).sum()),
+        "targets_scots_only": int((T_s & ~T_m).sum()),
+        "transitions_scots_l": rep.transitions,
+        "winning_scots_l_scots_target": int(W1.sum()),
+        "winning_scots_l_symctl_target": int(W2.sum()),
+        "winning_symctl": int(W3.sum()),
+        "winning_sound_scots_target": int(W4.sum()),
+        "scots_only": int(scots_only.sum()),
+        "scots_only_explained_by_scots_l": bool(not (scots_only & ~(W1 & ~W4)).any()),
+        "symctl_only": int(mine_only.sum()),
+        "symctl_only_by_bound": int((mine_only & W4).sum()),
+        "symctl_only_by_target": int((mine_only & ~W4).sum()),
+        "sound_target_monotone": bool(not (W4 & ~(W3 | T_m)).any()),
     }
     if scs is not None:
-        sc = read_scots_controller(scs)
-        ids = np.fromiter(sc["inputs"].keys(), dtype=np.int64, count=len(sc["inputs"]))
-        theirs = np.zeros(a.n_cells, dtype=bool)
-        theirs[scots_to_flat(ids, [int(n) for n in a.grid.counts])] = True
-        out["same_cells_with_scots_target"] = bool(np.array_equal(win_t & ~theirs_t, theirs))
+        out["same_cells_as_scots"] = bool(np.array_equal(W1, _winning_ids(scs, grid)))
     return out
 
 

@@ -4,11 +4,14 @@
   593,089 cells, from SCOTS's 3,782,927 transitions; its growth bound
   (``auto``) is the matrix of SCOTS's ``radius_post``; the affine fast path
   of the abstraction gives the same boxes as integrating every pair;
-* the aircraft: the abstraction has SCOTS's 4,689,263,004 transitions; the
-  target decided by interval arithmetic contains SCOTS's hand-decided one,
-  and every cell only symctl accepts satisfies the sink-rate constraint on
-  its whole inflated cell (the winning count, which needs minutes and 1.5 GB,
-  is in the benchmark: ``bench/run.py --only scots --full``);
+* the aircraft: SCOTS's hand-written growth bound is not one (a partial
+  derivative above it; sampled trajectories leave its radius, none leave the
+  radius of ``growth_bound: auto``, which the spec uses); with SCOTS's bound
+  the abstraction has SCOTS's 4,689,263,004 transitions; the target decided
+  by interval arithmetic contains SCOTS's hand-decided one, and every cell
+  only symctl accepts satisfies the sink-rate constraint on its whole
+  inflated cell (the winning sets, which need a minute and 1 GB, are
+  compared in the benchmark: ``bench/run.py --only scots --full``);
 * with a SCOTS checkout and g++ (``bench/scots.py``'s default, or
   ``$SYMCTL_SCOTS_DIR``): the maze and the converter built and run, their
   ``controller.scs`` equal to symctl's controllers cell by cell (and input by
@@ -174,10 +177,64 @@ def test_aircraft_grid_and_inputs_are_scots(aircraft):
 
 
 @pytest.mark.slow
-def test_aircraft_transitions_are_scots(aircraft):
+def test_aircraft_transitions_with_scots_bound_are_scots(aircraft):
     spec, _ = aircraft
-    ab = build_abstraction(spec)
-    assert count_transitions(ab) == 4_689_263_004  # SCOTS v0.2's count
+    scots = load_spec(SF.aircraft_scots_l(spec.text))
+    assert count_transitions(build_abstraction(scots)) == 4_689_263_004  # SCOTS v0.2's count
+
+
+def test_scots_aircraft_bound_is_too_small_where_the_speed_is_lowest(aircraft):
+    """dgam'/dv = 68.6 c/m + g cos(gam)/v^2 - T sin(a)/(m v^2): at the lowest
+    speed of the domain, T = 0, a = 0 (c = 1.25), gam = 0 it exceeds SCOTS's
+    L[1][0] = 0.002933 (the bound must hold over the whole domain, and
+    beyond: solutions run outside it between samples)."""
+    spec, g = aircraft
+    v = g.lower[0]
+    dfdv = 68.6 * 1.25 / 60000 + 9.81 / v**2
+    assert dfdv > 0.0043 > 0.002933
+    U = input_grid(spec.inputs)
+    L = spec.growth_bound(U.T)  # auto
+    assert np.all(L[:, 1, 0] >= dfdv)
+
+
+def test_scots_aircraft_bound_fails_by_sampling_and_auto_holds(aircraft):
+    """Trajectories from the corners of the cells (inflated by z) at the
+    lowest speeds, with corner disturbances: |phi(x) - phi(c)| exceeds the
+    radius of SCOTS's L in gam, never that of symctl's."""
+    from symctl.dynamics import growth_radius
+
+    spec, g = aircraft
+    rng = np.random.default_rng(5)
+    U = input_grid(spec.inputs)
+    M, d = 20_000, 3
+    j = rng.integers(0, g.counts, (M, d))
+    j[:, 0] = rng.integers(0, 20, M)
+    c = g.lower + (j + 0.5) * g.width
+    r0 = g.width / 2 + spec.measurement_error
+    x0 = c + rng.choice([-1.0, 1.0], (M, d)) * r0
+    k = rng.integers(0, U.shape[0], M)
+    w = (rng.choice([-1.0, 1.0], (M, d)) * spec.disturbance).T
+
+    def rk4(x, disturbed, n=50):
+        h = spec.tau / n
+        wk = w if disturbed else 0.0
+        for _ in range(n):
+            k1 = spec.f(x, U[k].T) + wk
+            k2 = spec.f(x + 0.5 * h * k1, U[k].T) + wk
+            k3 = spec.f(x + 0.5 * h * k2, U[k].T) + wk
+            k4 = spec.f(x + h * k3, U[k].T) + wk
+            x = x + (h / 6) * (k1 + 2 * k2 + 2 * k3 + k4)
+        return x
+
+    dev = np.abs(rk4(x0.T, True) - rk4(c.T, False)).T
+    for text, fails in ((SF.aircraft_scots_l(spec.text), True), (spec.text, False)):
+        s = load_spec(text)
+        L = s.growth_bound(U.T)
+        rad = np.array([growth_radius(L[q], r0, s.disturbance, s.tau) for q in range(len(U))])
+        out = dev > rad[k] * (1 + 1e-9)
+        assert bool(out.any()) is fails
+        if fails:
+            assert out[:, 1].sum() > 100 and not out[:, [0, 2]].any()
 
 
 def test_aircraft_target_contains_scots_and_every_extra_cell_is_sound(aircraft):

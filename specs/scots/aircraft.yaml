@@ -22,26 +22,33 @@
 # * measurement error z = (0.0125, 0.0025 deg, 0.05) (SCOTS's
 #   set_measurement_error_bound): initial radius eta/2 + z, successor boxes
 #   inflated by z, the target shrunk by z;
-# * growth bound: SCOTS's radius_post, r' = L(u) r + w, its L (derived there
-#   with a computer-algebra system; L[i][2] = 0) and its input disturbance
-#   w = (0.108, 0.002, 0) (symctl's disturbance enters the same equation).
-#   growth_bound: auto computes L from the dynamics instead (the a-priori
-#   enclosure of the solutions, interval bounds of the Jacobian): docs/specs.md
-#   compares the two;
+# * growth bound: r' = L(u) r + w with SCOTS's input disturbance w = (0.108,
+#   0.002, 0) (symctl's disturbance enters the same equation) and L computed
+#   from the dynamics (auto: interval bounds of the Jacobian over an a-priori
+#   enclosure of the solutions).  SCOTS's radius_post hard-codes an L derived
+#   with a computer-algebra system, which is not a valid bound: its entry
+#   dgam'/dv = 0.002933 + 0.004802 a lies below 68.6 c/m + g cos(gam)/v^2 -
+#   T sin(a)/(m v^2), which reaches 0.00435 at the lowest speed with T = 0,
+#   a = 0, and sampled trajectories leave its radius in gam by up to 2 %
+#   (tests/test_scots.py).  With SCOTS's L instead (bench/scots_files.py,
+#   AIRCRAFT_SCOTS_L) symctl reproduces SCOTS's transitions and, with SCOTS's
+#   target cells, its winning set, cell by cell (docs/specs.md);
 # * target: the cells whose box inflated by z lies in [63, 75] x [-3 deg, 0] x
 #   [0, 2.5] and on which the sink rate v sin(gam) >= -0.91 holds everywhere
 #   (interval arithmetic over the inflated cell).  SCOTS tests instead its
 #   hand-written bound v sin(gam) - eta0/2 - z0 - (v + eta0/2 + z0)(eta1/2 - z1)
 #   >= -0.91 at the cell centre; docs/specs.md explains every cell in which the
 #   two differ.
-# SCOTS's winning domain: 2,135,056 cells (targets not counted);
-# 4,689,263,004 transitions.
+# SCOTS's winning domain: 2,135,056 cells (targets not counted), from
+# 4,689,263,004 transitions; this spec's, sound: 2,115,581 (targets not
+# counted), from 4,841,879,532 transitions.  docs/specs.md explains every
+# cell in which they differ.
 symctl: 1
 name: scots-aircraft
 description: >-
   SCOTS v0.2 aircraft landing (examples/aircraft): its grid, inputs, dynamics,
-  measurement error, L(u) and input disturbance; reach [63, 75] x [-3 deg, 0]
-  x [0, 2.5] with a sink rate v sin(gam) >= -0.91.
+  measurement error and input disturbance, a sound growth bound; reach [63,
+  75] x [-3 deg, 0] x [0, 2.5] with a sink rate v sin(gam) >= -0.91.
 kind: ode
 states:
   - {name: v, lower: 839.5*25/362, upper: 1201.5*25/362, cells: 362}
@@ -61,10 +68,6 @@ dynamics:
   h: v*sin(gam)
 disturbance: {v: 0.108, gam: 0.002, h: 0}
 measurement_error: {v: 0.0125, gam: 0.0025*pi/180, h: 0.05}
-growth_bound:
-  # SCOTS's radius_post; L[i][2] = 0.
-  v: {v: -0.00191867*(2.7 + 3.08*c**2), gam: 9.81}
-  gam: {v: 0.002933 + 0.004802*a, gam: 0.003623}
-  h: {v: 0.07483, gam: 83.22}
+growth_bound: auto
 target:
   - {v: [63, 75], gam: [-3*pi/180, 0], h: [0, 2.5], where: "v*sin(gam) >= -0.91"}
