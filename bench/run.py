@@ -50,7 +50,11 @@ class BenchSpec:
 
     @property
     def name(self) -> str:
-        return os.path.splitext(os.path.basename(self.path))[0]
+        """The file's stem; ``scots-STEM`` for SCOTS's examples (``specs/scots/``),
+        whose ``vehicle`` is not the paper's."""
+        stem = os.path.splitext(os.path.basename(self.path))[0]
+        parent = os.path.basename(os.path.dirname(self.path))
+        return f"{parent}-{stem}" if parent == "scots" else stem
 
 
 #: Specs besides everything under specs/bench/ (added only when the file exists).
