@@ -26,7 +26,7 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from conftest import brute_successors, prop_settings
+from conftest import box_abstractions, brute_successors, prop_settings
 from symctl.abstraction import MARGIN, build_abstraction
 from symctl.errors import SpecError, SynthesisError
 from symctl.spec import load_spec
@@ -341,3 +341,15 @@ def test_positive_cost_required():
         "target: {}", "target: {}\ncost: a")
     with pytest.raises(SynthesisError, match="positive"):
         build_abstraction(load_spec(text))
+
+
+@pytest.mark.property
+@prop_settings(200)
+@given(box_abstractions())
+def test_count_transitions_equals_brute_force(case):
+    """The closed-form count of symctl.synthesis.count_transitions equals the
+    number of (cell, input, successor) triples of the non-failing pairs."""
+    from symctl.synthesis import count_transitions
+
+    ab = case[0]
+    assert count_transitions(ab) == sum(len(s) for s in brute_successors(ab))

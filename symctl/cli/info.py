@@ -64,8 +64,10 @@ def summarize(path, a):
 @click.option("--json", "as_json", is_flag=True, help="Print the summary as JSON.")
 @handle_errors
 def info_cmd(file, as_json):
-    """Describe the controller FILE: spec, grid, cells, inputs, winning cells,
-    format version, sizes and the obstacles inserted since synthesis.
+    """Describe the controller FILE: spec, objective, grid, cells, inputs,
+    winning cells (for a safety controller its safe cells and permissive
+    input sets), format version, sizes and the obstacles inserted since
+    synthesis.
 
     \b
     Examples:

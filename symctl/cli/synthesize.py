@@ -25,17 +25,20 @@ from .main import EXIT_CODES, cli, handle_errors
 @handle_errors
 def synthesize_cmd(spec, output, quiet, as_json):
     """Abstract the plant of SPEC and synthesize its worst-case optimal
-    reach-avoid controller.
+    reach-avoid controller, or, for a spec with objective: safety, its
+    maximal permissive safety controller (every input that keeps the loop in
+    the largest set from which the safe set is never left).
 
     SPEC is a YAML spec (docs/spec-format.md): an ODE with disturbance on a
     grid, or an explicit finite transition system.  The controller, its value
-    function and the abstraction are written to OUTPUT
-    (docs/artifact-format.md).
+    function (or permissive input sets) and the abstraction are written to
+    OUTPUT (docs/artifact-format.md).
 
     \b
     Examples:
       symctl synthesize specs/tiny/demo.yaml -o artifacts/demo.h5
       symctl synthesize specs/vehicle.yaml -o artifacts/vehicle.h5 --json | jq .seconds
+      symctl synthesize specs/scots/dcdc.yaml -o artifacts/dcdc.h5   # a safety game
     """
     t0 = time.perf_counter()
     s = load_spec(spec)
