@@ -30,8 +30,8 @@ from . import __version__
 from .abstraction import BoxAbstraction
 from .errors import ArtifactError, ArtifactWriteError
 from .grid import Grid
-from .safety import SafetyController
-from .solver import Controller, CsrArrays
+from .safety import SafetyPolicy
+from .solver import CsrArrays, Policy
 
 FORMAT_NAME = "symctl-controller"
 FORMAT_MAJOR = 1
@@ -69,8 +69,8 @@ class Artifact:
     target, obstacle : ndarray (N,), bool
         ``obstacle`` includes every obstacle inserted since synthesis.
         ``target`` is all false for a safety controller.
-    controller : Controller or SafetyController
-        A :class:`~symctl.safety.SafetyController` (the permissive input sets)
+    controller : Policy or SafetyPolicy
+        A :class:`~symctl.safety.SafetyPolicy` (the permissive input sets)
         when ``objective == "safety"``.
     optimal : bool
         Whether ``controller.value`` is the optimal value function of the
@@ -104,7 +104,7 @@ class Artifact:
     input_names: tuple
     target: np.ndarray
     obstacle: np.ndarray
-    controller: Controller
+    controller: Policy
     optimal: bool = True
     value_semantics: str = "optimal"
     history: list = field(default_factory=list)
@@ -775,10 +775,10 @@ def _parse(raw, path):
         system = CsrArrays(N, nu, arrays["transitions/succ_ptr"], arrays["transitions/succ"],
                            arrays["transitions/cost"])
     if objective == "safety":
-        ctrl = SafetyController(allowed)
+        ctrl = SafetyPolicy(allowed)
         safe = arrays["sets/safe"].astype(bool, copy=False)
     else:
-        ctrl = Controller(arrays["controller/value"].astype(np.float64, copy=False),
+        ctrl = Policy(arrays["controller/value"].astype(np.float64, copy=False),
                           arrays["controller/input"].astype(np.int32, copy=False))
         safe = None
     return Artifact(kind=kind, name=name, spec_text=spec_text, abstraction=ab, system=system,

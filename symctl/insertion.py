@@ -38,7 +38,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .errors import ArtifactError, InputError
-from .solver import NO_INPUT, TARGET, BoxArrays, Controller, solve
+from .solver import NO_INPUT, TARGET, BoxArrays, Policy, solve
 
 # The kernel modules (symctl.kernels.*, symctl.rowsets) import numba: they are
 # imported where they run, so that a small stopgap insertion, which runs on
@@ -638,7 +638,7 @@ def insert(art, new_mask, mode="stopgap", evaluate=False):
             rep.seconds["evaluate"] = time.perf_counter() - t2
         else:
             rep.affected = int(changed.size)
-        new_ctrl = Controller(V, inp)
+        new_ctrl = Policy(V, inp)
         optimal = False
         prev = art.value_semantics
         if evaluate:
@@ -673,7 +673,7 @@ def insert(art, new_mask, mode="stopgap", evaluate=False):
             KD.dijkstra(S, region, final, _I64, V, inp, True, _I32, np.zeros(1, np.int64))
             inp[region[~np.isfinite(V[region])]] = NO_INPUT
             rep.affected = int(region.size)
-            new_ctrl = Controller(V, inp)
+            new_ctrl = Policy(V, inp)
         rep.seconds["repair"] = time.perf_counter() - t1
         optimal = True
         semantics = "optimal"

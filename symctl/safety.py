@@ -27,8 +27,9 @@ import numpy as np
 
 
 @dataclass(eq=False)
-class SafetyController:
-    """A permissive controller with its winning set.
+class SafetyPolicy:
+    """A permissive controller with its winning set: the safety game's
+    result (internal; the public object is :class:`symctl.Controller`).
 
     The derived views (``winning``, ``value``, ``input``) are computed once:
     treat ``allowed`` as read-only (:func:`shrink` returns a new controller).
@@ -62,7 +63,7 @@ class SafetyController:
         return first
 
     def copy(self):
-        return SafetyController(self.allowed.copy())
+        return SafetyPolicy(self.allowed.copy())
 
 
 #: Force the predecessor enumeration of box systems: ``"explicit"`` (lists
@@ -172,7 +173,7 @@ def solve_safety(arr, safe, progress=None):
 
     Returns
     -------
-    SafetyController
+    SafetyPolicy
     """
     N = arr.n_cells
     safe_u8 = np.ascontiguousarray(safe, dtype=np.uint8)
@@ -182,7 +183,7 @@ def solve_safety(arr, safe, progress=None):
     seeds = np.flatnonzero(~win).astype(np.int64)
     win_u8 = win.astype(np.uint8)
     _run(_kernel(arr, allowed), allowed, seeds, win_u8, progress, N)
-    return SafetyController(allowed.reshape(N, nu).view(bool))
+    return SafetyPolicy(allowed.reshape(N, nu).view(bool))
 
 
 def shrink(arr, ctrl, forbidden):
@@ -193,13 +194,13 @@ def shrink(arr, ctrl, forbidden):
     Parameters
     ----------
     arr : BoxArrays or CsrArrays
-    ctrl : SafetyController
+    ctrl : SafetyPolicy
     forbidden : ndarray (N,), bool
         The newly forbidden cells (the outer approximation of the obstacle).
 
     Returns
     -------
-    SafetyController, ndarray (K,) int64
+    SafetyPolicy, ndarray (K,) int64
         The new controller and the cells that left the winning set.
     """
     N, nu = ctrl.allowed.shape
@@ -210,4 +211,4 @@ def shrink(arr, ctrl, forbidden):
     if seeds.size:
         _run(_kernel(arr, allowed), allowed, seeds, win_u8, None, N)
     lost = np.flatnonzero(win & (win_u8 == 0)).astype(np.int64)
-    return SafetyController(allowed.reshape(N, nu).view(bool)), lost
+    return SafetyPolicy(allowed.reshape(N, nu).view(bool)), lost

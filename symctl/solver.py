@@ -32,15 +32,16 @@ import numpy as np
 # The kernel modules import numba: they are imported where they run, so that
 # reading a controller file (``symctl info``) never loads numba.
 
-#: ``Controller.input`` value of a cell without a control symbol.
+#: ``Policy.input`` value of a cell without a control symbol.
 NO_INPUT = -1
-#: ``Controller.input`` value of a target cell (the loop stops there).
+#: ``Policy.input`` value of a target cell (the loop stops there).
 TARGET = -2
 
 
 @dataclass
-class Controller:
-    """A controller with its value function.
+class Policy:
+    """A reach-avoid policy with its value function: the solver's result
+    (internal; the public object is :class:`symctl.Controller`).
 
     Attributes
     ----------
@@ -59,7 +60,7 @@ class Controller:
         return np.isfinite(self.value)
 
     def copy(self):
-        return Controller(self.value.copy(), self.input.copy())
+        return Policy(self.value.copy(), self.input.copy())
 
 
 # ------------------------------------------------------------------ systems
@@ -249,7 +250,7 @@ def solve(arr, target, obstacle, progress=None, engine="auto"):
 
     Returns
     -------
-    Controller
+    Policy
         Inputs by the rule of :func:`canonical_inputs`.
     """
     if engine not in ENGINES:
@@ -288,7 +289,7 @@ def solve(arr, target, obstacle, progress=None, engine="auto"):
         S = arr.system()
         _run(lambda: dijkstra(S, cells, final, final_list, V, inp, False, _I32, prog),
              prog, cells.size, progress)
-    return Controller(V, canonical_inputs(arr, V, tgt, obstacle))
+    return Policy(V, canonical_inputs(arr, V, tgt, obstacle))
 
 
 def _counter_dtype(vmax):

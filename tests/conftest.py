@@ -223,7 +223,7 @@ def attractor(n, nu, lists, target, obstacle):
 
 
 def check_controller(ctrl, nu, lists, cost, target, obstacle, rel=1e-12):
-    """The closed-loop guarantee and the Bellman optimality of a Controller,
+    """The closed-loop guarantee and the Bellman optimality of a Policy,
     checked exhaustively on explicit successor sets ``lists`` (per pair)."""
     V, inp = np.asarray(ctrl.value), np.asarray(ctrl.input)
     target = np.asarray(target, bool)

@@ -34,7 +34,7 @@ import symctl.safety as SF
 from conftest import ROOT, box_abstractions, brute_successors, prop_settings, to_csr
 from symctl import artifact
 from symctl.artifact import Artifact
-from symctl.safety import SafetyController, shrink, solve_safety
+from symctl.safety import SafetyPolicy, shrink, solve_safety
 from symctl.solver import BoxArrays, CsrArrays
 from symctl.verification import verify
 
@@ -224,7 +224,7 @@ def _artifact(ab, safe, allowed):
     return Artifact(kind="ode", name="t", spec_text="", abstraction=ab, system=None,
                     state_names=tuple(ab.grid.names), input_names=("u",),
                     target=np.zeros(N, bool), obstacle=np.zeros(N, bool),
-                    controller=SafetyController(allowed), objective="safety", safe=safe,
+                    controller=SafetyPolicy(allowed), objective="safety", safe=safe,
                     value_semantics="safety")
 
 
