@@ -46,6 +46,76 @@ from .recognition import Monitor
 from .simulation import simulate
 from .solver import NO_INPUT, TARGET
 
+#: The keys of a scenario file (``specs/mission/firefighting.yaml``) and of
+#: one of its UAVs.
+SCENARIO_KEYS = {"controllers", "targets", "end", "uavs", "dynamic_obstacle", "hold", "steps",
+                 "seed", "observation", "kappa", "initial_plan"}
+UAV_KEYS = {"name", "start", "takeoff", "base"}
+
+
+def load_scenario(scenario, source=None):
+    """Read and check a scenario: a YAML file, or its content as a mapping.
+
+    Returns
+    -------
+    dict
+        The scenario's keys (``controllers`` maps names to controller files).
+
+    Raises
+    ------
+    InputError
+        Unknown or missing keys, a malformed UAV (which entry, which key), a
+        ``base`` that is not one of the controllers.
+    """
+    from collections.abc import Mapping
+
+    from .userinput import read_yaml
+
+    if isinstance(scenario, Mapping):
+        path, sc = source or "scenario", dict(scenario)
+    else:
+        path = source or str(scenario)
+        sc = read_yaml(scenario)
+    if not isinstance(sc, dict):
+        raise InputError(f"{path}: expected a mapping of scenario keys")
+    unknown = set(sc) - SCENARIO_KEYS
+    if unknown:
+        raise InputError(f"{path}: unknown key(s) {', '.join(sorted(unknown))}; expected: "
+                         + ", ".join(sorted(SCENARIO_KEYS)))
+    for k in ("controllers", "targets", "uavs"):
+        if k not in sc:
+            raise InputError(f"{path}: missing key {k!r}")
+    if not isinstance(sc["controllers"], dict):
+        raise InputError(f"{path}: controllers: expected a mapping name -> controller file")
+    if not isinstance(sc["uavs"], list) or not 1 <= len(sc["uavs"]) <= 2:
+        raise InputError(f"{path}: uavs: expected a list of one or two UAVs")
+    for i, u in enumerate(sc["uavs"]):
+        where = f"{path}: uavs[{i}]"
+        if not isinstance(u, dict):
+            raise InputError(f"{where}: expected a mapping {{name, start, takeoff, base}}")
+        bad = set(u) - UAV_KEYS
+        if bad:
+            raise InputError(f"{where}: unknown key(s) {', '.join(sorted(map(str, bad)))}; "
+                             f"expected: {', '.join(sorted(UAV_KEYS))}")
+        for k in ("name", "start", "takeoff"):
+            if k not in u:
+                raise InputError(f"{where}: missing key {k!r}")
+        try:
+            start = [float(v) for v in u["start"]]
+        except (TypeError, ValueError):
+            start = None
+        if start is None or len(start) != 3 or not all(np.isfinite(start)):
+            raise InputError(f"{where}.start: expected [x, y, z] (the UAV's pad), got "
+                             f"{u['start']!r}")
+        if isinstance(u["takeoff"], bool) or not isinstance(u["takeoff"], int) \
+                or u["takeoff"] < 0:
+            raise InputError(f"{where}.takeoff: expected a step >= 0, got {u['takeoff']!r}")
+        base = u.get("base", sc.get("end", "base"))
+        if base not in sc["controllers"]:
+            raise InputError(f"{where}.base: {base!r} is not one of the controllers "
+                             f"({', '.join(map(str, sc['controllers']))})")
+    return sc
+
 
 @dataclass
 class UAV:

@@ -3,60 +3,11 @@
 from __future__ import annotations
 
 import json
-import os
 
 import click
-import numpy as np
 
-from .. import artifact
+from .. import api
 from .main import EXIT_CODES, cli, handle_errors
-
-
-def summarize(path, a):
-    """Summary dict of an artifact (the ``--json`` output)."""
-    ctrl = a.controller
-    win = np.isfinite(ctrl.value)
-    d = {
-        "file": path,
-        "spec": a.name,
-        "kind": a.kind,
-        "objective": a.objective,
-        "format_version": f"{a.meta.get('format_major')}.{a.meta.get('format_minor')}",
-        "symctl_version": a.meta.get("symctl_version"),
-        "created": a.meta.get("created"),
-        "spec_sha256": a.spec_sha256,
-        "cells": a.n_cells,
-        "inputs": a.n_inputs,
-        "pairs": a.n_cells * a.n_inputs,
-        "winning_cells": int(win.sum()),
-        "target_cells": int((a.target & ~a.obstacle).sum()),
-        "obstacle_cells": int(a.obstacle.sum()),
-        "cells_with_symbol": int((ctrl.input >= 0).sum()),
-        "optimal": bool(a.optimal),
-        "value_semantics": a.value_semantics,
-        "max_value": float(ctrl.value[win].max()) if win.any() else None,
-        "file_bytes": os.path.getsize(path),
-        "state_names": list(a.state_names),
-        "input_names": list(a.input_names),
-        "insertions": a.history,
-    }
-    if a.safety:
-        allowed = ctrl.allowed
-        n_win = int(win.sum())
-        d["safe_cells"] = int((a.safe & ~a.obstacle).sum())
-        d["allowed_pairs"] = int(allowed.sum())
-        d["allowed_inputs_per_winning_cell"] = (
-            {"mean": d["allowed_pairs"] / n_win, "min": int(allowed[win].sum(axis=1).min()),
-             "max": int(allowed[win].sum(axis=1).max())} if n_win else None)
-        del d["max_value"]
-    if a.kind == "ode":
-        g = a.grid
-        d["grid"] = {
-            "counts": g.counts.tolist(), "lower": g.lower.tolist(), "upper": g.upper.tolist(),
-            "width": g.width.tolist(), "periodic": g.periodic.tolist(),
-        }
-        d["dependent_dims"] = [a.state_names[i] for i in a.abstraction.dep_dims]
-    return d
 
 
 @cli.command("info", epilog=EXIT_CODES)
@@ -74,8 +25,9 @@ def info_cmd(file, as_json):
       symctl info artifacts/demo.h5
       symctl info artifacts/demo.h5 --json | jq .winning_cells
     """
-    a = artifact.load(file)
-    d = summarize(file, a)
+    c = api.open_controller(file)
+    d = c.info()
+    safety = d["objective"] == "safety"
     if as_json:
         click.echo(json.dumps(d))
         return
@@ -85,22 +37,22 @@ def info_cmd(file, as_json):
         f"spec            {d['spec']} ({d['kind']}, sha256 {d['spec_sha256'][:12]})",
         f"objective       {d['objective']}"
         + (" (stay in the safe set forever; permissive: every input that keeps the loop in "
-           "the winning set)" if a.safety else ""),
+           "the winning set)" if safety else ""),
     ]
-    if a.kind == "ode":
+    if d["kind"] == "ode":
         g = d["grid"]
         dims = ", ".join(
             f"{n} [{lo:g}, {hi:g}] x{c}{' periodic' if p else ''}"
-            for n, lo, hi, c, p in zip(a.state_names, g["lower"], g["upper"], g["counts"],
+            for n, lo, hi, c, p in zip(d["state_names"], g["lower"], g["upper"], g["counts"],
                                        g["periodic"]))
         lines.append(f"grid            {dims}")
         lines.append(f"dynamics reads  {', '.join(d['dependent_dims']) or '(no state)'}")
     lines += [
         f"cells           {d['cells']}",
-        f"inputs          {d['inputs']} ({', '.join(a.input_names)})",
+        f"inputs          {d['inputs']} ({', '.join(d['input_names'])})",
         f"pairs           {d['pairs']}",
     ]
-    if a.safety:
+    if safety:
         lines.append(f"safe cells      {d['safe_cells']} (obstacles removed)")
     else:
         lines.append(f"target cells    {d['target_cells']}")
@@ -108,7 +60,7 @@ def info_cmd(file, as_json):
         f"obstacle cells  {d['obstacle_cells']}",
         f"winning cells   {d['winning_cells']} ({100.0 * d['winning_cells'] / max(1, d['cells']):.1f} %)",
     ]
-    if a.safety:
+    if safety:
         per = d["allowed_inputs_per_winning_cell"]
         lines.append(f"allowed pairs   {d['allowed_pairs']}" + (
             f" ({per['mean']:.3g} inputs per winning cell, {per['min']} to {per['max']})"
@@ -122,9 +74,9 @@ def info_cmd(file, as_json):
         ]
         if d["max_value"] is not None:
             lines.append(f"max value       {d['max_value']:.6g}")
-    if a.history:
-        lines.append(f"insertions      {len(a.history)}")
-        for h in a.history:
+    if d["insertions"]:
+        lines.append(f"insertions      {len(d['insertions'])}")
+        for h in d["insertions"]:
             what = (f"boxes={h.get('boxes')}" if h.get("boxes") else
                     f"states={h.get('states')}")
             lines.append(f"  - {h.get('time', '?')} mode={h.get('mode')} {what}"

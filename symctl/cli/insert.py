@@ -3,21 +3,15 @@
 from __future__ import annotations
 
 import json
-import os
-import time
 
 import click
 
-from .. import artifact
+from .. import api
 from ..errors import InputError
-from ..insertion import MODES, history_entry, insert, obstacle_cells, warm_up
-from .boxes import BOX_HELP, load_box_file, parse_box
+from ..insertion import MODES
+from ..userinput import BoxText
+from .boxes import BOX_HELP
 from .main import EXIT_CODES, cli, handle_errors
-
-#: Controller files at least this large start loading the bit-row kernel while
-#: they are read (a large insertion into a large grid runs it); a small
-#: insertion runs on numpy alone and never loads numba.
-WARM_UP_BYTES = 8 << 20
 
 
 @cli.command("insert-obstacle", epilog=EXIT_CODES)
@@ -59,47 +53,23 @@ def insert_cmd(controller, boxes, box_file, states, mode, evaluate, dry_run, as_
       symctl insert-obstacle artifacts/vehicle.h5 --box '20:40,0:8,R,12:18' --mode optimal --json
       symctl insert-obstacle artifacts/fig3.h5 --state 6
     """
-    t0 = time.perf_counter()
-    try:
-        if os.path.getsize(controller) >= WARM_UP_BYTES:
-            warm_up()  # the JIT cache loads while the file is read
-    except OSError:
-        pass  # (load reports a missing file)
-    if not dry_run:
-        artifact.check_writable(controller)
     if not (boxes or box_file or states):
         raise InputError("no obstacle given: use --box, --boxes FILE or --state")
-    with artifact.locked(controller, timeout=lock_timeout):
-        art = artifact.load(controller)
-        t_load = time.perf_counter()
-        names = list(art.state_names)
-        parsed = [parse_box(b, names) for b in boxes]
-        if box_file:
-            parsed += list(load_box_file(box_file, names))
-        mask = obstacle_cells(art, parsed, states)
-        rep = insert(art, mask, mode, evaluate=evaluate)
-        entry = history_entry(rep, parsed, states, names)
-        art.history.append(entry)
-        rep.seconds["load"] = t_load - t0
-        if not dry_run:
-            t_w = time.perf_counter()
-            artifact.save(controller, art)
-            rep.seconds["write"] = time.perf_counter() - t_w
-    rep.seconds["process_total"] = time.perf_counter() - t0
-    d = rep.as_dict()
-    d.update(file=controller, dry_run=dry_run)
+    d = api.insert_obstacle(controller, [BoxText(b, "--box") for b in boxes] or None,
+                            states=states, boxes_file=box_file, mode=mode, evaluate=evaluate,
+                            dry_run=dry_run, lock_timeout=lock_timeout)
     if as_json:
         click.echo(json.dumps(d))
-    elif not quiet and art.safety:
+    elif not quiet and d["objective"] == "safety":
         click.echo(f"symctl: {controller}: {mode} (safety controller: the greatest fixpoint, "
-                   f"the same in both modes): {rep.obstacle_cells} obstacle cells, "
-                   f"{rep.lost_symbol} cells left the winning set, {rep.pairs_removed} "
+                   f"the same in both modes): {d['obstacle_cells']} obstacle cells, "
+                   f"{d['lost_symbol']} cells left the winning set, {d['pairs_removed']} "
                    f"(cell, input) pairs no longer allowed"
                    f"{' (dry run, file unchanged)' if dry_run else ''}; "
-                   f"{1000 * rep.seconds['total']:.1f} ms", err=True)
+                   f"{1000 * d['seconds']['total']:.1f} ms", err=True)
     elif not quiet:
-        click.echo(f"symctl: {controller}: {mode}: {rep.obstacle_cells} obstacle cells, "
-                   f"{rep.newly_forbidden} newly forbidden, {rep.switched} switched input, "
-                   f"{rep.lost_symbol} lost their symbol"
+        click.echo(f"symctl: {controller}: {mode}: {d['obstacle_cells']} obstacle cells, "
+                   f"{d['newly_forbidden']} newly forbidden, {d['switched']} switched input, "
+                   f"{d['lost_symbol']} lost their symbol"
                    f"{' (dry run, file unchanged)' if dry_run else ''}; "
-                   f"{1000 * rep.seconds['total']:.1f} ms", err=True)
+                   f"{1000 * d['seconds']['total']:.1f} ms", err=True)

@@ -6,14 +6,14 @@ import json
 
 import click
 
-from .. import artifact
+from .. import api
 from ..errors import InputError
-from ..mission import plan
+from ..userinput import parse_state
 from .main import EXIT_CODES, cli, handle_errors
-from .simulate import parse_state
 
 
 def parse_named(items, what="--controller"):
+    """``NAME=FILE`` options -> {name: Controller}, in order."""
     named = {}
     for it in items:
         name, sep, path = it.partition("=")
@@ -21,7 +21,7 @@ def parse_named(items, what="--controller"):
             raise InputError(f"{what} {it!r}: expected NAME=FILE.h5")
         if name in named:
             raise InputError(f"{what}: name {name!r} given twice")
-        named[name] = artifact.load(path)
+        named[name] = api.open_controller(path)
     return named
 
 
@@ -48,9 +48,9 @@ def mission_plan_cmd(controllers, position, remaining, end, as_json):
     named = parse_named(controllers)
     names = [r.strip() for r in remaining.split(",") if r.strip()]
     first = next(iter(named.values()))
-    p = plan(named, parse_state(position, list(first.state_names), "--position"), names, end)
+    p = api.plan_mission(named, parse_state(position, list(first.state_names), "--position"),
+                         names, end)
     if as_json:
-        click.echo(json.dumps({"order": p.order, "cost": p.cost,
-                               "legs": [{"from": a, "to": b, "cost": c} for a, b, c in p.legs]}))
+        click.echo(json.dumps(p))
     else:
         click.echo(" -> ".join(["position"] + p.order) + f"   (total cost {p.cost:.6g})")

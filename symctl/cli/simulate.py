@@ -5,35 +5,17 @@ from __future__ import annotations
 import csv
 import io
 import json
-import math
 import sys
 
 import click
-import numpy as np
 
-from .. import artifact, warmup
-from ..errors import InputError, OutputError
-from ..insertion import MODES, history_entry, insert, obstacle_cells
-from ..simulation import (DISTURBANCES, MEASUREMENTS, RUNNING, Injection, check_start, simulate,
-                          summary, winning_starts)
-from ..spec import load_spec
-from .boxes import BOX_HELP, parse_box
+from .. import api
+from ..errors import InputError
+from ..insertion import MODES
+from ..simulation import DISTURBANCES, MEASUREMENTS
+from ..userinput import BoxText, parse_state, split_inject
+from .boxes import BOX_HELP
 from .main import EXIT_CODES, cli, handle_errors
-
-
-def parse_state(text, names, option="--from"):
-    """A state from ``'x1,x2,...'`` (commas or spaces)."""
-    parts = [p for p in text.replace(",", " ").split()]
-    if len(parts) != len(names):
-        raise InputError(f"{option} {text!r} has {len(parts)} coordinates, the controller has "
-                         f"{len(names)} ({', '.join(names)})")
-    try:
-        x = [float(p) for p in parts]
-    except ValueError:
-        raise InputError(f"{option} {text!r}: coordinates must be numbers") from None
-    if not all(math.isfinite(v) for v in x):
-        raise InputError(f"{option} {text!r}: coordinates must be finite")
-    return np.array(x)
 
 
 def read_state_from_stdin(names):
@@ -51,41 +33,6 @@ def read_state_from_stdin(names):
         row = rows[-1]
         return parse_state(",".join(row[n] for n in names), names)
     return parse_state(lines[0], names)
-
-
-def parse_inject(text, names, mode):
-    step, sep, box = text.partition(":")
-    if not sep or not step.strip().isdigit():
-        raise InputError(f"--inject {text!r}: expected STEP:BOX, e.g. 120:x1=20:40,x2=0:4")
-    return Injection(step=int(step), boxes=(parse_box(box, names),), mode=mode)
-
-
-def write_csv(fh, art, tr, runs):
-    names, inames = list(art.state_names), list(art.input_names)
-    noisy = bool(np.any(art.abstraction.measurement_error))
-    w = csv.writer(fh, lineterminator="\n")
-    w.writerow((["run"] if runs else []) + ["step", "t"] + names
-               + ([f"measured_{n}" for n in names] if noisy else []) + inames + ["cell", "mode"])
-    tau = art.meta.get("tau")
-    inj_steps = {i.step for i in tr.injections}
-    T, M = tr.cells.shape
-    for r in range(M):
-        last = int(tr.steps[r])
-        for t in range(last + 1):
-            x = tr.states[t, r]
-            if t < last:
-                u = tr.inputs[t, r]
-                mode = "injected" if t in inj_steps else RUNNING
-                ucols = [f"{v:.10g}" for v in u]
-            else:
-                mode = tr.outcome[r]
-                ucols = [""] * len(inames)
-            row = ([r] if runs else []) + [t, f"{t * tau:.10g}" if tau else ""]
-            row += [f"{v:.10g}" for v in x]
-            if noisy:
-                row += [f"{v:.10g}" for v in tr.measured[t, r]]
-            row += ucols + [int(tr.cells[t, r]), mode]
-            w.writerow(row)
 
 
 @cli.command("simulate", epilog=EXIT_CODES)
@@ -158,65 +105,28 @@ def simulate_cmd(controller, start, runs, steps, disturbance, measurement, seed,
     if as_json and output == "-":
         raise InputError("--json prints the summary on stdout: write the CSV to a file "
                          "with -o FILE")
-    if persist:
-        artifact.check_writable(controller)
-    art = artifact.load(controller)
-    if art.kind != "ode":
+    ctrl = api.open_controller(controller)
+    if ctrl.kind != "ode":
         raise InputError(f"{controller}: simulate needs a controller of an ODE spec; this one "
                          "is a finite system")
-    spec = load_spec(art.spec_text, source=f"{controller} (embedded spec)")
-    art.meta["tau"] = spec.tau
-    names = list(art.state_names)
-    injections = [parse_inject(t, names, inject_mode) for t in injects]
+    names = list(ctrl.state_names)
+    inject = []
+    for t in injects:
+        step, box = split_inject(t)
+        inject.append((step, BoxText(box, "--box")))
+    x0 = None
     if start is not None:
         x0 = read_state_from_stdin(names) if start == "-" else parse_state(start, names)
-        check_start(art, x0)
-        X0 = x0[None]
-    else:
-        X0 = winning_starts(art, runs, seed=seed)
-
-    def persist_cb(ij, a):
-        # the same insertion into the file, under its lock, on what the file
-        # holds now (another writer may have patched it meanwhile)
-        with artifact.locked(controller):
-            disk = artifact.load(controller)
-            rep = insert(disk, obstacle_cells(disk, ij.boxes), ij.mode)
-            disk.history.append(history_entry(rep, ij.boxes, (), names))
-            artifact.save(controller, disk)
-
-    warm_s = None
-    if injections:
-        # load the insertion kernels and build the controller's kernel arrays
-        # now, so that each injection is timed without them
-        tk, ta = warmup.prepare([art])
-        warm_s = {"kernels": tk, "controller": ta, "total": tk + ta}
-        click.echo(f"symctl: warm-up before step 0: {tk + ta:.2f} s (insertion kernels "
-                   f"{tk:.2f} s, controller arrays {ta:.2f} s)", err=True)
-    tr = simulate(art, spec, X0, steps=steps, disturbance=disturbance, seed=seed,
-                  injections=injections, substeps=substeps,
-                  on_injection=persist_cb if persist else None, measurement=measurement)
+    sim = api.simulate(ctrl, x0, runs=runs, steps=steps, disturbance=disturbance,
+                       measurement_noise=measurement, seed=seed, inject=inject,
+                       inject_mode=inject_mode, persist=persist, substeps=substeps)
+    w = sim.report.get("warm_up_s")
+    if w is not None:
+        click.echo(f"symctl: warm-up before step 0: {w['total']:.2f} s (insertion kernels "
+                   f"{w['kernels']:.2f} s, controller arrays {w['controller']:.2f} s)", err=True)
     if output is not None and output != "-":
-        try:
-            with open(output, "w") as fh:
-                write_csv(fh, art, tr, runs is not None)
-        except OSError as e:
-            raise OutputError(f"cannot write {output}: {e.strerror or e}") from None
+        sim.to_csv(output)
     elif not as_json:
-        write_csv(sys.stdout, art, tr, runs is not None)
+        sim.to_csv(sys.stdout)
     if as_json:
-        inj = [{"step": i.step, "mode": i.mode, "latency_ms": 1000 * i.latency_s,
-                **{k: i.report[k] for k in ("obstacle_cells", "newly_forbidden", "switched",
-                                             "lost_symbol")}}
-               for i in tr.injections if i.latency_s is not None]
-        if runs is None:
-            d = {"steps": int(tr.steps[0]), "outcome": tr.outcome[0], "cost": float(tr.cost[0]),
-                 "value_bound": float(tr.bound[0]), "insertions": inj}
-            if art.safety:  # no target, no cost: whether it stayed safe
-                d = {"objective": "safety", "steps": d["steps"], "outcome": d["outcome"],
-                     "stayed_safe": d["outcome"] == "safe",
-                     "input_switches": int(tr.switches[0]), "insertions": inj}
-        else:
-            d = dict(summary(tr), insertions=inj)
-        if warm_s is not None:
-            d["warm_up_s"] = warm_s
-        click.echo(json.dumps(d))
+        click.echo(json.dumps(sim.report))

@@ -3,15 +3,10 @@
 from __future__ import annotations
 
 import json
-import os
-import time
 
 import click
 
-from .. import artifact
-from ..errors import InputError
-from ..spec import load_spec
-from ..synthesis import synthesize
+from .. import api
 from ._progress import PhaseProgress
 from .main import EXIT_CODES, cli, handle_errors
 
@@ -40,22 +35,12 @@ def synthesize_cmd(spec, output, quiet, as_json):
       symctl synthesize specs/vehicle.yaml -o artifacts/vehicle.h5 --json | jq .seconds
       symctl synthesize specs/scots/dcdc.yaml -o artifacts/dcdc.h5   # a safety game
     """
-    t0 = time.perf_counter()
-    s = load_spec(spec)
-    out_dir = os.path.dirname(os.path.abspath(output))
-    if not os.path.isdir(out_dir):
-        raise InputError(f"output directory {out_dir} does not exist")
     with PhaseProgress(enabled=not quiet) as bar:
-        art, rep = synthesize(s, progress=bar)
-    t1 = time.perf_counter()
-    artifact.save(output, art)
-    rep.seconds["write"] = time.perf_counter() - t1
-    rep.seconds["process"] = time.perf_counter() - t0
+        ctrl = api.synthesize(spec, output, progress=bar)
+    d = ctrl.synthesis_report
     if not quiet:
-        click.echo(f"symctl: {s.name}: {rep.cells} cells, {rep.inputs} inputs, "
-                   f"{rep.transitions} transitions, {rep.winning_cells} winning cells; "
-                   f"wrote {output} in {rep.seconds['process']:.2f} s", err=True)
+        click.echo(f"symctl: {d['spec']}: {d['cells']} cells, {d['inputs']} inputs, "
+                   f"{d['transitions']} transitions, {d['winning_cells']} winning cells; "
+                   f"wrote {output} in {d['seconds']['process']:.2f} s", err=True)
     if as_json:
-        d = rep.as_dict()
-        d.update(spec=s.name, output=output)
         click.echo(json.dumps(d))

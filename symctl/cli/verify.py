@@ -7,9 +7,8 @@ import sys
 
 import click
 
-from .. import artifact
+from .. import api
 from ..errors import EXIT_CHECK_FAILED
-from ..verification import verify
 from ._progress import PhaseProgress
 from .main import EXIT_CODES, cli, handle_errors
 
@@ -37,11 +36,10 @@ def verify_cmd(controller, as_json, quiet):
       symctl verify artifacts/vehicle.h5
       symctl verify artifacts/vehicle.h5 --json | jq .violation_count
     """
-    art = artifact.load(controller)
     with PhaseProgress(enabled=not quiet) as bar:
-        rep = verify(art, progress=lambda d, t: bar("verify", d, t))
+        rep = api.verify(controller, progress=bar)
     if as_json:
-        click.echo(json.dumps(dict(rep.as_dict(), file=controller)))
+        click.echo(json.dumps(rep))
     else:
         if rep.objective == "safety":
             what = "invariance, permissive sets, greatest fixpoint"

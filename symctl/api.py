@@ -1,0 +1,1448 @@
+"""The public Python API of symctl: the operations of the command line as
+functions and objects for scripts and notebooks.
+
+Re-exported from :mod:`symctl` (``symctl.synthesize``, ``symctl.Controller``,
+...; see ``symctl.__all__`` and ``docs/api.md``).  Every function returns
+numpy arrays and the same reports the command line prints with ``--json``:
+a :class:`Report` is a ``dict`` with the same keys and values (timings
+aside), so ``json.dumps(report)`` prints what ``symctl ... --json`` prints.
+Errors are the exceptions of :mod:`symctl.errors` (``SpecError``,
+``ArtifactError``, ``InputError``, ...), each with a one-line message.
+
+Importing this module costs numpy only: h5py (the controller file) and
+numba (the kernels) are imported by the functions that need them, as the
+command line does (``open_controller`` and ``Controller.info`` never load
+numba; a small stopgap insertion runs on numpy alone).
+"""
+
+from __future__ import annotations
+
+import copy as _copy
+import io
+import json
+import os
+import time
+from collections.abc import Mapping
+
+import numpy as np
+
+from .errors import InputError, OutputError
+
+#: Controller files at least this large start loading the bit-row kernel
+#: while :func:`insert_obstacle` reads them (a large insertion into a large
+#: grid runs it); a small insertion runs on numpy alone and never loads numba.
+WARM_UP_BYTES = 8 << 20
+
+
+# ------------------------------------------------------------------ reports
+class Report(dict):
+    """A report: a ``dict`` with the keys and values that the command line
+    prints as JSON (``docs/cli.md`` lists them per command), whose keys also
+    read as attributes (``report.winning_cells``).
+
+    Values are plain Python (``int``, ``float``, ``str``, ``bool``, ``None``,
+    lists and dicts), so ``json.dumps(report)`` always works.
+    """
+
+    __slots__ = ()
+
+    def __getattr__(self, name):
+        try:
+            return self[name]
+        except KeyError:
+            raise AttributeError(f"report has no key {name!r}; keys: "
+                                 + ", ".join(map(str, self))) from None
+
+    def __dir__(self):
+        return sorted(set(dir(dict)) | {k for k in self if isinstance(k, str) and k.isidentifier()})
+
+    def __repr__(self):
+        return f"Report({dict.__repr__(self)})"
+
+    def to_json(self):
+        """The report as one line of JSON, as ``--json`` prints it: str."""
+        return json.dumps(self)
+
+
+def _ro(a):
+    """A read-only view of ``a`` (the controller's own arrays stay writable
+    for the insertions; a caller cannot change them by accident)."""
+    if a is None:
+        return None
+    v = a.view()
+    v.flags.writeable = False
+    return v
+
+
+def _progress2(progress, phase):
+    """A ``(done, total)`` callback from a ``(phase, done, total)`` one."""
+    if progress is None:
+        return None
+    return lambda done, total: progress(phase, done, total)
+
+
+# ------------------------------------------------------------------ specs
+def load_spec(spec, source=None):
+    """Parse and validate a spec (``docs/spec-format.md``).
+
+    Parameters
+    ----------
+    spec : str, os.PathLike or mapping
+        A path to a YAML spec, YAML text (a string with a newline), or the
+        spec as a mapping (what ``yaml.safe_load`` gives; it is stored in
+        the controller file as YAML).
+    source : str, optional
+        The name error messages use (default: the path, or ``"spec"``).
+
+    Returns
+    -------
+    OdeSpec or FiniteSpec
+        The validated spec.  Stable attributes: ``name``, ``kind`` (``"ode"``
+        or ``"finite"``), ``objective`` (``"reach-avoid"`` or ``"safety"``),
+        ``state_names`` and ``input_names`` (lists of str), ``text`` (the
+        YAML), ``source``, ``description``; for ``kind: ode`` also ``tau``
+        (the sampling time, float), ``disturbance`` and
+        ``measurement_error`` ((d,) float64 half-widths) and ``f`` (the
+        vector field, ``f(x, u) -> (d, M)`` for ``x`` (d, M) and ``u`` (m, M),
+        float64).
+
+    Raises
+    ------
+    SpecError
+        For any mistake, naming the key path, the bad value and what was
+        expected.
+    """
+    from .spec import load_spec as _load
+
+    if isinstance(spec, Mapping):
+        import yaml
+
+        text = yaml.safe_dump(dict(spec), sort_keys=False, default_flow_style=None)
+        return _load(text, source=source or "spec")
+    return _load(spec, source=source)
+
+
+def _as_spec(spec):
+    if hasattr(spec, "kind") and hasattr(spec, "text") and hasattr(spec, "state_names"):
+        return spec
+    return load_spec(spec)
+
+
+# ------------------------------------------------------------------ controller
+def _copy_artifact(art):
+    """An artifact whose controller, sets and history can change without
+    touching ``art`` (the abstraction and the cached kernel arrays, which
+    insertions only read, are shared)."""
+    c = _copy.copy(art)
+    c.controller = art.controller.copy()
+    c.history = _copy.deepcopy(art.history)
+    c.meta = dict(art.meta)
+    return c
+
+
+class Controller:
+    """A symbolic controller: the controller of a spec with its abstraction,
+    its sets and its value function, in memory.
+
+    Made by :func:`synthesize` and :func:`open_controller` (not constructed
+    directly).  Cells are numbered row-major over the grid (the last state
+    fastest), as in the controller file; every per-cell array has the
+    length ``n_cells`` and reshapes to the grid with ``as_grid``.  The
+    arrays are read-only views of the controller's own (an insertion leaves
+    the arrays returned before it unchanged).
+
+    Attributes
+    ----------
+    path : str or None
+        The file it was opened from or last saved to.
+    name : str
+        The spec's name.
+    kind : {"ode", "finite"}
+    objective : {"reach-avoid", "safety"}
+    state_names, input_names : tuple of str
+    n_cells, n_inputs : int
+    value : ndarray (n_cells,), float64
+        Reach-avoid: the worst-case cost to the target, ``inf`` where the
+        target cannot be reached for sure (after a stopgap insertion see
+        ``value_semantics``).  Safety: 0 on the winning set, ``inf`` elsewhere.
+    input : ndarray (n_cells,), int32
+        The input index per cell (into ``inputs`` and ``input_names``), -1
+        where the cell has no input, -2 on a target cell (the loop stops).
+        Safety: the first allowed input, -1 outside the winning set.
+    allowed : ndarray (n_cells, n_inputs), bool, or None
+        Safety: ``allowed[c, u]`` is true when input ``u`` keeps cell ``c`` in
+        the winning set (the permissive controller).  None for reach-avoid.
+    winning : ndarray (n_cells,), bool
+        The cells with a finite value (targets included; safety: the
+        maximal controlled-invariant set).
+    target, obstacle : ndarray (n_cells,), bool
+        The target cells (none for safety) and the obstacle cells, inserted
+        obstacles included.
+    safe : ndarray (n_cells,), bool, or None
+        Safety: the safe cells (obstacles not removed); None for reach-avoid.
+    inputs : ndarray (n_inputs, m), float64, or None
+        The value of every input symbol (``kind: ode``); None for finite
+        systems.
+    lower, upper, width : ndarray (d,), float64, or None
+        The grid's domain and cell widths (``kind: ode``).
+    counts : ndarray (d,), int64, or None
+        Cells per state dimension.
+    periodic : ndarray (d,), bool, or None
+    shape : tuple of int
+        ``tuple(counts)`` (``(n_cells,)`` for a finite system).
+    axes : tuple of ndarray (counts[i],), float64, or None
+        The cell centres along each state dimension.
+    optimal : bool
+    value_semantics : {"optimal", "lower-bound", "closed-loop", "stale", "safety"}
+        What ``value`` holds (``docs/insertion.md``).
+    history : list of dict
+        The obstacles inserted since synthesis, oldest first (as ``symctl
+        info`` lists them).
+    spec_text : str
+        The spec as written (YAML), stored in the file.
+    synthesis_report : Report or None
+        From :func:`synthesize`: the ``symctl synthesize --json`` summary.
+    """
+
+    def __init__(self, artifact, path=None, spec=None, synthesis_report=None):
+        self._art = artifact
+        self.path = None if path is None else os.fspath(path)
+        self._spec = spec
+        self.synthesis_report = synthesis_report
+
+    # -- identity
+    @property
+    def name(self):
+        return self._art.name
+
+    @property
+    def kind(self):
+        return self._art.kind
+
+    @property
+    def objective(self):
+        return self._art.objective
+
+    @property
+    def state_names(self):
+        return tuple(self._art.state_names)
+
+    @property
+    def input_names(self):
+        return tuple(self._art.input_names)
+
+    @property
+    def n_cells(self):
+        return self._art.n_cells
+
+    @property
+    def n_inputs(self):
+        return self._art.n_inputs
+
+    @property
+    def spec_text(self):
+        return self._art.spec_text
+
+    @property
+    def spec(self):
+        """The embedded spec, validated (as :func:`load_spec` returns it)."""
+        if self._spec is None:
+            self._spec = load_spec(self._art.spec_text,
+                                   source=f"{self.path or self.name} (embedded spec)")
+        return self._spec
+
+    @property
+    def optimal(self):
+        return bool(self._art.optimal)
+
+    @property
+    def value_semantics(self):
+        return self._art.value_semantics
+
+    @property
+    def history(self):
+        return _copy.deepcopy(self._art.history)
+
+    # -- arrays
+    @property
+    def value(self):
+        return _ro(self._art.controller.value)
+
+    @property
+    def input(self):
+        return _ro(self._art.controller.input)
+
+    @property
+    def allowed(self):
+        return _ro(self._art.controller.allowed) if self._art.safety else None
+
+    @property
+    def winning(self):
+        return _ro(np.isfinite(self._art.controller.value))
+
+    @property
+    def target(self):
+        return _ro(self._art.target)
+
+    @property
+    def obstacle(self):
+        return _ro(self._art.obstacle)
+
+    @property
+    def safe(self):
+        return _ro(self._art.safe) if self._art.safety else None
+
+    @property
+    def inputs(self):
+        ab = self._art.abstraction
+        return None if ab is None else _ro(ab.inputs)
+
+    # -- the grid
+    @property
+    def _grid(self):
+        return self._art.grid
+
+    @property
+    def lower(self):
+        return None if self._grid is None else _ro(self._grid.lower)
+
+    @property
+    def upper(self):
+        return None if self._grid is None else _ro(self._grid.upper)
+
+    @property
+    def width(self):
+        return None if self._grid is None else _ro(self._grid.width)
+
+    @property
+    def counts(self):
+        return None if self._grid is None else _ro(self._grid.counts)
+
+    @property
+    def periodic(self):
+        return None if self._grid is None else _ro(self._grid.periodic)
+
+    @property
+    def shape(self):
+        g = self._grid
+        return (self.n_cells,) if g is None else tuple(int(c) for c in g.counts)
+
+    @property
+    def axes(self):
+        g = self._grid
+        if g is None:
+            return None
+        return tuple(g.lower[i] + (np.arange(int(g.counts[i])) + 0.5) * g.width[i]
+                     for i in range(g.ndim))
+
+    def as_grid(self, a):
+        """A per-cell array reshaped to the grid.
+
+        Parameters
+        ----------
+        a : array_like (n_cells, ...)
+
+        Returns
+        -------
+        ndarray (counts[0], ..., counts[d-1], ...)
+            A view where possible (``ctrl.as_grid(ctrl.winning)[:, :, k]`` is
+            the slice ``k`` of the last state).
+        """
+        a = np.asarray(a)
+        if a.shape[:1] != (self.n_cells,):
+            raise InputError(f"as_grid: expected an array of {self.n_cells} cells, got shape "
+                             f"{a.shape}")
+        return a.reshape(self.shape + a.shape[1:])
+
+    def cell_centers(self, cells=None):
+        """Centres of cells (``kind: ode``).
+
+        Parameters
+        ----------
+        cells : array_like of int, optional
+            Flat cell indices (default: every cell, in order).
+
+        Returns
+        -------
+        ndarray (M, d), float64
+        """
+        g = self._need_grid("cell_centers")
+        idx = np.arange(g.size) if cells is None else np.asarray(cells, dtype=np.int64)
+        if idx.size and (idx.min() < 0 or idx.max() >= g.size):
+            raise InputError(f"cell_centers: cell indices must lie in 0 .. {g.size - 1}")
+        return g.centers(idx.reshape(-1)).T.reshape(idx.shape + (g.ndim,))
+
+    def axis_index(self, state, value):
+        """The index along one state dimension of the cells that contain
+        ``value`` (for slices: ``as_grid(a)[:, :, ctrl.axis_index("x3", 0)]``).
+
+        Parameters
+        ----------
+        state : str or int
+            A state name or dimension.
+        value : float
+
+        Returns
+        -------
+        int
+        """
+        g = self._need_grid("axis_index")
+        i = self._dim(state)
+        rel = (float(value) - g.lower[i]) / g.width[i]
+        n = int(g.counts[i])
+        if g.periodic[i]:
+            return int(np.floor(rel)) % n
+        if not g.lower[i] <= value <= g.upper[i]:
+            raise InputError(f"{self.state_names[i]} = {value:g} lies outside the domain "
+                             f"[{g.lower[i]:g}, {g.upper[i]:g}]")
+        return min(int(np.floor(rel)), n - 1)
+
+    def _dim(self, state):
+        if isinstance(state, str):
+            if state not in self.state_names:
+                raise InputError(f"unknown state {state!r}; states: {', '.join(self.state_names)}")
+            return self.state_names.index(state)
+        i = int(state)
+        if not 0 <= i < len(self.state_names):
+            raise InputError(f"state dimension {i} out of range 0 .. {len(self.state_names) - 1}")
+        return i
+
+    def _need_grid(self, what):
+        if self._grid is None:
+            raise InputError(f"{what}: this controller is a finite system (kind: finite); it "
+                             "has states, not a grid")
+        return self._grid
+
+    # -- lookups
+    def cell_of(self, x):
+        """The cell of a point (or of many).
+
+        Parameters
+        ----------
+        x : array_like (d,) or (M, d), float
+            States (``kind: ode``); for a finite system a state index or name,
+            or a list of them.
+
+        Returns
+        -------
+        int, or ndarray (M,) int64
+            The flat cell index, -1 outside the domain.
+        """
+        if self._grid is None:
+            names = list(self.state_names)
+
+            def one(s):
+                if isinstance(s, str):
+                    if s not in names:
+                        raise InputError(f"unknown state {s!r}; states: {', '.join(names[:20])}")
+                    return names.index(s)
+                i = int(s)
+                return i if 0 <= i < self.n_cells else -1
+
+            if isinstance(x, (str, int, np.integer)):
+                return one(x)
+            return np.array([one(s) for s in x], dtype=np.int64)
+        p = np.asarray(x, dtype=np.float64)
+        d = self._grid.ndim
+        if p.shape[-1:] != (d,) or p.ndim > 2:
+            raise InputError(f"expected a state of {d} coordinates ({', '.join(self.state_names)}) "
+                             f"or an (M, {d}) array, got shape {p.shape}")
+        c = self._grid.locate(np.atleast_2d(p))
+        return int(c[0]) if p.ndim == 1 else c
+
+    def value_at(self, x):
+        """The value of the cell of ``x`` (``inf`` outside the domain).
+
+        Parameters
+        ----------
+        x : array_like (d,) or (M, d)
+            As :meth:`cell_of`.
+
+        Returns
+        -------
+        float, or ndarray (M,) float64
+        """
+        c = self.cell_of(x)
+        v = self._art.controller.value
+        out = np.where(np.asarray(c) >= 0, v[np.maximum(c, 0)], np.inf)
+        return float(out) if np.ndim(c) == 0 else out
+
+    def symbol_at(self, x):
+        """The input index of the cell of ``x``: -1 where it has no input
+        (outside the domain too), -2 on a target cell.
+
+        Returns
+        -------
+        int, or ndarray (M,) int32
+        """
+        c = self.cell_of(x)
+        inp = self._art.controller.input
+        out = np.where(np.asarray(c) >= 0, inp[np.maximum(c, 0)], -1).astype(np.int32)
+        return int(out) if np.ndim(c) == 0 else out
+
+    def input_at(self, x):
+        """The input the controller applies at ``x`` (``kind: ode``): the
+        value of the cell's input symbol; ``nan`` where there is none
+        (outside the domain, no symbol, or a target cell, where the loop
+        stops).  For a safety controller the first allowed input (any
+        allowed input keeps the loop safe; ``allowed_at`` lists them).
+
+        Parameters
+        ----------
+        x : array_like (d,) or (M, d), float
+
+        Returns
+        -------
+        ndarray (m,) or (M, m), float64
+        """
+        self._need_grid("input_at")
+        s = np.asarray(self.symbol_at(x))
+        U = self._art.abstraction.inputs
+        out = np.where((s >= 0)[..., None], U[np.maximum(s, 0)], np.nan)
+        return out
+
+    def allowed_at(self, x):
+        """The inputs a safety controller allows at ``x``.
+
+        Parameters
+        ----------
+        x : array_like (d,) or (M, d)
+            As :meth:`cell_of`.
+
+        Returns
+        -------
+        ndarray (n_inputs,) or (M, n_inputs), bool
+            All false outside the domain and the winning set.
+        """
+        if not self._art.safety:
+            raise InputError("allowed_at: a reach-avoid controller has one input per cell; use "
+                             "symbol_at or input_at")
+        c = np.asarray(self.cell_of(x))
+        A = self._art.controller.allowed
+        return np.where((c >= 0)[..., None], A[np.maximum(c, 0)], False)
+
+    # -- reports and files
+    def info(self):
+        """What ``symctl info FILE --json`` prints for this controller.
+
+        Returns
+        -------
+        Report
+            ``file`` and ``file_bytes`` are the path and size of the file
+            the controller was opened from or saved to (None without one);
+            the other keys describe the controller in memory.
+        """
+        return Report(_summarize(self._art, self.path))
+
+    def save(self, path=None):
+        """Write the controller file, atomically (a temporary file beside
+        it, fsynced and renamed over it: the old file or the new, never a
+        mix).
+
+        Parameters
+        ----------
+        path : str or os.PathLike, optional
+            Default: :attr:`path`, the file it came from.
+
+        Returns
+        -------
+        str
+            The path written; :attr:`path` from now on.
+
+        Raises
+        ------
+        InputError
+            No path, or its directory does not exist.
+        ArtifactWriteError
+            The file could not be written (it is then untouched).
+        """
+        from . import artifact
+        from . import __version__
+
+        if path is None:
+            path = self.path
+        if path is None:
+            raise InputError("save: no path given, and this controller has no file yet")
+        path = os.fspath(path)
+        out_dir = os.path.dirname(os.path.abspath(path))
+        if not os.path.isdir(out_dir):
+            raise InputError(f"output directory {out_dir} does not exist")
+        meta = self._art.meta
+        meta.setdefault("created", _now())
+        artifact.save(path, self._art)
+        meta.update(format_major=artifact.FORMAT_MAJOR, format_minor=artifact.FORMAT_MINOR,
+                    symctl_version=__version__, format=artifact.FORMAT_NAME)
+        self.path = path
+        return path
+
+    def copy(self):
+        """An independent copy in memory (its :attr:`path` is None, so that
+        saving it cannot overwrite the original by accident)."""
+        return Controller(_copy_artifact(self._art), None, self._spec, self.synthesis_report)
+
+    # -- operations
+    def insert_obstacle(self, boxes=None, *, states=(), mode="stopgap", evaluate=False):
+        """Insert a new obstacle into the controller, in memory (``save``
+        writes it; :func:`insert_obstacle` patches a file in place).
+
+        Parameters
+        ----------
+        boxes : box or list of boxes, optional
+            Grid controllers.  A box is a string as ``--box`` takes it
+            (``"x1=3:3.4,x2=3:3.4"``: states not named are unbounded;
+            ``"3:3.4,3:3.4,R"``: one interval per state), a mapping ``state
+            -> [lo, hi]`` (as a spec's ``obstacles``), or one ``(lo, hi)``
+            per state (``None`` or ``inf``: unbounded).  The obstacle is
+            the union, outer-approximated on the grid.
+        states : list of str or int, optional
+            Finite systems: the states to forbid (names or indices).
+        mode : {"stopgap", "optimal"}
+            ``stopgap``: Alg. 1 of the paper (safety only; the values become
+            a lower bound); ``optimal``: the exact repair, equal to a full
+            re-synthesis.  The same for a safety controller.
+        evaluate : bool
+            Stopgap only: re-evaluate the values as the worst-case cost of
+            the patched closed loop.
+
+        Returns
+        -------
+        Report
+            The keys of ``symctl insert-obstacle --json`` but ``file`` and
+            ``dry_run`` (``docs/cli.md``): ``obstacle_cells``,
+            ``newly_forbidden``, ``switched``, ``lost_symbol``, ...  The insertion is also recorded
+            in :attr:`history`.
+        """
+        names = list(self.state_names)
+        parsed = _parse_boxes(boxes, names)
+        if not parsed and not states:
+            raise InputError("no obstacle given: pass boxes (grid controllers) or states "
+                             "(finite systems)")
+        if not self._art.safety and mode == "stopgap":
+            # the stopgap patches the arrays in place: keep those handed out
+            self._art.controller = self._art.controller.copy()
+        rep = _insert(self._art, parsed, states, mode, evaluate)
+        return Report(rep.as_dict(), objective=self.objective)
+
+    def verify(self, *, progress=None):
+        """The independent check of ``symctl verify``; see :func:`verify`."""
+        return verify(self, progress=progress)
+
+    def simulate(self, x0=None, **kwargs):
+        """Closed-loop simulation on the spec's ODE; see :func:`simulate`
+        (the controller itself is not changed by injections)."""
+        return simulate(self, x0, **kwargs)
+
+    def __repr__(self):
+        win = int(np.isfinite(self._art.controller.value).sum())
+        where = f", {self.path}" if self.path else ""
+        return (f"<symctl.Controller {self.name!r}: {self.objective}, {self.kind}, "
+                f"{self.n_cells} cells, {self.n_inputs} inputs, {win} winning{where}>")
+
+
+def _now():
+    import datetime as _dt
+
+    return _dt.datetime.now(_dt.timezone.utc).isoformat()
+
+
+def _parse_boxes(boxes, names):
+    from .userinput import to_boxes
+
+    return to_boxes(boxes, names, "box")
+
+
+def _insert(art, parsed, states, mode, evaluate):
+    """Insert into ``art`` in memory and record the history entry: the
+    InsertionReport."""
+    from .insertion import history_entry, insert, obstacle_cells
+
+    mask = obstacle_cells(art, parsed, states)
+    rep = insert(art, mask, mode, evaluate=evaluate)
+    art.history.append(history_entry(rep, parsed, states, list(art.state_names)))
+    return rep
+
+
+def _summarize(a, path):
+    """The ``symctl info --json`` summary of an artifact."""
+    from . import __version__
+
+    ctrl = a.controller
+    win = np.isfinite(ctrl.value)
+    major, minor = a.meta.get("format_major"), a.meta.get("format_minor")
+    if major is None:  # not written yet: the format it will be written in
+        from .artifact import FORMAT_MAJOR, FORMAT_MINOR
+
+        major, minor = FORMAT_MAJOR, FORMAT_MINOR
+    d = {
+        "file": path,
+        "spec": a.name,
+        "kind": a.kind,
+        "objective": a.objective,
+        "format_version": f"{major}.{minor}",
+        "symctl_version": a.meta.get("symctl_version", __version__),
+        "created": a.meta.get("created"),
+        "spec_sha256": a.spec_sha256,
+        "cells": a.n_cells,
+        "inputs": a.n_inputs,
+        "pairs": a.n_cells * a.n_inputs,
+        "winning_cells": int(win.sum()),
+        "target_cells": int((a.target & ~a.obstacle).sum()),
+        "obstacle_cells": int(a.obstacle.sum()),
+        "cells_with_symbol": int((ctrl.input >= 0).sum()),
+        "optimal": bool(a.optimal),
+        "value_semantics": a.value_semantics,
+        "max_value": float(ctrl.value[win].max()) if win.any() else None,
+        "file_bytes": os.path.getsize(path) if path is not None and os.path.isfile(path) else None,
+        "state_names": list(a.state_names),
+        "input_names": list(a.input_names),
+        "insertions": _copy.deepcopy(a.history),
+    }
+    if a.safety:
+        allowed = ctrl.allowed
+        n_win = int(win.sum())
+        d["safe_cells"] = int((a.safe & ~a.obstacle).sum())
+        d["allowed_pairs"] = int(allowed.sum())
+        d["allowed_inputs_per_winning_cell"] = (
+            {"mean": d["allowed_pairs"] / n_win, "min": int(allowed[win].sum(axis=1).min()),
+             "max": int(allowed[win].sum(axis=1).max())} if n_win else None)
+        del d["max_value"]
+    if a.kind == "ode":
+        g = a.grid
+        d["grid"] = {
+            "counts": g.counts.tolist(), "lower": g.lower.tolist(), "upper": g.upper.tolist(),
+            "width": g.width.tolist(), "periodic": g.periodic.tolist(),
+        }
+        d["dependent_dims"] = [a.state_names[i] for i in a.abstraction.dep_dims]
+    return d
+
+
+def open_controller(path):
+    """Open and validate a controller file (``docs/artifact-format.md``).
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+
+    Returns
+    -------
+    Controller
+
+    Raises
+    ------
+    ArtifactError
+        The file is missing, not HDF5, not a symctl controller, damaged or
+        of a newer major format.
+    """
+    from . import artifact
+
+    path = os.fspath(path)
+    return Controller(artifact.load(path), path)
+
+
+def _controller(c):
+    """A Controller from a Controller or a path."""
+    if isinstance(c, Controller):
+        return c
+    if isinstance(c, (str, os.PathLike)):
+        return open_controller(c)
+    raise InputError(f"expected a symctl.Controller or the path of a controller file, got "
+                     f"{type(c).__name__}")
+
+
+# ------------------------------------------------------------------ synthesis
+def synthesize(spec, output=None, *, progress=None):
+    """Abstract the plant of a spec and synthesize its controller: the
+    worst-case optimal reach-avoid controller, or for ``objective: safety``
+    the maximal permissive safety controller (``symctl synthesize``).
+
+    Parameters
+    ----------
+    spec : str, os.PathLike, mapping, OdeSpec or FiniteSpec
+        A spec file, YAML text, a mapping (see :func:`load_spec`) or a
+        loaded spec.
+    output : str or os.PathLike, optional
+        Also write the controller file here (atomically); its directory
+        must exist.
+    progress : callable, optional
+        ``progress(phase, done, total)`` while it works (phases
+        ``"abstraction"`` and ``"solve"``); symctl never prints.
+
+    Returns
+    -------
+    Controller
+        With :attr:`Controller.synthesis_report`, the ``symctl synthesize
+        --json`` summary (``output`` None and no ``write`` time without a
+        file).
+
+    Raises
+    ------
+    SpecError, SynthesisError, InputError, ArtifactWriteError
+    """
+    from .synthesis import synthesize as _synth
+
+    t0 = time.perf_counter()
+    s = _as_spec(spec)
+    out = None if output is None else os.fspath(output)
+    if out is not None:
+        out_dir = os.path.dirname(os.path.abspath(out))
+        if not os.path.isdir(out_dir):
+            raise InputError(f"output directory {out_dir} does not exist")
+    art, rep = _synth(s, progress=progress)
+    ctrl = Controller(art, None, s)
+    if out is not None:
+        t1 = time.perf_counter()
+        ctrl.save(out)
+        rep.seconds["write"] = time.perf_counter() - t1
+    rep.seconds["process"] = time.perf_counter() - t0
+    d = rep.as_dict()
+    d.update(spec=s.name, output=out)
+    ctrl.synthesis_report = Report(d)
+    return ctrl
+
+
+# ------------------------------------------------------------------ insertion
+def insert_obstacle(path, boxes=None, *, states=(), boxes_file=None, mode="stopgap",
+                    evaluate=False, dry_run=False, lock_timeout=30.0):
+    """Insert a new obstacle into a controller file and patch it in place
+    (``symctl insert-obstacle``): under the file's exclusive writer lock,
+    replaced atomically (the old controller or the new, never a mix, even
+    if the process is killed), the insertion recorded in the file.
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        The controller file.
+    boxes, states, mode, evaluate
+        As :meth:`Controller.insert_obstacle`.
+    boxes_file : str or os.PathLike, optional
+        A YAML file of boxes (``--boxes``: a list of mappings ``state: [lo,
+        hi]``, or a mapping with the key ``boxes``).
+    dry_run : bool
+        Compute and report, do not write the file (the lock is still taken).
+    lock_timeout : float
+        Seconds to wait for another writer of the same file.
+
+    Returns
+    -------
+    Report
+        The ``symctl insert-obstacle --json`` summary.
+    """
+    from . import artifact
+    from .insertion import warm_up
+
+    path = os.fspath(path)
+    t0 = time.perf_counter()
+    try:
+        if os.path.getsize(path) >= WARM_UP_BYTES:
+            warm_up()  # the JIT cache loads while the file is read
+    except OSError:
+        pass  # (load reports a missing file)
+    if not dry_run:
+        artifact.check_writable(path)
+    if boxes is None and boxes_file is None and not states:
+        raise InputError("no obstacle given: pass boxes, boxes_file or states")
+    with artifact.locked(path, timeout=lock_timeout):
+        art = artifact.load(path)
+        t_load = time.perf_counter()
+        names = list(art.state_names)
+        parsed = _parse_boxes(boxes, names)
+        if boxes_file is not None:
+            from .userinput import load_box_file
+
+            parsed += tuple(load_box_file(os.fspath(boxes_file), names))
+        rep = _insert(art, parsed, states, mode, evaluate)
+        rep.seconds["load"] = t_load - t0
+        if not dry_run:
+            t_w = time.perf_counter()
+            Controller(art, path).save(path)
+            rep.seconds["write"] = time.perf_counter() - t_w
+    rep.seconds["process_total"] = time.perf_counter() - t0
+    d = rep.as_dict()
+    d.update(file=path, dry_run=bool(dry_run), objective=art.objective)
+    return Report(d)
+
+
+# ------------------------------------------------------------------ verification
+def verify(controller, *, progress=None):
+    """Check a controller with code independent of the solver (``symctl
+    verify``): every cell with a symbol steers into valid cells only, and a
+    file marked optimal satisfies the Bellman equation; a safety controller
+    is invariant, its permissive sets exact and its winning set the
+    greatest fixpoint.
+
+    Parameters
+    ----------
+    controller : Controller, str or os.PathLike
+        A controller, or the path of a controller file.
+    progress : callable, optional
+        ``progress("verify", done, total)``.
+
+    Returns
+    -------
+    Report
+        The ``symctl verify --json`` report: ``ok``, ``violation_count``,
+        ``violations`` (at most 100, each ``{kind, cell, input}``), ...
+    """
+    from .verification import verify as _verify
+
+    c = _controller(controller)
+    rep = _verify(c._art, progress=_progress2(progress, "verify"))
+    return Report(dict(rep.as_dict(), file=c.path))
+
+
+# ------------------------------------------------------------------ simulation
+class Simulation:
+    """Closed-loop runs of :func:`simulate`.
+
+    Attributes
+    ----------
+    states : ndarray (T + 1, M, d), float64
+        The true states of the ``M`` runs at the sampling instants; ``nan``
+        after a run stopped.
+    measured : ndarray (T + 1, M, d), float64
+        What the controller saw (the states plus the measurement error).
+    inputs : ndarray (T, M, m), float64
+        The applied inputs (``nan`` after the stop).
+    cells : ndarray (T + 1, M), int64
+        The cells of the states (-1 outside the domain or after the stop).
+    outcome : ndarray (M,), str
+        ``target``, ``no-symbol``, ``lost-symbol``, ``domain-exit``,
+        ``obstacle-hit``, ``max-steps``; for a safety controller ``safe``
+        or ``unsafe`` instead of ``target`` and ``max-steps``.
+    steps : ndarray (M,), int64
+        Steps each run took.
+    cost : ndarray (M,), float64
+        The accumulated running cost of the abstraction.
+    bound : ndarray (M,), float64
+        The value of the first cell: the guaranteed upper bound of ``cost``
+        for a run that reaches the target without injections.
+    switches : ndarray (M,), int64
+        Input changes per run (the input rule of a safety controller keeps
+        the input while the cell allows it).
+    t : ndarray (T + 1,), float64
+        The sampling instants.
+    injections : list of dict
+        Per injected obstacle: ``step``, ``mode``, ``latency_ms`` and the
+        insertion's counts (as in the report).
+    report : Report
+        The ``symctl simulate --json`` summary: of the run for one start
+        state (``x0`` of shape (d,)), else of the batch (``--runs``).
+    state_names, input_names : tuple of str
+    """
+
+    def __init__(self, tr, art, tau, batch, report):
+        self._tr = tr
+        self._names = tuple(art.state_names)
+        self._inames = tuple(art.input_names)
+        self._noisy = bool(np.any(art.abstraction.measurement_error))
+        self._tau = tau
+        self._batch = batch
+        self.report = report
+        self.state_names, self.input_names = self._names, self._inames
+        self.states, self.measured, self.inputs = tr.states, tr.measured, tr.inputs
+        self.cells, self.steps, self.cost, self.bound = tr.cells, tr.steps, tr.cost, tr.bound
+        self.switches = tr.switches
+        self.outcome = np.array(tr.outcome, dtype=str)
+        self.t = np.arange(tr.states.shape[0]) * tau
+        self.injections = list(report.get("insertions", []))
+
+    @property
+    def runs(self):
+        """Number of runs ``M``: int."""
+        return int(self.states.shape[1])
+
+    def trajectory(self, run=0):
+        """The states of one run up to its stop: ndarray (steps + 1, d), float64."""
+        return self.states[: int(self.steps[run]) + 1, run]
+
+    def to_csv(self, file=None):
+        """The CSV that ``symctl simulate`` writes (columns ``step,t,<states>,
+        <inputs>,cell,mode``; a leading ``run`` column for a batch; the
+        measured states after the states when the controller has a
+        measurement error).
+
+        Parameters
+        ----------
+        file : str, os.PathLike or text file, optional
+            Where to write it.
+
+        Returns
+        -------
+        str or None
+            The CSV text when ``file`` is None.
+        """
+        if file is None:
+            buf = io.StringIO()
+            self._write_csv(buf)
+            return buf.getvalue()
+        if hasattr(file, "write"):
+            self._write_csv(file)
+            return None
+        try:
+            with open(file, "w") as fh:
+                self._write_csv(fh)
+        except OSError as e:
+            raise OutputError(f"cannot write {os.fspath(file)}: {e.strerror or e}") from None
+        return None
+
+    def _write_csv(self, fh):
+        import csv
+
+        from .simulation import RUNNING
+
+        tr, names, inames, runs = self._tr, self._names, self._inames, self._batch
+        w = csv.writer(fh, lineterminator="\n")
+        w.writerow((["run"] if runs else []) + ["step", "t"] + list(names)
+                   + ([f"measured_{n}" for n in names] if self._noisy else []) + list(inames)
+                   + ["cell", "mode"])
+        tau = self._tau
+        inj_steps = {i.step for i in tr.injections}
+        T, M = tr.cells.shape
+        for r in range(M):
+            last = int(tr.steps[r])
+            for t in range(last + 1):
+                x = tr.states[t, r]
+                if t < last:
+                    u = tr.inputs[t, r]
+                    mode = "injected" if t in inj_steps else RUNNING
+                    ucols = [f"{v:.10g}" for v in u]
+                else:
+                    mode = tr.outcome[r]
+                    ucols = [""] * len(inames)
+                row = ([r] if runs else []) + [t, f"{t * tau:.10g}" if tau else ""]
+                row += [f"{v:.10g}" for v in x]
+                if self._noisy:
+                    row += [f"{v:.10g}" for v in tr.measured[t, r]]
+                row += ucols + [int(tr.cells[t, r]), mode]
+                w.writerow(row)
+
+    def __repr__(self):
+        oc = dict(zip(*np.unique(self.outcome, return_counts=True)))
+        return (f"<symctl.Simulation: {self.runs} run(s), outcomes "
+                + ", ".join(f"{k} {int(v)}" for k, v in oc.items()) + ">")
+
+
+def _injections(inject, names, mode):
+    """Injection objects from ``(step, box or boxes)`` pairs, ``"STEP:BOX"``
+    strings or a mapping step -> box(es)."""
+    from .simulation import Injection
+    from .userinput import split_inject, to_boxes
+
+    if inject is None:
+        return []
+    items = list(inject.items()) if isinstance(inject, Mapping) else list(inject)
+    out = []
+    for it in items:
+        if isinstance(it, str):
+            step, box = split_inject(it, "inject")
+        else:
+            try:
+                step, box = it
+            except (TypeError, ValueError):
+                raise InputError(f"inject: expected (step, box) pairs or 'STEP:BOX' strings, got "
+                                 f"{it!r}") from None
+        if isinstance(step, bool) or not isinstance(step, (int, np.integer)) or step < 0:
+            raise InputError(f"inject: the step must be an integer >= 0, got {step!r}")
+        out.append(Injection(step=int(step), boxes=to_boxes(box, names, "inject box"), mode=mode))
+    return out
+
+
+def simulate(controller, x0=None, *, runs=None, steps=300, disturbance="random",
+             measurement_noise="random", seed=None, inject=None, inject_mode="stopgap",
+             persist=False, substeps=None):
+    """Simulate the closed loop on the spec's real ODE (``symctl simulate``):
+    at each sampling instant the state's cell gives the input, held for
+    ``tau`` while the ODE is integrated by a fine RK4 with an admissible
+    disturbance; a run stops at the target, at a cell without a symbol,
+    outside the domain, in an obstacle or after ``steps``.
+
+    Parameters
+    ----------
+    controller : Controller, str or os.PathLike
+        A grid controller (``kind: ode``), or the path of its file.  A
+        Controller is not changed: injections patch a copy.
+    x0 : array_like (d,) or (M, d), or str, optional
+        The start state (one run; it must lie in a cell with a symbol), or
+        ``M`` start states; a string ``"0.6,0.6,0"`` is one state.
+    runs : int, optional
+        Monte Carlo instead of ``x0``: this many runs from random states of
+        random winning cells.
+    steps : int
+        Stop after this many sampling periods.
+    disturbance : {"random", "worst-corner", "none"}
+    measurement_noise : {"random", "worst-corner", "none"}
+        For a controller with a measurement error ``z``: what it sees is
+        ``x + e``, ``|e| <= z``.
+    seed : int, optional
+        Seed of the disturbance and of the Monte Carlo start states.
+    inject : list, optional
+        Obstacles inserted into the operating controller before a step:
+        ``(step, box)`` pairs (a box, or a list of boxes, in any form of
+        :meth:`Controller.insert_obstacle`), ``"STEP:BOX"`` strings as
+        ``--inject`` takes them, or a mapping ``step -> box``.  The
+        insertion kernels are loaded before step 0, so that each
+        injection's latency counts the insertion alone.
+    inject_mode : {"stopgap", "optimal"}
+    persist : bool
+        Also write the injected obstacles into the controller's file.
+    substeps : int, optional
+        RK4 substeps per period (default: twice the spec's).
+
+    Returns
+    -------
+    Simulation
+        Its ``report`` is the ``symctl simulate --json`` summary.
+    """
+    from . import artifact, warmup
+    from .simulation import check_start, summary, winning_starts
+    from .simulation import simulate as _simulate
+
+    if (x0 is None) == (runs is None):
+        raise InputError("give exactly one of x0 (start states) and runs (Monte Carlo)")
+    ctrl = _controller(controller)
+    path = ctrl.path
+    if persist:
+        if path is None:
+            raise InputError("persist: this controller has no file (save it first)")
+        artifact.check_writable(path)
+    art = ctrl._art
+    if art.kind != "ode":
+        raise InputError(f"{path or ctrl.name}: simulate needs a controller of an ODE spec; this "
+                         "one is a finite system")
+    spec = ctrl.spec
+    names = list(art.state_names)
+    injections = _injections(inject, names, inject_mode)
+    if injections and ctrl is controller:
+        art = _copy_artifact(art)  # the caller's controller stays as it is
+    if x0 is not None:
+        from .userinput import to_state
+
+        X0 = x0 if isinstance(x0, str) else np.asarray(x0, dtype=np.float64)
+        if isinstance(X0, str) or X0.ndim == 1:
+            X0 = to_state(X0, names, "x0")
+            check_start(art, X0)
+            single = True
+        elif X0.ndim == 2:
+            for i, x in enumerate(X0):
+                check_start(art, to_state(x, names, f"x0[{i}]"))
+            single = False
+        else:
+            raise InputError(f"x0: expected a state (d,) or states (M, d), got shape {X0.shape}")
+        X0 = np.atleast_2d(X0)
+    else:
+        if isinstance(runs, bool) or not isinstance(runs, (int, np.integer)) or runs < 1:
+            raise InputError(f"runs must be an integer >= 1, got {runs!r}")
+        X0 = winning_starts(art, int(runs), seed=seed)
+        single = False
+
+    def persist_cb(ij, a):
+        # the same insertion into the file, under its lock, on what the file
+        # holds now (another writer may have patched it meanwhile)
+        with artifact.locked(path):
+            disk = artifact.load(path)
+            _insert(disk, ij.boxes, (), ij.mode, False)
+            artifact.save(path, disk)
+
+    warm_s = None
+    if injections:
+        # load the insertion kernels and build the controller's kernel arrays
+        # now, so that each injection is timed without them
+        tk, ta = warmup.prepare([art])
+        warm_s = {"kernels": tk, "controller": ta, "total": tk + ta}
+    tr = _simulate(art, spec, X0, steps=steps, disturbance=disturbance, seed=seed,
+                   injections=injections, substeps=substeps,
+                   on_injection=persist_cb if persist else None, measurement=measurement_noise)
+    inj = [{"step": i.step, "mode": i.mode, "latency_ms": 1000 * i.latency_s,
+            **{k: i.report[k] for k in ("obstacle_cells", "newly_forbidden", "switched",
+                                         "lost_symbol")}}
+           for i in tr.injections if i.latency_s is not None]
+    if single:
+        d = {"steps": int(tr.steps[0]), "outcome": tr.outcome[0], "cost": float(tr.cost[0]),
+             "value_bound": float(tr.bound[0]), "insertions": inj}
+        if art.safety:  # no target, no cost: whether it stayed safe
+            d = {"objective": "safety", "steps": d["steps"], "outcome": d["outcome"],
+                 "stayed_safe": d["outcome"] == "safe",
+                 "input_switches": int(tr.switches[0]), "insertions": inj}
+    else:
+        d = dict(summary(tr), insertions=inj)
+    if warm_s is not None:
+        d["warm_up_s"] = warm_s
+    return Simulation(tr, art, spec.tau, not single, Report(d))
+
+
+# ------------------------------------------------------------------ missions
+def _named(controllers, what):
+    """name -> Controller from a mapping name -> Controller or path."""
+    if not isinstance(controllers, Mapping):
+        raise InputError(f"{what}: expected a mapping name -> Controller (or controller file)")
+    if not controllers:
+        raise InputError(f"{what}: no controllers given")
+    return {str(n): _controller(c) for n, c in controllers.items()}
+
+
+class Recognition:
+    """The result of :func:`recognize`.
+
+    Attributes
+    ----------
+    names : tuple of str
+        The candidates, in the order given.
+    steps : list of dict
+        One per observation row, as ``symctl recognize`` prints them
+        (``index``, ``t``, ``observed``, ``restarted``, ``consistent``,
+        ``posterior``, ``inferred``, ``distance``).
+    report : Report
+        The final line: ``inferred``, ``stable_from_index``, ``restarts``,
+        ``observations``, ``final`` (true).
+    inferred : str or None
+        The inference at the last row.
+    observed : ndarray (T,), bool
+        False for a gap row.
+    posterior : ndarray (T, K), float64
+        The posterior over the ``K`` candidates per row.
+    consistent : ndarray (T, K), bool
+        Whether each candidate is still consistent with the observations.
+    distance : ndarray (T, K), float64
+        Distance of the observation to each candidate's virtual trajectory
+        (``inf`` for a candidate that cannot start there, ``nan`` on gaps).
+    """
+
+    def __init__(self, names, steps, final):
+        self.names = tuple(names)
+        self.steps = steps
+        self.report = Report(dict(final, final=True))
+        self.inferred = final["inferred"]
+        K = len(self.names)
+        T = len(steps)
+        self.observed = np.array([s["observed"] for s in steps], dtype=bool)
+        self.posterior = np.zeros((T, K))
+        self.consistent = np.zeros((T, K), dtype=bool)
+        self.distance = np.full((T, K), np.nan)
+        for i, s in enumerate(steps):
+            for k, n in enumerate(self.names):
+                self.posterior[i, k] = s["posterior"].get(n, 0.0)
+                self.consistent[i, k] = n in s["consistent"]
+                if n in s["distance"]:
+                    v = s["distance"][n]
+                    self.distance[i, k] = np.inf if v is None else v
+
+    def __repr__(self):
+        return (f"<symctl.Recognition: {len(self.steps)} rows, inferred {self.inferred!r}, "
+                f"stable from row {self.report['stable_from_index']}>")
+
+
+def recognize(candidates, observations, *, times=None, kappa=None, beta=None, horizon=600):
+    """Plan recognition (``symctl recognize``): which candidate controller
+    (target) an observed agent follows.
+
+    Parameters
+    ----------
+    candidates : mapping name -> Controller or path
+        One reach-avoid grid controller per candidate target, all on one
+        grid.
+    observations : array_like (T, d), or str / os.PathLike
+        The observed states, ``nan`` rows (or ``nan`` entries) are gaps; or
+        a CSV file (or CSV text, a string with a newline) with a header
+        naming the states and optionally ``t``, as ``symctl simulate``
+        writes it.
+    times : array_like (T,), optional
+        The instants of the rows (only reported back); from the CSV's ``t``.
+    kappa : float, optional
+        Consistency threshold: the largest accepted distance between an
+        observation and a candidate's virtual trajectory (default 0.15).
+    beta : float, optional
+        Rationality of the cost-difference posterior (default 1).
+    horizon : int
+        Length of the virtual trajectories, in steps.
+
+    Returns
+    -------
+    Recognition
+    """
+    import math
+
+    from .recognition import BETA, KAPPA
+    from .recognition import recognize as _recognize
+    from .userinput import read_observations, read_text
+
+    kappa = KAPPA if kappa is None else float(kappa)
+    beta = BETA if beta is None else float(beta)
+    if not math.isfinite(kappa) or kappa <= 0:
+        raise InputError(f"kappa must be a positive number, got {kappa}")
+    if not math.isfinite(beta) or beta < 0:
+        raise InputError(f"beta must be a number >= 0, got {beta}")
+    if isinstance(horizon, bool) or not isinstance(horizon, (int, np.integer)) or horizon < 1:
+        raise InputError(f"horizon must be an integer >= 1, got {horizon!r}")
+    named = _named(candidates, "candidates")
+    first = next(iter(named.values()))
+    state_names = list(first.state_names)
+    if isinstance(observations, (str, os.PathLike)):
+        s = os.fspath(observations)
+        if "\n" in s:
+            times_csv, obs = read_observations(s, state_names, "observations")
+        else:
+            times_csv, obs = read_observations(read_text(s), state_names, s)
+        if times is None:
+            times = times_csv
+    else:
+        obs = np.asarray(observations, dtype=np.float64)
+        if obs.ndim != 2 or obs.shape[1] != len(state_names):
+            raise InputError(f"observations: expected an array (T, {len(state_names)}) "
+                             f"({', '.join(state_names)}), got shape {obs.shape}")
+    if times is not None:
+        times = np.asarray(times, dtype=np.float64)
+        if times.shape != (obs.shape[0],):
+            raise InputError(f"times: expected {obs.shape[0]} instants, got shape {times.shape}")
+    arts = {n: c._art for n, c in named.items()}
+    specs = {n: load_spec(a.spec_text, source=f"{n} (embedded spec)") for n, a in arts.items()}
+    res = _recognize(arts, specs, obs, times, kappa=kappa, beta=beta, horizon=int(horizon))
+    return Recognition(list(named), res.steps, res.final())
+
+
+def plan_mission(controllers, position, remaining, end=None):
+    """The order of the remaining targets with the least total cost
+    (``symctl mission-plan``; exact Held-Karp, at most 12 targets): the cost
+    to a target is its controller's value at the position, from target A
+    on to B, B's value at the centroid of A's target cells.
+
+    Parameters
+    ----------
+    controllers : mapping name -> Controller or path
+        One reach-avoid grid controller per target (``end`` included), on
+        one grid.
+    position : array_like (d,) or str
+        The current position (``"0,0,0.05"`` or ``[0, 0, 0.05]``).
+    remaining : list of str, or str
+        The targets still to visit (a list of names, or ``"A1,A3"``).
+    end : str, optional
+        The target to finish at (not reordered).
+
+    Returns
+    -------
+    Report
+        ``order`` (names, ``end`` last), ``cost`` (the total; ``inf`` when no
+        order has a finite cost) and ``legs`` (``{from, to, cost}`` each,
+        the first from ``"position"``): the ``symctl mission-plan --json``
+        plan.
+    """
+    from .mission import plan
+    from .userinput import to_state
+
+    named = _named(controllers, "controllers")
+    first = next(iter(named.values()))
+    x = to_state(position, list(first.state_names), "position")
+    if isinstance(remaining, str):
+        remaining = [r.strip() for r in remaining.split(",") if r.strip()]
+    p = plan({n: c._art for n, c in named.items()}, x, [str(r) for r in remaining], end)
+    return Report({"order": p.order, "cost": p.cost,
+                   "legs": [{"from": a, "to": b, "cost": c} for a, b, c in p.legs]})
+
+
+class MissionRun:
+    """The result of :func:`run_mission`.
+
+    Attributes
+    ----------
+    events : list of dict
+        The event log (``step``, ``uav``, ``component``, ``event``, details),
+        as ``symctl mission-run`` prints it.
+    summary : dict
+        The summary (``summary.json``).
+    report : Report
+        The final line ``symctl mission-run`` prints: the summary with
+        ``final: true``.
+    flown : dict name -> ndarray (T, 3), float64
+        The flown trajectory of each UAV.
+    predicted : list of dict
+        The predicted (virtual) trajectories of the plan recognition.
+    """
+
+    def __init__(self, res):
+        self.events = res["events"]
+        self.summary = res["summary"]
+        self.report = Report(dict(res["summary"], final=True))
+        self.flown = {n: np.asarray(X, dtype=np.float64) for n, X in res["flown"].items()}
+        self.predicted = res["predicted"]
+
+    def save(self, directory):
+        """Write ``events.jsonl``, ``flown-<UAV>.csv``, ``predicted.json`` and
+        ``summary.json`` into ``directory`` (created if missing), as
+        ``symctl mission-run -o DIR`` does."""
+        d = os.fspath(directory)
+        try:
+            os.makedirs(d, exist_ok=True)
+            with open(os.path.join(d, "events.jsonl"), "w") as f:
+                for e in self.events:
+                    f.write(json.dumps(e) + "\n")
+            for name, X in self.flown.items():
+                np.savetxt(os.path.join(d, f"flown-{name}.csv"), X, delimiter=",",
+                           header="x,y,z", comments="", fmt="%.6g")
+            with open(os.path.join(d, "predicted.json"), "w") as f:
+                json.dump(self.predicted, f)
+            with open(os.path.join(d, "summary.json"), "w") as f:
+                json.dump(self.summary, f, indent=2)
+        except OSError as e:
+            raise OutputError(f"cannot write into {d}: {e.strerror or e}") from None
+
+    def __repr__(self):
+        s = self.summary
+        return (f"<symctl.MissionRun: {s.get('steps')} steps, all served: "
+                f"{s.get('all_served')}, total cost {s.get('total_cost')}>")
+
+
+def run_mission(scenario, output_dir=None, *, warm_up=True):
+    """Run the two-UAV firefighting scenario of Section V (``symctl
+    mission-run``; ``docs/mission.md``).
+
+    Parameters
+    ----------
+    scenario : str, os.PathLike or mapping
+        A scenario YAML file (``specs/mission/firefighting.yaml``), or its
+        content as a mapping; its ``controllers`` map names to controller
+        files (or to Controllers).
+    output_dir : str or os.PathLike, optional
+        Also write the run's files there (:meth:`MissionRun.save`).
+    warm_up : bool
+        Load the insertion kernels and build the controllers' kernel arrays
+        before step 0.
+
+    Returns
+    -------
+    MissionRun
+    """
+    from .scenario import load_scenario
+    from .scenario import run_mission as _run
+    from .spec import parse_boxes
+
+    source = os.fspath(scenario) if isinstance(scenario, (str, os.PathLike)) else "scenario"
+    sc = load_scenario(scenario, source)
+    named = {}
+    for name, p in sc["controllers"].items():
+        if isinstance(p, Controller):
+            named[name] = p._art
+            continue
+        if not os.path.exists(os.fspath(p)):
+            raise InputError(f"{source}: controllers.{name}: {p} does not exist "
+                             "(run `make uav-controllers`)")
+        named[name] = open_controller(p)._art
+    specs = {n: load_spec(a.spec_text, source=f"{n} (embedded spec)") for n, a in named.items()}
+    first = next(iter(named.values()))
+    dyn = None
+    if sc.get("dynamic_obstacle"):
+        d = sc["dynamic_obstacle"]
+        try:
+            (box,) = parse_boxes(d["box"], first.state_names, key="dynamic_obstacle.box",
+                                 source=source)
+            dyn = {"step": int(d["step"]), "uav": str(d["uav"]), "box": box}
+        except (KeyError, TypeError, ValueError):
+            raise InputError(f"{source}: dynamic_obstacle needs step, uav and box") from None
+    obs = sc.get("observation") or {}
+    res = _run(named, specs, sc["uavs"], list(sc["targets"]), sc.get("end", "base"),
+               hold=int(sc.get("hold", 4)), steps=int(sc.get("steps", 600)),
+               seed=int(sc.get("seed", 1)), noise=float(obs.get("noise", 0.02)),
+               drop=float(obs.get("drop", 0.1)), kappa=float(sc.get("kappa", 0.15)),
+               dynamic=dyn, initial_plan=sc.get("initial_plan"), warm_up=warm_up)
+    run = MissionRun(res)
+    if output_dir is not None:
+        run.save(output_dir)
+    return run
