@@ -221,3 +221,36 @@ def test_mission_run_bad_input(tmp_path):
         r = run("mission-run", str(p))
         assert r.returncode == 2 and msg in r.stderr, (uav, r.stderr)
         assert "Traceback" not in r.stderr
+
+
+def _untimed(d):
+    """Events and summaries without their timings (keys ending in _s)."""
+    if isinstance(d, dict):
+        return {k: _untimed(v) for k, v in d.items() if not str(k).endswith("_s")}
+    if isinstance(d, list):
+        return [_untimed(v) for v in d]
+    return d
+
+
+@pytest.mark.slow
+@pytest.mark.cli
+def test_run_mission_api_equals_the_command_line(scenario, tmp_path):
+    """symctl.run_mission gives the events, the final line and the files of
+    `symctl mission-run`, timings aside; from the file or from the mapping."""
+    import symctl
+
+    sc, lines, out = scenario
+    p = tmp_path / "scenario.yaml"
+    p.write_text(yaml.safe_dump(sc))
+    run = symctl.run_mission(p, tmp_path / "out")
+    assert _untimed(run.events) == _untimed(lines[:-1])
+    assert _untimed(dict(run.report)) == _untimed(lines[-1]) and run.report["final"] is True
+    for name in ("flown-UAV1.csv", "flown-UAV2.csv", "predicted.json"):
+        assert (tmp_path / "out" / name).read_bytes() == (out / name).read_bytes(), name
+    assert _untimed(json.loads((tmp_path / "out" / "summary.json").read_text())) == \
+        _untimed(json.loads((out / "summary.json").read_text()))
+    assert {n: X.shape[1] for n, X in run.flown.items()} == {"UAV1": 3, "UAV2": 3}
+    # the scenario as a mapping, its controllers opened already
+    sc2 = dict(sc, controllers={n: symctl.open_controller(f) for n, f in sc["controllers"].items()})
+    run2 = symctl.run_mission(sc2)
+    assert _untimed(run2.events) == _untimed(run.events)
