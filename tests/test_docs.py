@@ -42,19 +42,20 @@ def cells(text):
     return out
 
 
-def run_cells(text, directory):
-    """Run the python blocks in ``directory``; yields (line, expected, printed)."""
+def run_cells(text, directory, source=API_MD, ns=None):
+    """Run the python blocks in ``directory`` (in the namespace ``ns``);
+    yields (line, expected, printed)."""
     import matplotlib
 
     matplotlib.use("Agg", force=True)
-    ns = {"__name__": "__api_tour__"}
+    ns = {"__name__": "__api_tour__"} if ns is None else ns
     old = os.getcwd()
     os.chdir(directory)
     try:
         for code, line, expected in cells(text):
             buf = io.StringIO()
             with contextlib.redirect_stdout(buf):
-                exec(compile(code, f"{API_MD}:{line}", "exec"), ns)
+                exec(compile(code, f"{source}:{line}", "exec"), ns)
             yield line, expected, buf.getvalue()
     finally:
         os.chdir(old)
@@ -85,3 +86,22 @@ def test_api_tour_runs_and_prints_what_it_shows(tmp_path, monkeypatch):
     # the figure the tour draws (and shows as docs/api-winning-slice.png)
     assert (tmp_path / "winning-slice.png").stat().st_size > 10_000
     assert (ROOT / "docs" / "api-winning-slice.png").exists()
+
+
+def test_readme_python_example_runs(tmp_path, monkeypatch):
+    """The README's Python API example (its comments show what it gives)."""
+    pytest.importorskip("matplotlib")
+    (tmp_path / "specs").symlink_to(ROOT / "specs")
+    (tmp_path / "artifacts").mkdir()
+    text = (ROOT / "README.md").read_text()
+    assert len(cells(text)) == 1
+    ns = {}
+    for _ in run_cells(text, tmp_path, ROOT / "README.md", ns):
+        pass
+    assert (tmp_path / "artifacts" / "demo.h5").exists()
+    # what its comments say
+    code = cells(text)[0][0]
+    assert "# 65.0, array([1., 0.333])" in code and "# 187, (T + 1, 200, 3)" in code
+    ctrl, mc = ns["ctrl"], ns["mc"]
+    assert mc.report.reached == 187 and mc.states.shape[1:] == (200, 3)
+    assert len(ctrl.history) == 1 and ctrl.path == "artifacts/demo.h5"
