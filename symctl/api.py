@@ -117,9 +117,29 @@ def load_spec(spec, source=None):
     if isinstance(spec, Mapping):
         import yaml
 
-        text = yaml.safe_dump(dict(spec), sort_keys=False, default_flow_style=None)
+        from .errors import SpecError
+
+        try:
+            text = yaml.safe_dump(_plain(spec), sort_keys=False, default_flow_style=None)
+        except yaml.YAMLError as e:
+            raise SpecError("", f"the spec mapping cannot be written as YAML: "
+                            f"{' '.join(str(e).split())}", source or "spec") from None
         return _load(text, source=source or "spec")
     return _load(spec, source=source)
+
+
+def _plain(v):
+    """A mapping's content as plain YAML types (numpy scalars and arrays,
+    tuples and other mappings converted)."""
+    if isinstance(v, Mapping):
+        return {k: _plain(x) for k, x in v.items()}
+    if isinstance(v, (list, tuple)):
+        return [_plain(x) for x in v]
+    if isinstance(v, np.ndarray):
+        return _plain(v.tolist())
+    if isinstance(v, np.generic):
+        return v.item()
+    return v
 
 
 def _as_spec(spec):

@@ -256,6 +256,14 @@ def test_load_spec_from_text_and_mapping_give_the_same_controller():
         b.name, b.kind, b.objective, b.state_names, b.input_names)
     ca, cb = symctl.synthesize(a), symctl.synthesize(b)
     assert np.array_equal(ca.value, cb.value) and np.array_equal(ca.input, cb.input)
+    # numpy numbers and tuples in the mapping, as a notebook builds it
+    d = yaml.safe_load(text)
+    d["sampling_time"] = np.float64(d["sampling_time"])
+    d["target"] = [{k: tuple(np.array(v)) for k, v in d["target"][0].items()}]
+    cc = symctl.synthesize(d)
+    assert np.array_equal(ca.value, cc.value) and np.array_equal(ca.input, cc.input)
+    with pytest.raises(SpecError, match="my-spec: cannot be written as YAML|my-spec: the spec"):
+        symctl.load_spec({"name": object()}, source="my-spec")
 
 
 # ---------------------------------------------------------------- synthesize, info, save
