@@ -50,12 +50,19 @@ class BenchSpec:
 
     @property
     def name(self) -> str:
-        return os.path.splitext(os.path.basename(self.path))[0]
+        """The file's stem; ``scots-STEM`` for SCOTS's examples (``specs/scots/``),
+        whose ``vehicle`` is not the paper's."""
+        stem = os.path.splitext(os.path.basename(self.path))[0]
+        parent = os.path.basename(os.path.dirname(self.path))
+        return f"{parent}-{stem}" if parent == "scots" else stem
 
 
 #: Specs besides everything under specs/bench/ (added only when the file exists).
 EXTRA_SPECS = [
+    BenchSpec("specs/scots/vehicle.yaml"),
+    BenchSpec("specs/scots/dcdc.yaml"),
     BenchSpec("specs/tiny/vehicle-reduced.yaml"),
+    BenchSpec("specs/scots/aircraft.yaml", heavy=True),
     BenchSpec("specs/vehicle.yaml", heavy=True),
 ]
 
@@ -93,20 +100,10 @@ class Goal:
         return v <= self.limit if self.op == "<=" else v < self.limit
 
 
-#: Reference numbers per spec name (the spec file's stem).  SCOTS v0.2 on this
-#: machine, vehicle maze example: abstraction 2.45 s, synthesis 0.15 s, whole
-#: process 2.6 s, peak RSS about 250 MB.
-ANCHORS = {
-    "vehicle3d": {
-        "reference": "SCOTS v0.2 (this machine)",
-        "values": {"abstraction_s": 2.45, "solve_s": 0.15, "wall_s": 2.6, "peak_rss_mb": 250.0},
-        "goals": [
-            Goal("abstraction + solve", "compute_s", "<=", 1.3, "s"),
-            Goal("whole process", "wall_s", "<", 2.6, "s"),
-            Goal("peak RSS", "peak_rss_mb", "<=", 250.0, "MB"),
-        ],
-    },
-}
+#: Reference numbers and goals per spec name (the spec file's stem): none
+#: here.  Comparisons with SCOTS v0.2 run SCOTS itself beside symctl in the
+#: same run (``bench/scots.py``), so that no SCOTS figure is stored.
+ANCHORS = {}
 
 
 # --------------------------------------------------------------------------- running a child
@@ -166,6 +163,8 @@ class Context:
     warmup: bool
     symctl: str
     out_dir: str = ARTIFACTS
+    #: a SCOTS v0.2 checkout (``--scots``; None: bench/scots.py's default)
+    scots: Optional[str] = None
 
 
 @dataclass
@@ -647,6 +646,7 @@ def bench_mission(ctx: Context) -> Section:
 sys.modules.setdefault("run", sys.modules[__name__])
 import ca  # noqa: E402
 import dist_bench  # noqa: E402  (block-decomposed synthesis on Dask; not named distributed.py)
+import scots  # noqa: E402,F401  (registers itself with ``run.benchmark``)
 import solver  # noqa: E402,F401  (registers itself with ``run.benchmark``)
 import startup  # noqa: E402,F401  (registers itself with ``run.benchmark``)
 
@@ -726,6 +726,10 @@ def main(argv=None):
                     help="where to write the results (default artifacts/bench.json)")
     ap.add_argument("--check", action="store_true",
                     help="exit with status 1 when a goal FAILs (default: report only)")
+    ap.add_argument("--scots", metavar="DIR",
+                    help="a SCOTS v0.2 checkout for the side-by-side benchmark (default: "
+                         "../shared/anchors/scots-v0.2 beside the repository, or "
+                         "/work/shared/anchors/scots-v0.2, when it exists)")
     args = ap.parse_args(argv)
     try:
         sys.stdout.reconfigure(line_buffering=True)  # keep stdout and stderr in order
@@ -741,7 +745,8 @@ def main(argv=None):
     full = args.full or os.environ.get("SYMCTL_BENCH_FULL", "") not in ("", "0")
     os.makedirs(ARTIFACTS, exist_ok=True)
     exe = symctl_exe()
-    ctx = Context(full=full, repeat=args.repeat, warmup=not args.no_warmup, symctl=exe)
+    ctx = Context(full=full, repeat=args.repeat, warmup=not args.no_warmup, symctl=exe,
+                  scots=args.scots)
     selected = [fn for fn in BENCHMARKS if not args.only or fn.bench_name in args.only]
     unknown = set(args.only or ()) - {fn.bench_name for fn in BENCHMARKS}
     if unknown:

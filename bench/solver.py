@@ -26,7 +26,7 @@ import time
 
 #: (spec, heavy): heavy specs run only with --full.
 SOLVER_SPECS = [
-    ("specs/bench/vehicle3d.yaml", False),
+    ("specs/scots/vehicle.yaml", False),
     ("specs/tiny/vehicle-reduced.yaml", False),
     ("specs/bench/aircraft-box.yaml", True),
     ("specs/vehicle.yaml", True),

@@ -28,17 +28,46 @@ the controller sees a measurement within ``z`` of the true state.
 Beyond SCOTS, the radius is inflated by an estimate of the RK4 truncation
 error (twice the difference between ``substeps`` and ``2*substeps``), and the
 growth bound is integrated by an upper-bounding matrix exponential.
+
+Affine dynamics
+---------------
+When ``f`` is affine in the state for every input (its symbolic Jacobian
+reads no state, and no state enters a function that is undefined somewhere:
+a divisor, a power, ``log``, ``sqrt``, ...), one RK4 step is an affine map,
+and so are ``substeps`` of them: ``phi(x) = phi(c) + P (x - c)``.
+:func:`affine_maps` computes ``P`` and ``phi(c)`` per input from ``d + 1``
+integrated points (``c`` the domain's centre), for ``substeps`` and
+``2*substeps``, and the abstraction applies them to every cell centre
+instead of integrating each one (SCOTS's dcdc converter: 1.3 million pairs).
+The result differs from integrating each centre by rounding only; a bound
+of that rounding (``64`` ulps of the terms of the affine map) is added to
+the truncation estimate.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 
+from .derivative import NotDifferentiable, depends, diff
 from .dynamics import growth_radius, growth_radius_batch, rk4
 from .errors import SynthesisError
 from .grid import Grid
+
+#: Functions (and operators) whose argument may not be a state in an affine
+#: vector field handled by :func:`affine_maps`: undefined or discontinuous
+#: somewhere (a state there would make some cell's successor undefined).
+_PARTIAL = frozenset({"/", "**", "%", "log", "log10", "sqrt", "asin", "acos", "tan", "atan2",
+                      "mod", "floor", "ceil", "sign"})
+
+#: Rounding allowance of the affine maps, in units of the terms' magnitude.
+AFFINE_ULPS = 64
+
+#: Use the affine maps where the vector field is affine (False: integrate
+#: every pair; for tests, which compare the two).
+AFFINE = True
 
 #: Relative inflation of the radius at the start and at the end (SCOTS: 1e-10).
 MARGIN = 1e-10
@@ -126,8 +155,10 @@ class BoxAbstraction:
     def cost_stride(self):
         return subgrid_strides(self.grid.counts, self.cost_dims)
 
-    @property
+    @cached_property
     def cls_coords(self):
+        """(n_class, d) int64: the cell coordinates of each class (computed
+        once)."""
         return subgrid_coords(self.grid.counts, self.dep_dims)
 
     def cell_class(self, flat):
@@ -167,18 +198,90 @@ def _box_offsets(disp, radius, width, counts, periodic):
     Cell ``j + o`` (closed) meets ``[c + disp - r, c + disp + r]`` iff
     ``ceil(t_lo) - 1 <= o <= floor(t_hi)`` with ``t = 0.5 + (disp -+ r)/width``.
     """
-    t_lo = 0.5 + (disp - radius) / width
-    t_hi = 0.5 + (disp + radius) / width
-    lo = np.ceil(t_lo) - 1
-    hi = np.floor(t_hi)
-    ext = hi - lo + 1
+    # (in place, in the order of 0.5 + (disp -+ r) / width: the same doubles)
+    lo = np.subtract(disp, radius)
+    lo /= width
+    lo += 0.5
+    np.ceil(lo, out=lo)
+    lo -= 1
+    ext = np.add(disp, radius)
+    ext /= width
+    ext += 0.5
+    np.floor(ext, out=ext)
+    ext -= lo
+    ext += 1
     # a box wider than a non-periodic domain fails at every cell: its extent
     # is capped at counts + 1 (any wider one means the same)
     cap = np.where(periodic, counts, counts + 1).astype(np.float64)
-    ext = np.minimum(ext, cap)
+    np.minimum(ext, cap, out=ext)
     big = np.iinfo(np.int32).max // 4
-    lo = np.clip(lo, -big, big)
+    np.clip(lo, -big, big, out=lo)
     return lo.astype(np.int32), ext.astype(np.int32)
+
+
+def is_affine(trees, state_names):
+    """Whether the vector field (trees with definitions inlined) is affine in
+    the state for every fixed input: every partial derivative reads no
+    state, and no state enters a function in :data:`_PARTIAL` (a divisor
+    that reads a state counts; a numerator does not).  bool."""
+    states = set(state_names)
+
+    def partial_of_state(n):
+        if not n.args:
+            return False
+        if n.op == "/":
+            if n.args[1].names() & states:
+                return True
+        elif n.op in _PARTIAL and any(a.names() & states for a in n.args):
+            return True
+        return any(partial_of_state(a) for a in n.args)
+
+    for t in trees:
+        if partial_of_state(t):
+            return False
+        for x in state_names:
+            try:
+                dt = diff(t, x)
+            except NotDifferentiable:
+                return False
+            if any(depends(dt, y) for y in state_names):
+                return False
+    return True
+
+
+def affine_maps(spec, U, centre, scale):
+    """The RK4 maps of an affine vector field, per input, for ``substeps``
+    and ``2 * substeps``: ``phi(x) = phi_c + P (x - centre)``.
+
+    Parameters
+    ----------
+    spec : OdeSpec
+    U : ndarray (nu, m)
+    centre : ndarray (d,)
+    scale : ndarray (d,)
+        Step of the difference quotients per dimension (the domain's width).
+
+    Returns
+    -------
+    (P1, c1, P2, c2, mag) : ndarray (nu, d, d), (nu, d), (nu, d, d), (nu, d), (nu, d)
+        ``mag`` bounds the magnitude of the terms (``|phi_c| + |P| scale``),
+        for the rounding allowance.
+    """
+    nu, d = U.shape[0], centre.shape[0]
+    pts = np.repeat(centre[:, None], d + 1, axis=1)  # (d, d + 1)
+    pts[np.arange(d), np.arange(1, d + 1)] += scale
+    x0 = np.repeat(pts[None], nu, axis=0).transpose(1, 0, 2).reshape(d, nu * (d + 1))
+    uu = np.repeat(U.T, d + 1, axis=1)
+    out = []
+    with np.errstate(all="ignore"):
+        for n in (spec.substeps, 2 * spec.substeps):
+            x1 = rk4(spec.f, x0, uu, spec.tau, n).reshape(d, nu, d + 1).transpose(1, 0, 2)
+            phi_c = x1[:, :, 0]  # (nu, d)
+            P = (x1[:, :, 1:] - phi_c[:, :, None]) / scale[None, None, :]
+            out += [P, phi_c]
+    P1, c1, P2, c2 = out
+    mag = np.abs(c1) + np.abs(c2) + (np.abs(P1) + np.abs(P2)) @ scale
+    return P1, c1, P2, c2, mag
 
 
 def growth_radii(spec, grid, U):
@@ -271,34 +374,65 @@ def class_boxes(spec, grid, U, radius, coords, progress=None, chunk=1 << 18):
     off_lo = np.empty((n_class, nu, d), dtype=np.int32)
     ext = np.empty((n_class, nu, d), dtype=np.int32)
     valid = np.empty((n_class, nu), dtype=bool)
-    pair_cls = np.repeat(np.arange(n_class), nu)
-    pair_u = np.tile(np.arange(nu), n_class)
+    trees = getattr(spec, "dynamics_trees", None)
+    affine = None
+    # (decided on the whole grid, not on these classes: every block of a
+    # decomposed grid takes the same path and gets the same bits)
+    n_all = int(np.prod(grid.counts[sorted(spec.f_deps)])) * nu if spec.f_deps else nu
+    if AFFINE and trees is not None and n_all > 64 and is_affine(trees, spec.state_names):
+        mid = (grid.lower + grid.upper) / 2
+        affine = (mid,) + affine_maps(spec, U, mid, grid.upper - grid.lower)
+        if not all(np.all(np.isfinite(a)) for a in affine[1:]):
+            affine = None  # (undefined for some input: integrate each pair)
+    eps = np.finfo(np.float64).eps
+    step = max(1, chunk // nu)  # classes per chunk, every input
     with np.errstate(all="ignore"):
-        for s in range(0, total, chunk):
-            e = min(total, s + chunk)
-            kc, ku = pair_cls[s:e], pair_u[s:e]
-            x0 = centres[kc].T
-            uu = U[ku].T
-            x1 = rk4(spec.f, x0, uu, spec.tau, spec.substeps)
-            x2 = rk4(spec.f, x0, uu, spec.tau, 2 * spec.substeps)
-            disp = (x1 - x0).T
-            trunc = 2.0 * np.abs(x1 - x2).T
-            ok = np.all(np.isfinite(disp), axis=1) & np.all(np.isfinite(trunc), axis=1)
-            disp = np.where(ok[:, None], disp, 0.0)
-            trunc = np.where(ok[:, None], trunc, 0.0)
+        for s in range(0, n_class, step):
+            e = min(n_class, s + step)
+            nc = e - s
+            c = centres[s:e]  # (nc, d)
+            if affine is not None:
+                mid, P1, c1, P2, c2, mag = affine
+                dx = c - mid
+                x1 = _affine_apply(P1, c1, dx)  # (nc, nu, d)
+                trunc = _affine_apply(P2, c2, dx)
+                trunc -= x1
+                np.abs(trunc, out=trunc)
+                trunc *= 2.0
+                trunc += AFFINE_ULPS * eps * (mag[None] + np.abs(c)[:, None])
+                x1 -= c[:, None, :]
+                disp = x1
+            else:
+                x0 = np.repeat(c, nu, axis=0).T  # (d, nc * nu), class-major
+                uu = np.tile(U, (nc, 1)).T
+                x1 = rk4(spec.f, x0, uu, spec.tau, spec.substeps)
+                x2 = rk4(spec.f, x0, uu, spec.tau, 2 * spec.substeps)
+                disp = (x1 - x0).T.reshape(nc, nu, d)
+                trunc = 2.0 * np.abs(x1 - x2).T.reshape(nc, nu, d)
+            if affine is not None:  # (finite maps: finite everywhere)
+                ok = np.ones((nc, nu), dtype=bool)
+            else:
+                ok = np.all(np.isfinite(disp), axis=2) & np.all(np.isfinite(trunc), axis=2)
+            if not ok.all():
+                disp = np.where(ok[..., None], disp, 0.0)
+                trunc = np.where(ok[..., None], trunc, 0.0)
             if per_class:
+                kc = np.repeat(np.arange(s, e), nu)
+                ku = np.tile(np.arange(nu), nc)
                 bl, bh = gb.initial_boxes(centres[kc], r_cls)
-                Lp, _, _ = gb.bound(bl, bh, uu)
+                Lp, _, _ = gb.bound(bl, bh, U[ku].T)
                 rp = growth_radius_batch(Lp, r0, w, spec.tau) + MARGIN * width + z
                 np.maximum.at(radius, ku, rp)
+                rp = rp.reshape(nc, nu, d)
             else:
-                rp = radius[ku]
-            lo, ex = _box_offsets(disp, rp + trunc, width, grid.counts, grid.periodic)
-            off_lo[kc, ku] = lo
-            ext[kc, ku] = ex
-            valid[kc, ku] = ok
+                rp = radius[None]
+            trunc += rp
+            lo, ex = _box_offsets(disp, trunc, width, grid.counts, grid.periodic)
+            off_lo[s:e] = lo
+            ext[s:e] = ex
+            valid[s:e] = ok
             if progress:
-                progress(e, total)
+                progress(e * nu, total)
     return off_lo, ext, valid, radius
 
 
@@ -326,6 +460,20 @@ def cost_table(spec, grid, U, ccoords):
             f"cost is {float(cost[c, u]):g} at state {ccent[c].tolist()} and input {U[u].tolist()}; "
             "the running cost must be positive and finite everywhere")
     return cost
+
+
+def _affine_apply(P, c, dx):
+    """``P dx + c`` for every input and class: the products summed over ``j``
+    in one fixed order, then ``c`` added, with elementwise operations only
+    (the same bits for a class in any batch, as :func:`class_boxes`
+    promises; for ``d = 2`` the same bits as ``einsum``): (nc, nu, d) float64.
+
+    P : (nu, d, d); c : (nu, d); dx : (nc, d)."""
+    out = P[None, :, :, 0] * dx[:, None, None, 0]
+    for j in range(1, dx.shape[1]):
+        out += P[None, :, :, j] * dx[:, None, None, j]
+    out += c[None]
+    return out
 
 
 def build_abstraction(spec, progress=None, chunk=1 << 18):

@@ -1268,7 +1268,7 @@ def write_blocks(path, spec, plan, sts, ex, meta=None, progress=None, infos=None
     """
     from .abstraction import BoxAbstraction
     from .artifact import _RAW_CHUNK, Artifact, Deferred, save_blockwise
-    from .solver import Controller, CsrArrays
+    from .solver import CsrArrays, Policy
 
     N = int(np.prod(plan.counts))
     B = len(sts)
@@ -1295,7 +1295,7 @@ def write_blocks(path, spec, plan, sts, ex, meta=None, progress=None, infos=None
                    system=system, state_names=tuple(spec.state_names),
                    input_names=tuple(spec.input_names), target=Deferred((N,), bool),
                    obstacle=Deferred((N,), bool),
-                   controller=Controller(Deferred((N,), np.float64), Deferred((N,), np.int32)),
+                   controller=Policy(Deferred((N,), np.float64), Deferred((N,), np.int32)),
                    meta=dict(meta or {}))
 
     summ = {"inputs": int(nu), "winning_cells": 0, "target_cells": 0, "obstacle_cells": 0}

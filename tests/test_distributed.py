@@ -276,3 +276,56 @@ def test_no_dask_import_without_distributed_options():
         assert "distributed" not in {ln.split("|")[-1].strip().split(".")[0]
                                      for ln in r.stderr.splitlines() if "|" in ln}
 
+
+
+# ------------------------------------------------------------------ the Python API
+def test_api_on_the_cluster_equals_the_command_line(client, tmp_path):
+    # symctl.synthesize(client=...) and symctl.synthesize_files write the
+    # same datasets as `symctl synthesize --blocks` (one process, blocks one
+    # after another), which equal the in-process controller; the API
+    # returns the command's JSON report (timings aside)
+    import symctl
+
+    path = os.path.join(ROOT, "specs", "tiny", "uav-small.yaml")
+    _, ref, _ = _inprocess(path, tmp_path)
+    cli_out = tmp_path / "cli.h5"
+    r = _run("synthesize", path, "-o", cli_out, "--blocks", "3", "--json", "-q")
+    assert r.returncode == 0, r.stderr
+    d_cli = json.loads(r.stdout)
+    c = symctl.synthesize(path, tmp_path / "api.h5", client=client, blocks=3)
+    _check_file(tmp_path / "api.h5", ref)
+    got_cli = _check_file(cli_out, ref)
+    np.testing.assert_array_equal(c.value, got_cli.controller.value)
+    np.testing.assert_array_equal(c.input, got_cli.controller.input)
+    d_api = c.synthesis_report
+    for k in ("spec", "cells", "inputs", "transitions", "winning_cells", "target_cells"):
+        assert d_api[k] == d_cli[k], k
+    assert d_api["distributed"]["blocks"] == d_cli["distributed"]["blocks"] == 3
+    reps = symctl.synthesize_files([path, os.path.join(ROOT, "specs", "uav", "a1.yaml")],
+                                   tmp_path / "dir", client=client)
+    assert [x["spec"] for x in reps] == ["uav-small", "uav-a1"]
+    assert (tmp_path / "dir" / "uav-small.h5").exists() and (tmp_path / "dir" / "a1.h5").exists()
+    _check_file(tmp_path / "dir" / "uav-small.h5", ref)
+
+
+def test_api_simulate_batches_on_the_cluster(client, tmp_path):
+    import symctl
+
+    path = os.path.join(ROOT, "specs", "tiny", "uav-small.yaml")
+    p = tmp_path / "u.h5"
+    symctl.synthesize(path, p)
+    a = symctl.simulate(p, runs=40, seed=2, batch_size=15, steps=80)
+    b = symctl.simulate(p, runs=40, seed=2, batch_size=15, steps=80, client=client)
+    np.testing.assert_array_equal(a.states, b.states)
+    assert a.report == b.report
+    r = _run("simulate", p, "--runs", "40", "--seed", "2", "--batch-size", "15", "--steps", "80",
+             "--json")
+    assert r.returncode == 0 and json.loads(r.stdout) == dict(a.report)
+    with pytest.raises(symctl.InputError, match="Monte Carlo"):
+        symctl.simulate(p, [0.5, 0.5, 0.5], batch_size=4)
+
+
+def test_safety_specs_are_refused_in_blocks(tmp_path):
+    r = _run("synthesize", "specs/tiny/dcdc-small.yaml", "-o", tmp_path / "s.h5", "--blocks", "2")
+    assert r.returncode == 2 and r.stderr.count("\n") == 1 and "safety" in r.stderr, r.stderr
+    assert not list(tmp_path.iterdir())

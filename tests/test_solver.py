@@ -435,18 +435,23 @@ def test_unknown_engine_is_an_error():
 
 _SMALL_SPECS = ["fig3.yaml", "tiny/bicycle-small.yaml", "tiny/demo.yaml", "tiny/uav-small.yaml",
                 "tiny/vehicle-small.yaml", "tiny/noisy-corridor.yaml"]
-_MEDIUM_SPECS = ["bench/vehicle3d.yaml", "tiny/vehicle-reduced.yaml", "uav/a1.yaml",
+_MEDIUM_SPECS = ["tiny/vehicle-reduced.yaml", "uav/a1.yaml",
                  "uav/a2.yaml", "uav/a3.yaml", "uav/a4.yaml", "uav/base.yaml", "uav/base1.yaml",
                  "uav/base2.yaml", "scots/vehicle.yaml"]
 
 
+#: Safety games (objective: safety) have no reach-avoid solve: tests/test_safety.py
+#: and tests/test_scots.py.
+_SAFETY_SPECS = ["tiny/dcdc-small.yaml", "scots/dcdc.yaml"]
+
+
 def test_every_spec_is_listed():
-    """Each spec under specs/ is compared here or (the two large ones,
-    minutes) in the solver benchmark (bench/solver.py)."""
-    heavy = {"vehicle.yaml", "bench/aircraft-box.yaml"}
+    """Each spec under specs/ is compared here or (the large ones, minutes)
+    in the solver benchmark (bench/solver.py); the safety games elsewhere."""
+    heavy = {"vehicle.yaml", "bench/aircraft-box.yaml", "scots/aircraft.yaml"}
     have = {str(p.relative_to(SPECS)) for p in SPECS.rglob("*.yaml")
             if p.parent.name != "mission"}
-    assert have == set(_SMALL_SPECS) | set(_MEDIUM_SPECS) | heavy
+    assert have == set(_SMALL_SPECS) | set(_MEDIUM_SPECS) | heavy | set(_SAFETY_SPECS)
 
 
 def _spec_engines_agree(name):

@@ -7,9 +7,8 @@ import sys
 
 import click
 
-from .. import artifact
+from .. import api
 from ..errors import EXIT_CHECK_FAILED
-from ..verification import verify
 from ._progress import PhaseProgress
 from .main import EXIT_CODES, cli, handle_errors
 
@@ -25,6 +24,11 @@ def verify_cmd(controller, as_json, quiet):
     target or a cell with a symbol, inside the domain); for a file marked
     optimal, the stored values also satisfy the Bellman equation.
 
+    For a safety controller (objective: safety): the winning set lies in the
+    safe set, every allowed input keeps its cell in the winning set and
+    every input that does is allowed (invariance, exact permissive sets),
+    and no other safe cell can be kept safe forever (the greatest fixpoint).
+
     Exits with 1 when a violation is found, listing them.
 
     \b
@@ -32,16 +36,19 @@ def verify_cmd(controller, as_json, quiet):
       symctl verify artifacts/vehicle.h5
       symctl verify artifacts/vehicle.h5 --json | jq .violation_count
     """
-    art = artifact.load(controller)
     with PhaseProgress(enabled=not quiet) as bar:
-        rep = verify(art, progress=lambda d, t: bar("verify", d, t))
+        rep = api.verify(controller, progress=bar)
     if as_json:
-        click.echo(json.dumps(dict(rep.as_dict(), file=controller)))
+        click.echo(json.dumps(rep))
     else:
-        what = "safety and Bellman equation" if rep.optimal_checked else "safety"
+        if rep.objective == "safety":
+            what = "invariance, permissive sets, greatest fixpoint"
+            cells = f"{rep.checked_cells} safe cells"
+        else:
+            what = "safety and Bellman equation" if rep.optimal_checked else "safety"
+            cells = f"{rep.checked_cells} cells with a symbol"
         if rep.ok:
-            click.echo(f"{controller}: OK ({what}; {rep.checked_cells} cells with a symbol, "
-                       f"{rep.checked_pairs} pairs checked)")
+            click.echo(f"{controller}: OK ({what}; {cells}, {rep.checked_pairs} pairs checked)")
         else:
             click.echo(f"{controller}: {rep.violation_count} violations ({what})")
             for v in rep.violations:

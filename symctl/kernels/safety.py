@@ -1,0 +1,266 @@
+"""The safety (invariance) game: the greatest fixpoint of the controllable
+predecessor inside a safe set, with every input that keeps the loop in it.
+
+Two ways to enumerate predecessors: through the system tuple (the factored
+index of a box system, or a finite system's lists; :func:`invariance`), or
+explicit lists built for the allowed pairs of a box system
+(:func:`box_available`, :func:`box_predecessors`, :func:`invariance_csr`),
+which cost less where the vector field reads every state (each cell its own
+class: the factored index would be as long as the transitions, with extra
+tables per entry)."""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+from .boxes import box_fails, pred_cells, workspace
+
+
+@njit(cache=True, nogil=True)
+def box_available(counts, periodic, cellco, cls_of, off_lo, ext, valid, safe, allowed):
+    """``allowed[x * nu + u] = 1`` for every safe cell ``x`` and every input
+    ``u`` whose successor box stays in the domain (non-periodic dimensions)
+    and whose nominal successor is finite, else 0; the box system's own
+    arrays (:class:`symctl.solver.BoxArrays`), no predecessor index.
+
+    Parameters
+    ----------
+    counts : (d,) int64
+    periodic : (d,) uint8
+    cellco : (N, d) int32
+    cls_of : (N,) int32
+    off_lo, ext : (n_class, nu, d) int32
+    valid : (n_class, nu) uint8
+    safe : (N,) uint8
+    allowed : (N * nu,) uint8, out
+    """
+    N = cellco.shape[0]
+    nu = off_lo.shape[1]
+    d = counts.shape[0]
+    j = np.empty(d, dtype=np.int64)
+    for x in range(N):
+        k = cls_of[x]
+        for i in range(d):
+            j[i] = cellco[x, i]
+        for u in range(nu):
+            a = 0
+            if safe[x] and valid[k, u] and not box_fails(j, off_lo[k, u], ext[k, u], counts,
+                                                         periodic):
+                a = 1
+            allowed[x * nu + u] = a
+
+
+@njit(cache=True, nogil=True)
+def box_predecessors(counts, periodic, strides, cellco, cls_of, off_lo, ext, allowed):
+    """Explicit predecessor lists of the allowed pairs of a box system.
+
+    Parameters
+    ----------
+    counts, periodic, strides : (d,) int64, uint8, int64
+    cellco : (N, d) int32
+    cls_of : (N,) int32
+    off_lo, ext : (n_class, nu, d) int32
+    allowed : (N * nu,) uint8
+        Only these pairs are listed (their boxes stay in the domain).
+
+    Returns
+    -------
+    pred_ptr : (N * nu + 1,) int64
+        The cells ``x`` with ``y`` in the box of an allowed pair ``(x, u)``
+        are ``pred_x[pred_ptr[y * nu + u]:pred_ptr[y * nu + u + 1]]``, in
+        increasing order.
+    pred_x : (T,) int32
+    """
+    N = cellco.shape[0]
+    nu = off_lo.shape[1]
+    d = counts.shape[0]
+    ptr = np.zeros(N * nu + 1, dtype=np.int64)
+    idx = np.zeros(d, dtype=np.int64)
+    lo = np.zeros(d, dtype=np.int64)
+    ex = np.zeros(d, dtype=np.int64)
+    pred_x = np.empty(0, dtype=np.int32)
+    fill = np.empty(0, dtype=np.int64)
+    last = d - 1
+    for sweep in range(2):
+        if sweep == 1:
+            for t in range(1, ptr.shape[0]):
+                ptr[t] += ptr[t - 1]
+            pred_x = np.empty(ptr[-1], dtype=np.int32)
+            fill = ptr[:-1].copy()
+        for x in range(N):
+            k = cls_of[x]
+            for u in range(nu):
+                if allowed[x * nu + u] == 0:
+                    continue
+                # the box, wrapped into [0, count) in periodic dimensions (an
+                # allowed pair's box lies inside the others)
+                for i in range(d):
+                    c = cellco[x, i] + off_lo[k, u, i]
+                    if periodic[i]:
+                        c = c % counts[i]
+                    lo[i] = c
+                    ex[i] = ext[k, u, i]
+                    idx[i] = 0
+                while True:
+                    q = 0
+                    for i in range(last):
+                        c = lo[i] + idx[i]
+                        if c >= counts[i]:
+                            c -= counts[i]
+                        q += c * strides[i]
+                    for a in range(ex[last]):
+                        c = lo[last] + a
+                        if c >= counts[last]:
+                            c -= counts[last]
+                        y = (q + c * strides[last]) * nu + u
+                        if sweep == 0:
+                            ptr[y + 1] += 1
+                        else:
+                            pred_x[fill[y]] = x
+                            fill[y] += 1
+                    i = last - 1
+                    while i >= 0:
+                        idx[i] += 1
+                        if idx[i] < ex[i]:
+                            break
+                        idx[i] = 0
+                        i -= 1
+                    if i < 0:
+                        break
+    return ptr, pred_x
+
+
+@njit(cache=True, nogil=True)
+def invariance_csr(pred_ptr, pred_x, nu, allowed, seeds, win, prog):
+    """:func:`invariance` over explicit predecessor lists (those of
+    :func:`box_predecessors`, or a finite system's): the same fixpoint, the
+    same contract for ``allowed``, ``seeds``, ``win`` and ``prog``.
+
+    Returns
+    -------
+    int : number of cells removed from ``win`` (seeds included).
+    """
+    N = win.shape[0]
+    cnt = np.zeros(N, dtype=np.int32)
+    for x in range(N):
+        c = 0
+        for u in range(nu):
+            c += allowed[x * nu + u]
+        cnt[x] = c
+    queue = np.empty(N, dtype=np.int64)
+    added = np.zeros(N, dtype=np.uint8)
+    tail = 0
+    for i in range(seeds.shape[0]):
+        y = seeds[i]
+        if not added[y]:
+            added[y] = 1
+            queue[tail] = y
+            tail += 1
+    for x in range(N):
+        if not win[x]:
+            added[x] = 1
+    head = 0
+    while head < tail:
+        y = queue[head]
+        head += 1
+        win[y] = 0
+        for u in range(nu):
+            allowed[y * nu + u] = 0
+        if (head & 1023) == 0:
+            prog[0] = head
+        for u in range(nu):
+            q = y * nu + u
+            for t in range(pred_ptr[q], pred_ptr[q + 1]):
+                x = pred_x[t]
+                p = x * nu + u
+                if allowed[p]:
+                    allowed[p] = 0
+                    cnt[x] -= 1
+                    if cnt[x] == 0 and not added[x]:
+                        added[x] = 1
+                        queue[tail] = x
+                        tail += 1
+    prog[0] = head
+    return tail
+
+
+@njit(cache=True, nogil=True)
+def invariance(S, allowed, seeds, win, prog):
+    """Shrink a permissive controller to the greatest fixpoint
+
+        W = nu Z. { x : exists u, allowed(x, u) and F(x, u) ⊆ Z }
+        allowed(x, u) := allowed(x, u) and F(x, u) ⊆ W
+
+    (SCOTS's ``solve_invariance_game``, with implicit predecessors).  On
+    entry ``allowed`` must already be closed except around ``seeds``: every
+    pair with a successor outside ``{x : win[x]}`` has a successor among the
+    seeds, or is already 0.  A cell whose allowed inputs run out leaves
+    ``win`` and its predecessors' pairs are disallowed in turn, breadth
+    first.
+
+    Parameters
+    ----------
+    S : system tuple
+    allowed : (N * nu,) uint8, in/out
+    seeds : (M,) int64
+        Cells that are not winning (any order; duplicates allowed): for a full
+        synthesis every unsafe cell and every cell without an available input;
+        for an insertion the newly forbidden cells.
+    win : (N,) uint8, in/out
+        1 for the cells still winning; the seeds are set to 0.
+    prog : (1,) int64
+        Cells removed so far (the kernel releases the GIL).
+
+    Returns
+    -------
+    int : number of cells removed from ``win`` (seeds included).
+    """
+    (kind, nu, N, counts, periodic, strides, cls_of, cls_coords, dep_mask, off_lo, ext,
+     valid, inv_ptr, inv_k, dptr, delta, ylo, yhi, ccls_of, cost2d, succ_ptr, succ, pred_ptr,
+     pred_x, cost1d, maxsucc, maxpred, cellco) = S
+    buf, j, lo, ex, sc = workspace(S)
+    cnt = np.zeros(N, dtype=np.int32)
+    for x in range(N):
+        c = 0
+        for u in range(nu):
+            c += allowed[x * nu + u]
+        cnt[x] = c
+    queue = np.empty(N, dtype=np.int64)
+    added = np.zeros(N, dtype=np.uint8)
+    head = 0
+    tail = 0
+    for i in range(seeds.shape[0]):
+        y = seeds[i]
+        if not added[y]:
+            added[y] = 1
+            queue[tail] = y
+            tail += 1
+    # cells already losing are final: never queued again
+    for x in range(N):
+        if not win[x]:
+            added[x] = 1
+    while head < tail:
+        y = queue[head]
+        head += 1
+        win[y] = 0
+        for u in range(nu):
+            allowed[y * nu + u] = 0
+        if (head & 1023) == 0:
+            prog[0] = head
+        for u in range(nu):
+            m = pred_cells(kind, nu, counts, periodic, strides, cls_of, cls_coords, dep_mask,
+                           off_lo, ext, inv_ptr, inv_k, dptr, delta, ylo, yhi, pred_ptr, pred_x,
+                           cellco, y, u, buf, j, lo, ex, sc)
+            for t in range(m):
+                x = buf[t]
+                p = x * nu + u
+                if allowed[p]:
+                    allowed[p] = 0
+                    cnt[x] -= 1
+                    if cnt[x] == 0 and not added[x]:
+                        added[x] = 1
+                        queue[tail] = x
+                        tail += 1
+    prog[0] = head
+    return tail

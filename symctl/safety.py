@@ -1,0 +1,214 @@
+"""Safety (invariance) synthesis: stay in the safe set forever.
+
+The winning set of the safety game with safe set ``S`` is the greatest
+fixpoint
+
+    W = nu Z. S ∩ { x : exists u available, F(x, u) ⊆ Z }
+
+(the maximal controlled-invariant subset of ``S``; SCOTS's
+``solve_invariance_game``), and the controller is *permissive*: it allows at
+``x`` every input ``u`` with ``F(x, u) ⊆ W``.  Any choice among the allowed
+inputs keeps the closed loop in ``W`` forever, because every successor of an
+allowed pair is winning and every winning cell has an allowed input.
+
+Obstacle insertion into a safety controller is Alg. 1 in its native setting:
+with the new obstacle ``H`` the greatest fixpoint inside ``W \\ H`` is
+computed from the old permissive set, and the allowed inputs shrink exactly to
+those whose successors all stay in the new winning set
+(:func:`shrink`).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from functools import cached_property
+
+import numpy as np
+
+
+@dataclass(eq=False)
+class SafetyPolicy:
+    """A permissive controller with its winning set: the safety game's
+    result (internal; the public object is :class:`symctl.Controller`).
+
+    The derived views (``winning``, ``value``, ``input``) are computed once:
+    treat ``allowed`` as read-only (:func:`shrink` returns a new controller).
+
+    Attributes
+    ----------
+    allowed : ndarray (N, nu), bool
+        ``allowed[x, u]``: input ``u`` keeps cell ``x`` in the winning set.
+        A row is all-false exactly outside the winning set.
+    """
+
+    allowed: np.ndarray
+
+    @cached_property
+    def winning(self):
+        """(N,) bool: the maximal controlled-invariant set."""
+        return self.allowed.any(axis=1)
+
+    @cached_property
+    def value(self):
+        """(N,) float64: 0 on the winning set, ``inf`` elsewhere (the value of
+        the safety game with the cost "infinity once the safe set is left")."""
+        return np.where(self.winning, 0.0, np.inf)
+
+    @cached_property
+    def input(self):
+        """(N,) int32: the first allowed input per cell, -1 outside the
+        winning set (the input ``symctl simulate`` starts with)."""
+        first = np.argmax(self.allowed, axis=1).astype(np.int32)
+        first[~self.winning] = -1
+        return first
+
+    def copy(self):
+        return SafetyPolicy(self.allowed.copy())
+
+
+#: Force the predecessor enumeration of box systems: ``"explicit"`` (lists
+#: built for the allowed pairs) or ``"factored"`` (the factored index); None
+#: chooses (:func:`_explicit`).  For tests: both give the same controller.
+ENGINE = None
+
+
+def _explicit(arr):
+    """Whether a box system gets explicit predecessor lists: when every cell
+    is its own class (the vector field reads every state), the factored
+    index holds one entry per transition anyway, with more tables."""
+    if ENGINE is not None:
+        return ENGINE == "explicit"
+    return hasattr(arr, "cls_of") and arr.off_lo.shape[0] == arr.n_cells
+
+
+def _available(arr, safe_u8):
+    """(N * nu,) uint8: the available pairs of the safe cells."""
+    N = arr.n_cells
+    if hasattr(arr, "cls_of"):
+        from .kernels.safety import box_available
+
+        nu = arr.off_lo.shape[1]
+        allowed = np.empty(N * nu, dtype=np.uint8)
+        box_available(arr.counts, arr.periodic, arr.cellco, arr.cls_of, arr.off_lo, arr.ext,
+                      arr.valid, safe_u8, allowed)
+        return allowed
+    lens = np.diff(arr.succ_ptr).reshape(N, arr.n_inputs)
+    return ((lens > 0) & safe_u8.astype(bool)[:, None]).reshape(-1).astype(np.uint8)
+
+
+def _kernel(arr, allowed):
+    """The fixpoint kernel for ``arr``: ``run(allowed, seeds, win, prog)``.
+    Explicit predecessor lists (built for the pairs ``allowed`` holds now, a
+    superset of every later permissive set; cached on ``arr``) for finite
+    systems and for box systems whose cells are their own classes; the
+    factored index otherwise."""
+    from .kernels import safety as K
+
+    if hasattr(arr, "cls_of") and not _explicit(arr):
+        S = arr.system()
+        return lambda a, seeds, win, prog: K.invariance(S, a, seeds, win, prog)
+    cached = getattr(arr, "_safety_preds", None)
+    if cached is not None and cached[1] is not None and (allowed > cached[1]).any():
+        cached = None  # pairs the cached lists do not hold
+    if cached is None:
+        if hasattr(arr, "cls_of"):
+            preds = K.box_predecessors(arr.counts, arr.periodic, arr.strides, arr.cellco,
+                                       arr.cls_of, arr.off_lo, arr.ext, allowed)
+            cached = (preds, allowed.copy())
+        else:
+            S = arr.system()
+            cached = ((S[22], S[23].astype(np.int32)), None)
+        arr._safety_preds = cached
+    preds = cached[0]
+    nu = arr.off_lo.shape[1] if hasattr(arr, "cls_of") else arr.n_inputs
+    ptr, px = preds
+    return lambda a, seeds, win, prog: K.invariance_csr(ptr, px, nu, a, seeds, win, prog)
+
+
+def prepare(arr, ctrl):
+    """Build what an insertion into the safety controller ``ctrl`` needs
+    (the predecessor lists or the factored index of ``arr``), so that the
+    insertion itself pays only for what changes (``symctl simulate
+    --inject``, :func:`symctl.warmup.prepare`)."""
+    allowed = np.ascontiguousarray(ctrl.allowed, dtype=np.uint8).reshape(-1)
+    _kernel(arr, allowed)
+
+
+def _run(run, allowed, seeds, win, progress, total):
+    prog = np.zeros(1, dtype=np.int64)
+    if progress is None:
+        return run(allowed, seeds, win, prog)
+    import threading
+
+    out, err = [], []
+
+    def work():
+        try:
+            out.append(run(allowed, seeds, win, prog))
+        except BaseException as e:  # pragma: no cover - re-raised below
+            err.append(e)
+
+    th = threading.Thread(target=work, daemon=True)
+    th.start()
+    while th.is_alive():
+        progress(int(prog[0]), total)
+        th.join(0.2)
+    if err:
+        raise err[0]
+    progress(total, total)
+    return out[0]
+
+
+def solve_safety(arr, safe, progress=None):
+    """Maximal controlled-invariant subset of ``safe`` and its permissive
+    controller.
+
+    Parameters
+    ----------
+    arr : BoxArrays or CsrArrays
+    safe : ndarray (N,), bool
+        Safe cells (inner approximation of the safe set, obstacles removed).
+    progress : callable, optional
+        ``progress(done, total)``: cells removed so far (at most ``N``).
+
+    Returns
+    -------
+    SafetyPolicy
+    """
+    N = arr.n_cells
+    safe_u8 = np.ascontiguousarray(safe, dtype=np.uint8)
+    allowed = _available(arr, safe_u8)
+    nu = allowed.shape[0] // max(N, 1)
+    win = allowed.reshape(N, nu).any(axis=1)
+    seeds = np.flatnonzero(~win).astype(np.int64)
+    win_u8 = win.astype(np.uint8)
+    _run(_kernel(arr, allowed), allowed, seeds, win_u8, progress, N)
+    return SafetyPolicy(allowed.reshape(N, nu).view(bool))
+
+
+def shrink(arr, ctrl, forbidden):
+    """Alg. 1 on a safety controller: the permissive controller of the
+    greatest fixpoint inside ``winning \\ forbidden``, computed from
+    ``ctrl``'s allowed inputs (work in proportion to what changes).
+
+    Parameters
+    ----------
+    arr : BoxArrays or CsrArrays
+    ctrl : SafetyPolicy
+    forbidden : ndarray (N,), bool
+        The newly forbidden cells (the outer approximation of the obstacle).
+
+    Returns
+    -------
+    SafetyPolicy, ndarray (K,) int64
+        The new controller and the cells that left the winning set.
+    """
+    N, nu = ctrl.allowed.shape
+    allowed = np.ascontiguousarray(ctrl.allowed, dtype=np.uint8).reshape(-1).copy()
+    win = ctrl.winning
+    seeds = np.flatnonzero(np.asarray(forbidden, bool) & win).astype(np.int64)
+    win_u8 = win.astype(np.uint8)
+    if seeds.size:
+        _run(_kernel(arr, allowed), allowed, seeds, win_u8, None, N)
+    lost = np.flatnonzero(win & (win_u8 == 0)).astype(np.int64)
+    return SafetyPolicy(allowed.reshape(N, nu).view(bool)), lost
