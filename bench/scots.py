@@ -163,11 +163,15 @@ def bench_scots(ctx) -> R.Section:
             sec.errors.append(str(e))
             continue
         n = 1 if heavy else max(1, ctx.repeat)
-        print(f"bench: scots: {name}: {'warm-up + ' if ctx.warmup else ''}{n} pair(s) of runs",
+        # a heavy example has no warm-up pair: the warm-up fills numba's cache
+        # (the light examples and `make install` have filled it), and a
+        # second aircraft pair would cost minutes of SCOTS for nothing
+        warm = ctx.warmup and not heavy
+        print(f"bench: scots: {name}: {'warm-up + ' if warm else ''}{n} pair(s) of runs",
               file=sys.stderr, flush=True)
         work = tempfile.mkdtemp(prefix=f"symctl-bench-scots-{name}-")
         try:
-            rec = _pairs(ctx, exe, spec, objective, n, work)
+            rec = _pairs(ctx, exe, spec, objective, n, work, warm)
             if "error" in rec:
                 sec.errors.append(f"{name}: {rec['error']}")
                 continue
@@ -195,8 +199,9 @@ def bench_scots(ctx) -> R.Section:
     return sec
 
 
-def _pairs(ctx, exe, spec, objective, n, work):
-    """Alternating runs of SCOTS and symctl (plus an unmeasured warm-up pair);
+def _pairs(ctx, exe, spec, objective, n, work, warm):
+    """Alternating runs of SCOTS and symctl (plus an unmeasured warm-up pair
+    when ``warm``);
     the record of the medians and the winning-set check."""
     scots_dir = os.path.join(work, "scots")
     os.makedirs(scots_dir)
@@ -204,7 +209,7 @@ def _pairs(ctx, exe, spec, objective, n, work):
     argv = [ctx.symctl, "synthesize", spec, "-o", h5, "--json", "--quiet"]
     runs_s, runs_m = [], []
     out_s = out_m = None
-    for i in range((1 if ctx.warmup else 0) + n):
+    for i in range((1 if warm else 0) + n):
         s = R.run_child([exe], cwd=scots_dir)
         if s.returncode != 1:  # SCOTS's examples return 1 on success
             return {"error": f"SCOTS example exited with {s.returncode}: {s.stderr.strip()[-300:]}"}
@@ -213,7 +218,7 @@ def _pairs(ctx, exe, spec, objective, n, work):
             msg = (m.stderr.strip().splitlines() or ["(no message)"])[-1]
             return {"error": f"symctl synthesize exited with {m.returncode}: {msg}"}
         out_s, out_m = s.stdout, json.loads(m.stdout)
-        if ctx.warmup and i == 0:
+        if warm and i == 0:
             continue
         runs_s.append(s)
         runs_m.append(m)
