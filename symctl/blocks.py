@@ -3,22 +3,23 @@ local solves, boundary messages and the round loop.
 
 The grid is cut into boxes of cells (*blocks*).  Each block builds its own
 part of the abstraction (the factored boxes make that local: a block needs
-only the classes of its own cells) and is solved exactly on its *window*
-(the block plus the halo its successor boxes reach), with the halo values
-held fixed (:func:`symctl.kernels.blocks.block_round`).  Rounds alternate
-local solves with boundary exchanges until no value changes:
+only the classes of its own cells) and runs the box solver's Dijkstra on its
+*window* (the block plus the halo its successor boxes reach), resumed round
+after round (:func:`symctl.kernels.blocks.box_round`, ``csr_round``): a
+round applies the halo values its neighbours sent, pops cells in value
+order up to a value bound and a work budget (:class:`Schedule`), and sends
+the popped cells that lie in other blocks' windows.  A halo value that
+arrives below what the block has already popped takes the kernels' late
+path, so the result stays exact.  The rounds end when every block's heap is
+empty and nothing is in flight.
 
-    V_0 = 0 on the target, inf elsewhere;
-    V_{r+1} on block b = the least fixpoint of the Bellman operator on b
-                         with the values V_r outside b held fixed.
-
-With positive running costs the values only decrease, stay above the least
-fixpoint ``V*`` and a round in which nothing changes is a fixpoint of the
-whole operator, hence ``V*``: the values equal the in-process solve, bit for
-bit (the same ``g + max`` of the same numbers).  Inputs follow one rule that
-depends only on the final values: the smallest input index attaining
-``min_u [g(x, u) + max_{y in F(x, u)} V(y)]``.  ``docs/distributed.md``
-states the argument.
+Every value is an upper bound of the least fixpoint ``V*`` and only
+decreases; at the end the values are a fixpoint of the whole Bellman
+operator, hence ``V*``: the values equal the in-process solve, bit for bit
+(the same ``g + max`` of the same numbers), whatever the schedule.  Inputs
+follow the in-process rule, which depends only on the final values: the
+smallest input index attaining ``min_u [g(x, u) + max_{y in F(x, u)} V(y)]``
+(:func:`finish_block`).  ``docs/distributed.md`` states the argument.
 
 Nothing here imports dask: :func:`run_rounds` takes any executor with
 ``submit(fn, *args)`` and ``gather(futures)`` (:class:`LocalExecutor` runs the
@@ -844,8 +845,9 @@ def start_info(st):
 def step_block(st, r, ctrl, *msgs):
     """Round ``r`` of block ``st``: apply the neighbours' messages of round
     ``r - 1`` (:func:`outbox`), pop up to the round's bound (``ctrl``:
-    ``budget``, the neighbours to ``wait`` for, ``windows`` in round 1) and
-    keep what to send.  Returns ``st`` (updated in place)."""
+    ``budget``; ``bound``, pairs ``(sender, allowance)``: ``theta`` is the
+    least of the value the sender reached plus the allowance; ``windows``
+    in round 1) and keep what to send.  Returns ``st`` (updated in place)."""
     if r not in st.outs:  # (a task that runs again after a lost result finds it done)
         _round(st, r, ctrl, msgs)
     return st
@@ -1006,11 +1008,15 @@ class Schedule:
     other way round; then ``n`` waits for ``c`` and ``c`` no longer keeps
     within a window of ``n`` (a pipeline: ``c`` works on the values above,
     ``n`` on the values that ``c`` has passed, and the halo values ``n``
-    receives arrive in order).  Waits follow a potential (the net
-    improvements a block received), so they never form a cycle.  A block
-    whose senders have all finished (nothing left, nothing sent) runs to the
-    end.  Any schedule gives the same values: it decides only how much work
-    is done twice and how long the workers wait.
+    receives arrive in order).  A wait is set only from a larger to a
+    smaller potential (the net improvements a block received; ties by
+    index) and frees the reverse edge, so the waits set at one time never
+    form a cycle (waits once set are kept while the potentials change).
+    Deadlock cannot occur anyway: from round 2 on, the block with the least
+    value on its heap can always pop it.  A block whose senders have all finished
+    (nothing left, nothing sent) has no budget.  Any schedule gives the same
+    values: it decides only how much work is done twice and how long the
+    workers wait.
     """
 
     def __init__(self, senders, budget=None, seconds=None, wait="auto", window=1.0):
@@ -1143,7 +1149,8 @@ def run_rounds(spec_text, plan, ex, progress=None, submit_kw=None, schedule=None
     ex : executor
         ``ex.submit(fn, *args, **submit_kw)`` -> future, ``ex.gather(futures)``.
     progress : callable, optional
-        ``progress(round, changed_cells)`` after each round.
+        ``progress(round, sent)`` after each round's statistics are read
+        (``sent``: the boundary cells the blocks popped in it).
     submit_kw : dict, optional
         Keyword arguments of every submit (``keys=True``: unique task keys;
         ``worker_of``: ``worker_of(b)`` -> submit keywords that place block
