@@ -66,7 +66,7 @@ def register(run):
     def bench_distributed(ctx) -> Section:
         """block-decomposed synthesis on 2 local Dask workers vs. the in-process solve"""
         sec = Section("distributed", "symctl synthesize --workers 2 against the in-process "
-                      "solve, same run (work = predecessor entries per transition)", columns, [])
+                      "solve, same run (work = work units per transition: predecessor entries of the finalized cells plus what the late path looks at)", columns, [])
         try:
             import distributed  # noqa: F401
         except ImportError:

@@ -936,11 +936,11 @@ def synthesize_files(specs, output, *, workers=None, scheduler=None, client=None
     if cut is not None and blocks is None and not distributed:
         raise InputError("--cut needs --blocks B (or --workers/--scheduler)")
     blockwise = blocks is not None or (distributed and len(loaded) == 1) or cut is not None
-    cutd = None
+    cuts = [None] * len(loaded)  # per spec: its own state names decide the dimensions
     if blockwise:
         from .blocks import parse_cut
 
-        for s in loaded:
+        for i, s in enumerate(loaded):
             if getattr(s, "objective", "reach-avoid") == "safety":
                 raise InputError(f"{s.source or s.name}: objective: safety is not solved in "
                                  "blocks yet; synthesize it in one process (without --blocks; "
@@ -948,7 +948,7 @@ def synthesize_files(specs, output, *, workers=None, scheduler=None, client=None
             if cut is not None:
                 if s.kind != "ode":
                     raise InputError(f"{s.source or s.name}: --cut applies to grids (kind: ode)")
-                cutd = parse_cut(cut, list(s.state_names))
+                cuts[i] = parse_cut(cut, list(s.state_names))
     reports = [None] * len(loaded)
 
     def finish(i, d):
@@ -984,7 +984,7 @@ def synthesize_files(specs, output, *, workers=None, scheduler=None, client=None
 
             for i, s in enumerate(loaded):
                 t1 = time.perf_counter()
-                d = synthesize_blocks(s, c, outs[i], n_blocks=blocks, cut=cutd,
+                d = synthesize_blocks(s, c, outs[i], n_blocks=blocks, cut=cuts[i],
                                       progress=progress)
                 d["seconds"]["process"] = time.perf_counter() - (t0 if len(loaded) == 1 else t1)
                 finish(i, d)
