@@ -1,6 +1,6 @@
 """An independent check of a controller file (``symctl verify``).
 
-Deliberately simple numpy code that shares nothing with the solver or the
+Deliberately simple code that shares nothing with the solver or the
 insertion kernels: it expands successor boxes on its own and checks
 
 * safety: every cell with a symbol has, under its input, a successor set that
@@ -24,6 +24,18 @@ obstacles:
 * the greatest fixpoint: the Kleene iteration ``R := {x ∈ R : some input
   keeps x in W ∪ R}`` from ``R = S \\ W`` ends empty (no cell outside ``W``
   can be kept in ``S`` forever).
+
+Every check enumerates the successors of pairs through one contract,
+:func:`successor_checks`: per pair, whether it fails, the largest value over
+its successors and whether they all lie in a mask.  Two engines implement it,
+both written from the definition of the transition systems and sharing no
+code with the solver: the numba kernels of :mod:`symctl.kernels.verify`
+(one pass over each box, a few ns per transition) and plain numpy
+(:func:`_max_over_successors`: one vectorized step per position of the
+largest box of a chunk; the reference the tests compare the kernels with,
+bit for bit).  ``engine="auto"`` runs numpy on small files, so that reading
+commands on them never import numba (about half a second), and the kernels
+otherwise.
 """
 
 from __future__ import annotations
@@ -32,7 +44,20 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from .errors import InputError
+
 TOL = 1e-9
+
+#: The ways to enumerate successors (:func:`successor_checks`).
+ENGINES = ("auto", "kernel", "numpy")
+
+#: ``engine="auto"`` stays on numpy while the numpy enumeration costs at most
+#: this many (pair, box position) steps (:func:`numpy_work`): measured, a
+#: fresh process pays about 0.4 s to import numba and load the kernels, numpy
+#: takes 0.15 s for the 5.8 million steps of specs/tiny/uav-small.yaml and
+#: 1.3 s for the 11 million of specs/tiny/vehicle-small.yaml (the kernels
+#: 0.1 s).
+NUMPY_UP_TO = 8_000_000
 
 
 @dataclass
@@ -121,7 +146,9 @@ def _csr_successors(sys, cells, inputs):
     return fail, gen()
 
 
-def _pair_cost(art, cells, inputs):
+def _pair_costs(art, cells):
+    """The running costs of ``cells`` under each input: a function ``u ->
+    (M,) float64`` (the cells' cost classes are computed once)."""
     if art.kind == "ode":
         ab = art.abstraction
         g = ab.grid
@@ -131,8 +158,15 @@ def _pair_cost(art, cells, inputs):
         for i in sorted(ab.cost_dims, reverse=True):
             stride[i] = acc
             acc *= int(g.counts[i])
-        return ab.cost[(j * stride[:, None]).sum(axis=0), inputs]
-    return art.system.cost[cells * art.system.n_inputs + inputs]
+        kc = (j * stride[:, None]).sum(axis=0)
+        return lambda u: ab.cost[kc, u]
+    sys = art.system
+    return lambda u: sys.cost[cells * sys.n_inputs + u]
+
+
+def _pair_cost(art, cells, inputs):
+    """Running cost of the pairs (cells[i], inputs[i]): (M,) float64."""
+    return _pair_costs(art, cells)(inputs)
 
 
 def _max_over_successors(art, cells, inputs, values, ok_mask=None):
@@ -159,9 +193,125 @@ def _expand(art, cells, inputs):
     return fail, np.stack([s for _, s in rows]), np.stack([a for a, _ in rows])
 
 
-def verify_safety(art, chunk=1 << 16, progress=None):
+def numpy_work(art, n_pairs):
+    """What the numpy engine pays for ``n_pairs`` pairs: pairs times the
+    volume of the largest box (box systems) or the longest list (finite
+    systems), an upper bound of its steps."""
+    if art.kind == "ode":
+        ab = art.abstraction
+        if ab.ext.size == 0:
+            return 0
+        vol = np.prod(ab.ext.astype(np.float64), axis=2)
+        top = float(vol[ab.valid.astype(bool)].max()) if ab.valid.any() else 0.0
+    else:
+        ptr = art.system.succ_ptr
+        top = float(np.diff(ptr).max()) if ptr.size > 1 else 0.0
+    return float(n_pairs) * top
+
+
+def _kernel_checks(art):
+    """The kernels' version of :func:`_max_over_successors` for ``art``: the
+    static arrays converted once."""
+    from .kernels.verify import box_pairs, csr_pairs
+
+    def mask(m, N):
+        if m is None:
+            return np.zeros(0, dtype=np.uint8)
+        return np.ascontiguousarray(m, dtype=bool).reshape(N).view(np.uint8)
+
+    def outputs(M):
+        return np.empty(M, dtype=np.uint8), np.empty(M, dtype=np.float64), np.empty(M, np.uint8)
+
+    if art.kind == "ode":
+        ab = art.abstraction
+        g = ab.grid
+        counts = np.ascontiguousarray(g.counts, dtype=np.int64)
+        periodic = np.ascontiguousarray(g.periodic, dtype=np.uint8)
+        strides = np.ascontiguousarray(g.strides, dtype=np.int64)
+        cls_stride = np.zeros(g.ndim, dtype=np.int64)
+        acc = 1
+        for i in sorted(int(i) for i in ab.dep_dims)[::-1]:
+            cls_stride[i] = acc
+            acc *= int(g.counts[i])
+        off_lo = np.ascontiguousarray(ab.off_lo, dtype=np.int32)
+        ext = np.ascontiguousarray(ab.ext, dtype=np.int32)
+        valid = np.ascontiguousarray(ab.valid, dtype=np.uint8)
+        N = g.size
+
+        def run(cells, inputs, values, ok_mask=None):
+            fail, mx, allok = outputs(cells.size)
+            box_pairs(counts, periodic, strides, cls_stride, off_lo, ext, valid,
+                      np.ascontiguousarray(cells, dtype=np.int64),
+                      np.ascontiguousarray(inputs, dtype=np.int64),
+                      np.ascontiguousarray(values, dtype=np.float64), mask(ok_mask, N),
+                      fail, mx, allok)
+            return fail.view(bool), mx, allok.view(bool)
+    else:
+        sys = art.system
+        ptr = np.ascontiguousarray(sys.succ_ptr, dtype=np.int64)
+        succ = np.ascontiguousarray(sys.succ, dtype=np.int64)
+        nu, N = int(sys.n_inputs), int(sys.n_states)
+
+        def run(cells, inputs, values, ok_mask=None):
+            fail, mx, allok = outputs(cells.size)
+            csr_pairs(nu, ptr, succ, np.ascontiguousarray(cells, dtype=np.int64),
+                      np.ascontiguousarray(inputs, dtype=np.int64),
+                      np.ascontiguousarray(values, dtype=np.float64), mask(ok_mask, N),
+                      fail, mx, allok)
+            return fail.view(bool), mx, allok.view(bool)
+    return run
+
+
+def _check_engine(engine):
+    if engine not in ENGINES:
+        raise InputError(f"unknown verify engine {engine!r}; expected one of "
+                         f"{', '.join(ENGINES)}")
+
+
+def choose_engine(art, engine="auto", n_pairs=0):
+    """The engine that checks ``n_pairs`` pairs of ``art``: "kernel" or
+    "numpy" as asked, and for "auto" numpy while :func:`numpy_work` is at
+    most :data:`NUMPY_UP_TO`, else the kernels.
+
+    Raises
+    ------
+    InputError
+        An unknown engine.
+    """
+    _check_engine(engine)
+    if engine == "auto":
+        return "numpy" if numpy_work(art, n_pairs) <= NUMPY_UP_TO else "kernel"
+    return engine
+
+
+def successor_checks(art, engine="kernel"):
+    """The successor checks of ``art``'s pairs, by ``engine``.
+
+    Parameters
+    ----------
+    art : Artifact
+    engine : {"kernel", "numpy"}
+        The kernels of :mod:`symctl.kernels.verify`, or
+        :func:`_max_over_successors`.
+
+    Returns
+    -------
+    callable
+        ``check(cells (M,) int64, inputs (M,) int64, values (N,) float64,
+        ok_mask (N,) bool or None) -> (fail (M,) bool, max V over successors
+        (M,) float64, all successors in ok_mask (M,) bool)``; a failing pair
+        has ``-inf`` and True.  Both engines return the same arrays, bit for
+        bit.
+    """
+    if choose_engine(art, engine) == "kernel":
+        return _kernel_checks(art)
+    return lambda cells, inputs, values, ok_mask=None: _max_over_successors(
+        art, cells, inputs, values, ok_mask)
+
+
+def verify_safety(art, chunk=1 << 16, progress=None, engine="auto"):
     """Check a safety controller (see the module docstring); returns a
-    :class:`VerifyReport`."""
+    :class:`VerifyReport`.  ``engine``: see :func:`successor_checks`."""
     rep = VerifyReport(objective="safety")
     A = np.asarray(art.controller.allowed, dtype=bool)
     N, nu = A.shape
@@ -172,14 +322,18 @@ def verify_safety(art, chunk=1 << 16, progress=None):
         rep.add("winning cell outside the safe set (or in an obstacle)", out,
                 np.argmax(A[out], axis=1))
     cand = np.flatnonzero(S)
+    R = np.flatnonzero(S & ~W)
     rep.checked_cells = int(cand.size)
     total = cand.size * nu
+    engine = choose_engine(art, engine, (cand.size + R.size) * nu)
+    check = successor_checks(art, engine)
+    zeros = np.zeros(N)
     done = 0
     for s in range(0, cand.size, chunk):
         c = cand[s:s + chunk]
         for u in range(nu):
             uu = np.full(c.size, u, dtype=np.int64)
-            fail, _, allin = _max_over_successors(art, c, uu, np.zeros(N), W)
+            fail, _, allin = check(c, uu, zeros, W)
             keeps = ~fail & allin
             al = A[c, u]
             bad = al & ~keeps
@@ -199,36 +353,85 @@ def verify_safety(art, chunk=1 << 16, progress=None):
         if progress:
             progress(done, total)
     # the greatest fixpoint: nothing outside W can stay in S forever
-    R = np.flatnonzero(S & ~W)
     if R.size:
-        cells = np.repeat(R, nu)
-        inputs = np.tile(np.arange(nu, dtype=np.int64), R.size)
-        fail, succ, active = _expand(art, cells, inputs)
-        alive = ~fail
-        inR = np.zeros(N, dtype=bool)
-        inR[R] = True
-        while True:
-            rep.rounds += 1
-            keep = W | inR
-            ok = alive & np.all(~active | keep[succ], axis=0)
-            alive = ok
-            still = ok.reshape(R.size, nu).any(axis=1)
-            if np.array_equal(still, inR[R]):
-                break
-            inR[R] = still
-        rest = R[inR[R]]
+        if engine == "kernel":
+            alive = _kleene_rounds(rep, check, R, nu, W, zeros, chunk)
+        else:
+            alive = _kleene_rounds_numpy(rep, art, R, nu, W)
+        inR = alive.reshape(R.size, nu).any(axis=1)
+        rest = R[inR]
         if rest.size:
             rep.add("cells outside the winning set can be kept in the safe set forever (not the "
-                    "greatest fixpoint)", rest, np.argmax(alive.reshape(R.size, nu)[inR[R]],
+                    "greatest fixpoint)", rest, np.argmax(alive.reshape(R.size, nu)[inR],
                                                           axis=1))
     rep.maximal_checked = True
     return rep
 
 
-def verify(art, chunk=1 << 16, progress=None):
-    """Check a loaded artifact; returns a :class:`VerifyReport`."""
+def _kleene_rounds_numpy(rep, art, R, nu, W):
+    """The Kleene iteration of :func:`verify_safety` over explicit successor
+    lists (:func:`_expand`); returns the pairs of ``R`` (cells x inputs,
+    flat) that survive: some successor-closed choice keeps them in ``W ∪
+    R``."""
+    N = W.size
+    cells = np.repeat(R, nu)
+    inputs = np.tile(np.arange(nu, dtype=np.int64), R.size)
+    fail, succ, active = _expand(art, cells, inputs)
+    alive = ~fail
+    inR = np.zeros(N, dtype=bool)
+    inR[R] = True
+    while True:
+        rep.rounds += 1
+        keep = W | inR
+        ok = alive & np.all(~active | keep[succ], axis=0)
+        alive = ok
+        still = ok.reshape(R.size, nu).any(axis=1)
+        if np.array_equal(still, inR[R]):
+            break
+        inR[R] = still
+    return alive
+
+
+def _kleene_rounds(rep, check, R, nu, W, zeros, chunk):
+    """The same iteration as :func:`_kleene_rounds_numpy`, each round
+    enumerating the successors of the surviving pairs again (no explicit
+    lists: memory stays that of the pairs)."""
+    N = W.size
+    cells = np.repeat(R, nu)
+    inputs = np.tile(np.arange(nu, dtype=np.int64), R.size)
+    alive = np.ones(cells.size, dtype=bool)
+    inR = np.zeros(N, dtype=bool)
+    inR[R] = True
+    while True:
+        rep.rounds += 1
+        keep = W | inR
+        idx = np.flatnonzero(alive)
+        for s in range(0, idx.size, chunk):
+            i = idx[s:s + chunk]
+            fail, _, allin = check(cells[i], inputs[i], zeros, keep)
+            alive[i] = ~fail & allin
+        still = alive.reshape(R.size, nu).any(axis=1)
+        if np.array_equal(still, inR[R]):
+            break
+        inR[R] = still
+    return alive
+
+
+def verify(art, chunk=1 << 16, progress=None, engine="auto"):
+    """Check a loaded artifact; returns a :class:`VerifyReport`.
+
+    ``engine`` enumerates the successors (:func:`successor_checks`): "auto"
+    (numpy on small files, the kernels of :mod:`symctl.kernels.verify`
+    otherwise), "kernel" or "numpy"; every engine gives the same report.
+
+    Raises
+    ------
+    InputError
+        An unknown engine.
+    """
+    _check_engine(engine)
     if getattr(art, "safety", False):
-        return verify_safety(art, chunk, progress)
+        return verify_safety(art, chunk, progress, engine)
     rep = VerifyReport()
     ctrl = art.controller
     inp, V = ctrl.input, ctrl.value
@@ -243,11 +446,12 @@ def verify(art, chunk=1 << 16, progress=None):
         rep.add("symbol on an obstacle or a non-target cell marked target", bad_sym, inp[bad_sym])
     cand = np.flatnonzero(~target & ~obstacle)
     total = cells.size + (cand.size * nu if art.optimal else 0)
+    check = successor_checks(art, choose_engine(art, engine, total))
     done = 0
     for s in range(0, cells.size, chunk):
         c = cells[s:s + chunk]
         u = inp[c].astype(np.int64)
-        fail, mx, allok = _max_over_successors(art, c, u, V, valid)
+        fail, mx, allok = check(c, u, V, valid)
         rep.checked_pairs += int(c.size)
         if fail.any():
             rep.add("chosen input leaves the domain or is unavailable", c[fail], u[fail])
@@ -274,10 +478,11 @@ def verify(art, chunk=1 << 16, progress=None):
             rep.add("target cell with a non-zero value", t, np.full(t.size, -2))
         for s in range(0, cand.size, chunk):
             c = cand[s:s + chunk]
+            cost = _pair_costs(art, c)
             for u in range(nu):
                 uu = np.full(c.size, u, dtype=np.int64)
-                fail, mx, _ = _max_over_successors(art, c, uu, V)
-                q = np.where(fail, np.inf, _pair_cost(art, c, uu) + mx)
+                fail, mx, _ = check(c, uu, V)
+                q = np.where(fail, np.inf, cost(u) + mx)
                 with np.errstate(invalid="ignore"):
                     better = np.isfinite(q) & (q < V[c] - TOL * np.maximum(1.0, np.abs(q)))
                 if better.any():

@@ -27,6 +27,10 @@ Groups (:data:`GROUPS`):
     the safety game (``objective: safety``): synthesis with explicit
     predecessor lists and with the factored index, an insertion into each,
     and a finite safety game.
+``verify``
+    the independent check of ``symctl verify`` with its kernels
+    (:mod:`symctl.kernels.verify`) on the small box and finite controllers,
+    and on a finite safety controller.
 
 ``python -m symctl.warmup [GROUP ...]`` warms the named groups (default: all)
 and prints one line per group to stderr; ``make install`` runs it to fill
@@ -49,7 +53,7 @@ import time
 from .errors import InputError
 
 #: The kernel groups, in the order :func:`warm` runs them.
-GROUPS = ("solver", "insertion", "simulation", "safety")
+GROUPS = ("solver", "insertion", "simulation", "safety", "verify")
 
 #: Modules that hold numba kernels.
 def _kernel_modules():
@@ -232,8 +236,19 @@ def _safety():
     I.insert(fin, I.obstacle_cells(fin, states=["1"]), "stopgap")
 
 
+def _verify():
+    from .spec import load_spec
+    from .synthesis import synthesize
+    from .verification import verify
+
+    box, fin, _ = _problems()
+    fsafe, _ = synthesize(load_spec(_FINITE_SAFETY, source="symctl.warmup"))
+    for art in (box, fin, fsafe):
+        verify(art, engine="kernel")
+
+
 _RUN = {"solver": _solver, "insertion": _insertion, "simulation": _simulation,
-        "safety": _safety}
+        "safety": _safety, "verify": _verify}
 
 
 def warm(groups=None, progress=None):

@@ -18,7 +18,7 @@ ROOT = Path(__file__).resolve().parent.parent
 
 # Real work on problems the warm-up does not know: other grids, input counts,
 # dimensions (the 4-D vehicle with a dependent heading and speed), finite
-# systems, every insertion engine, simulation with injections.
+# systems, every insertion engine, simulation with injections, verify.
 WORKLOAD = textwrap.dedent("""
     import copy, json, sys
     from symctl import warmup as W, insertion as I
@@ -66,6 +66,10 @@ WORKLOAD = textwrap.dedent("""
             I.insert(copy.deepcopy(art), H, mode)
     simulate(copy.deepcopy(dc), dc_spec, winning_starts(dc, 3, seed=1), steps=10, seed=1,
              injections=[Injection(step=2, boxes=(dc_box,))])
+    # the independent check with its kernels, on every kind of controller
+    from symctl.verification import verify
+    for art in (uav, veh, fig3, dc, vsafe, fsafe):
+        assert verify(art, engine="kernel").ok
     after = W.signatures()
     print(json.dumps({"new": {k: [str(s) for s in v if s not in before[k]]
                               for k, v in after.items() if v != before[k]},
@@ -122,9 +126,10 @@ def test_no_kernel_loaded_after_warm_up():
 @pytest.mark.slow
 def test_the_check_sees_a_missing_group():
     # the same workload after warming only the solver loads the insertion
-    # kernels: the check above can fail
+    # and the verify kernels: the check above can fail
     res = _workload(["solver"])
     assert any(k.startswith(("symctl.kernels.insertion.", "symctl.rowsets.")) for k in res["new"])
+    assert any(k.startswith("symctl.kernels.verify.") for k in res["new"])
 
 
 def test_dispatchers_found():
