@@ -573,6 +573,67 @@ def bench_simulate(ctx: Context) -> Section:
     return sec
 
 
+# --------------------------------------------------------------------------- verify
+
+VERIFY_COLUMNS = [
+    Column("controller", "case"),
+    Column("cells", "cells", "{:,}"),
+    Column("pairs checked", "checked_pairs", "{:,}"),
+    Column("process s", "process_s", "{:.2f}"),
+    Column("peak MB", "peak_rss_mb", "{:.0f}"),
+    Column("kernel s", "kernel_s", "{:.3f}"),
+    Column("numpy s", "numpy_s", "{:.3f}"),
+    Column("numpy/kernel", "ratio", "{:.1f}"),
+]
+
+
+@benchmark("verify")
+def bench_verify(ctx: Context) -> Section:
+    """symctl verify: the whole command, and its two engines in-process"""
+    from symctl import artifact
+    from symctl.verification import verify
+
+    sec = Section("verify", "symctl verify FILE --json -q (process s: the whole command; kernel "
+                  "s / numpy s: verify() in-process with each engine, the same report; numpy "
+                  "on vehicle-reduced only with --full: minutes)", VERIFY_COLUMNS, [])
+    cases = [("specs/tiny/vehicle-small.yaml", False), ("specs/scots/dcdc.yaml", False),
+             ("specs/tiny/vehicle-reduced.yaml", True)]
+    for path, heavy in cases:
+        name = BenchSpec(path).name
+        out = os.path.join(ctx.out_dir, f"bench-{name}.h5")
+        if not os.path.exists(out) or os.path.getmtime(out) < os.path.getmtime(
+                os.path.join(ROOT, path)):
+            r = run_child([ctx.symctl, "synthesize", path, "-o", out, "-q"])
+            if r.returncode != 0:
+                sec.errors.append(f"{path}: {r.stderr.strip()}")
+                continue
+        r = run_child([ctx.symctl, "verify", out, "--json", "-q"])
+        if r.returncode != 0:
+            sec.errors.append(f"verify {out}: exit {r.returncode}: {r.stderr.strip()}")
+            continue
+        d = json.loads(r.stdout)
+        art = artifact.load(out)
+        verify(art, engine="kernel")  # (loads the kernels)
+        t0 = time.perf_counter()
+        rep = verify(art, engine="kernel")
+        rec = {"case": name, "cells": art.n_cells, "checked_pairs": d["checked_pairs"],
+               "process_s": r.wall_s, "peak_rss_mb": r.peak_rss_mb,
+               "kernel_s": time.perf_counter() - t0}
+        if ctx.full or not heavy:
+            t0 = time.perf_counter()
+            ref = verify(art, engine="numpy")
+            rec["numpy_s"] = time.perf_counter() - t0
+            rec["ratio"] = rec["numpy_s"] / rec["kernel_s"]
+            if ref.as_dict() != rep.as_dict():
+                sec.errors.append(f"{name}: the engines' reports differ")
+        sec.records.append(rec)
+        if name == "vehicle-reduced":
+            sec.checks.append(Check(subject=name, goal="symctl verify <= 10 s",
+                                    measured=r.wall_s, limit=10.0, unit="s",
+                                    passed=r.wall_s <= 10.0))
+    return sec
+
+
 # --------------------------------------------------------------------------- mission
 
 MISSION_COLUMNS = [

@@ -2,9 +2,11 @@
 
 Grouped by algorithm, one module each, so that a command loads only the
 kernels it runs: :mod:`.boxes` (box walks, the system tuple, the heap),
-:mod:`.inverse` (the factored predecessor index), :mod:`.dijkstra` (the
-solver), :mod:`.insertion` (Alg. 1 waves, backward closure, affected
-region).  This package itself imports nothing.
+:mod:`.inverse` (the factored predecessor index), :mod:`.dijkstra` and
+:mod:`.boxsolve` (the solvers), :mod:`.insertion` (Alg. 1 waves, backward
+closure, affected region), :mod:`.safety` (the safety game),
+:mod:`.verify` (``symctl verify``'s own successor checks, sharing nothing
+with the others).  This package itself imports nothing.
 
 Conventions shared by every kernel
 ----------------------------------

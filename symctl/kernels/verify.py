@@ -74,6 +74,9 @@ def box_pairs(counts, periodic, strides, cls_stride, off_lo, ext, valid, cells, 
     ex = np.empty(d, dtype=np.int64)
     cur = np.empty(d, dtype=np.int64)  # the cell visited (dimensions 0 .. d-2)
     pos = np.empty(d, dtype=np.int64)  # its position in the box
+    j = np.zeros(d, dtype=np.int64)    # the index per dimension of cell `prev`
+    prev = -2  # (no cell: the first one is decoded by division)
+    k = 0
     for i in range(cells.shape[0]):
         x = cells[i]
         u = inputs[i]
@@ -82,21 +85,33 @@ def box_pairs(counts, periodic, strides, cls_stride, off_lo, ext, valid, cells, 
         allok[i] = 1
         if x < 0 or x >= N or u < 0 or u >= nu:
             continue
-        # the cell's index per dimension (row-major) and its class
-        r = x
-        k = 0
-        for t in range(last, -1, -1):
-            jt = r % counts[t]
-            r //= counts[t]
-            lo[t] = jt
-            k += jt * cls_stride[t]
+        # the cell's index per dimension (row-major) and its class: counted
+        # on from the previous pair's cell when it is the next one (the
+        # callers pass runs of consecutive cells), else by division
+        if x != prev:
+            if x == prev + 1:
+                t = last
+                j[t] += 1
+                while j[t] == counts[t]:
+                    j[t] = 0
+                    t -= 1
+                    j[t] += 1
+            else:
+                r = x
+                for t in range(last, -1, -1):
+                    j[t] = r % counts[t]
+                    r //= counts[t]
+            k = 0
+            for t in range(d):
+                k += j[t] * cls_stride[t]
+            prev = x
         if k < 0 or k >= n_class or valid[k, u] == 0:
             continue
         leaves = False
         empty = False
         base = 0  # flat index of the visited cell without the last dimension
         for t in range(d):
-            a = lo[t] + off_lo[k, u, t]
+            a = j[t] + off_lo[k, u, t]
             e = ext[k, u, t]
             if periodic[t]:
                 a = a % counts[t]  # (Python's modulo: in 0 .. count - 1)
