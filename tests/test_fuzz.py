@@ -5,7 +5,8 @@ system of Fig. 3, and a safety controller of each kind, with their packed
 permissive input sets): random byte flips anywhere in the file, and single
 dataset entries (or attributes) set to extreme values -- the type's min and
 max, -1, 0, NaN, +-inf, the old value +-1.  Every command that reads a
-controller (``info``, ``verify``, ``insert-obstacle`` in both modes,
+controller (``info``, ``verify`` with its numpy and its kernel engine,
+``insert-obstacle`` in both modes,
 ``simulate`` with and without an injected obstacle, ``recognize``,
 ``mission-plan``) must exit 0, 1 or 2 within 10 s on each: never 4 (an
 internal error), never a signal, never a hang.
@@ -270,11 +271,17 @@ def test_fuzz_info_and_verify(mutants, tmp_path):
     for p in files:
         jobs.append({"id": f"info {p.parent.name}/{p.name}", "args": ["info", str(p), "--json"]})
         jobs.append({"id": f"verify {p.parent.name}/{p.name}", "args": ["verify", str(p), "-q"]})
+        jobs.append({"id": f"verify --engine kernel {p.parent.name}/{p.name}",
+                     "args": ["verify", str(p), "-q", "--engine", "kernel"]})
     res = run_jobs(jobs, tmp_path)
     check(res)
     codes = [v["code"] for v in res.values()]
     # the mutants exercise both outcomes: most are refused, some open
     assert codes.count(2) > len(files) // 2 and codes.count(0) > 10
+    # both engines of verify reach the same verdict on every mutant
+    differ = [p.name for p in files if res[f"verify {p.parent.name}/{p.name}"]["code"]
+              != res[f"verify --engine kernel {p.parent.name}/{p.name}"]["code"]]
+    assert not differ, differ
 
 
 def insert_jobs(p, finite):
@@ -349,7 +356,8 @@ def test_fuzz_safety_controllers(mutants, tmp_path):
                       "--horizon", "20", "-q"],
                      ["mission-plan", "--controller", "A={p}", "--position", "1,0.5",
                       "--remaining", "A", "--json"]]
-        cmds = [["info", "{p}", "--json"], ["verify", "{p}", "-q"]] + other + ins
+        cmds = [["info", "{p}", "--json"], ["verify", "{p}", "-q"],
+                ["verify", "{p}", "-q", "--engine", "kernel"]] + other + ins
         warm += [{"id": f"{key} {c[0]} {i}", "args": [a.replace("{p}", str(w)) for a in c]}
                  for i, c in enumerate(cmds) if c[0] in ("simulate", "insert-obstacle")]
         for p in files:

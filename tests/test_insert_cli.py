@@ -290,6 +290,12 @@ def test_verify_finds_a_broken_controller(ctrl, tmp_path):
     assert r.returncode == 1
     d = json.loads(r.stdout)
     assert not d["ok"] and d["violation_count"] >= 1
+    # every engine gives the same report
+    for engine in ("kernel", "numpy"):
+        r = run("verify", str(bad), "--json", "-q", "--engine", engine)
+        assert r.returncode == 1 and json.loads(r.stdout) == d, engine
+    r = run("verify", str(bad), "--engine", "fast")
+    assert r.returncode == 2 and "fast" in r.stderr and "Traceback" not in r.stderr
     # a wrong value is caught by the Bellman check
     a = artifact.load(ctrl)
     w = np.flatnonzero(np.isfinite(a.controller.value) & (a.controller.input >= 0))[0]

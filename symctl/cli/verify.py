@@ -9,7 +9,7 @@ import click
 
 from .. import artifact
 from ..errors import EXIT_CHECK_FAILED
-from ..verification import verify
+from ..verification import ENGINES, verify
 from ._progress import PhaseProgress
 from .main import EXIT_CODES, cli, handle_errors
 
@@ -18,8 +18,13 @@ from .main import EXIT_CODES, cli, handle_errors
 @click.argument("controller", type=click.Path(dir_okay=False, path_type=str))
 @click.option("--json", "as_json", is_flag=True, help="Print the report as JSON.")
 @click.option("-q", "--quiet", is_flag=True, help="No progress bar.")
+@click.option("--engine", type=click.Choice(ENGINES), default="auto", show_default=True,
+              help="How successors are enumerated: the numba kernels of symctl verify, its "
+                   "plain numpy reference (slow on large files), or auto (numpy on small files, "
+                   "so that numba is not loaded; the kernels otherwise).  Every engine gives the "
+                   "same report.")
 @handle_errors
-def verify_cmd(controller, as_json, quiet):
+def verify_cmd(controller, as_json, quiet, engine):
     """Check CONTROLLER with code independent of the solver: every cell with
     a symbol steers, under its input, into valid cells only (no obstacle, a
     target or a cell with a symbol, inside the domain); for a file marked
@@ -36,10 +41,11 @@ def verify_cmd(controller, as_json, quiet):
     Examples:
       symctl verify artifacts/vehicle.h5
       symctl verify artifacts/vehicle.h5 --json | jq .violation_count
+      symctl verify artifacts/demo.h5 --engine numpy   # the reference enumeration
     """
     art = artifact.load(controller)
     with PhaseProgress(enabled=not quiet) as bar:
-        rep = verify(art, progress=lambda d, t: bar("verify", d, t))
+        rep = verify(art, progress=lambda d, t: bar("verify", d, t), engine=engine)
     if as_json:
         click.echo(json.dumps(dict(rep.as_dict(), file=controller)))
     else:
