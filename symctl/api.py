@@ -1065,7 +1065,7 @@ def insert_obstacle(path, boxes=None, *, states=(), boxes_file=None, mode="stopg
 
 
 # ------------------------------------------------------------------ verification
-def verify(controller, *, progress=None):
+def verify(controller, *, progress=None, engine="auto"):
     """Check a controller with code independent of the solver (``symctl
     verify``): every cell with a symbol steers into valid cells only, and a
     file marked optimal satisfies the Bellman equation; a safety controller
@@ -1078,6 +1078,11 @@ def verify(controller, *, progress=None):
         A controller, or the path of a controller file.
     progress : callable, optional
         ``progress("verify", done, total)``.
+    engine : {"auto", "kernel", "numpy"}
+        How successors are enumerated (``--engine``): the numba kernels of
+        the checker, its plain numpy reference, or ``auto`` (numpy on small
+        files, so that numba is not loaded; the kernels otherwise).  Every
+        engine gives the same report.
 
     Returns
     -------
@@ -1088,7 +1093,7 @@ def verify(controller, *, progress=None):
     from .verification import verify as _verify
 
     c = _controller(controller)
-    rep = _verify(c._art, progress=_progress2(progress, "verify"))
+    rep = _verify(c._art, progress=_progress2(progress, "verify"), engine=engine)
     return Report(dict(rep.as_dict(), file=c.path))
 
 

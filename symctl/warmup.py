@@ -27,6 +27,10 @@ Groups (:data:`GROUPS`):
     the safety game (``objective: safety``): synthesis with explicit
     predecessor lists and with the factored index, an insertion into each,
     and a finite safety game.
+``verify``
+    the independent check of ``symctl verify`` with its kernels
+    (:mod:`symctl.kernels.verify`) on the small box and finite controllers,
+    and on a finite safety controller.
 ``blocks``
     the block kernels of a decomposed synthesis (``--workers``,
     :mod:`symctl.blocks`) on the same two problems cut into two blocks,
@@ -53,7 +57,7 @@ import time
 from .errors import InputError
 
 #: The kernel groups, in the order :func:`warm` runs them.
-GROUPS = ("solver", "insertion", "simulation", "safety", "blocks")
+GROUPS = ("solver", "insertion", "simulation", "safety", "verify", "blocks")
 
 #: Modules that hold numba kernels.
 def _kernel_modules():
@@ -236,6 +240,17 @@ def _safety():
     I.insert(fin, I.obstacle_cells(fin, states=["1"]), "stopgap")
 
 
+def _verify():
+    from .spec import load_spec
+    from .synthesis import synthesize
+    from .verification import verify
+
+    box, fin, _ = _problems()
+    fsafe, _ = synthesize(load_spec(_FINITE_SAFETY, source="symctl.warmup"))
+    for art in (box, fin, fsafe):
+        verify(art, engine="kernel")
+
+
 def _blocks():
     """The block kernels of a decomposed synthesis (:mod:`symctl.blocks`):
     the box and finite systems in two blocks each, every counter type."""
@@ -270,7 +285,7 @@ def _blocks():
 
 
 _RUN = {"solver": _solver, "insertion": _insertion, "simulation": _simulation,
-        "safety": _safety, "blocks": _blocks}
+        "safety": _safety, "verify": _verify, "blocks": _blocks}
 
 
 def warm(groups=None, progress=None):
