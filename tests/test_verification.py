@@ -30,7 +30,7 @@ from symctl import verification as VF
 from symctl.abstraction import BoxAbstraction
 from symctl.artifact import Artifact
 from symctl.errors import InputError
-from symctl.safety import SafetyController, solve_safety
+from symctl.safety import SafetyPolicy, solve_safety
 from symctl.solver import BoxArrays, CsrArrays, solve
 
 
@@ -173,7 +173,7 @@ def test_box_reports_agree(case, seed):
     art.objective, art.safe, art.value_semantics = "safety", safe, "safety"
     assert _same_reports(art).ok
     A = sc.allowed ^ (rng.random(sc.allowed.shape) < 0.1)
-    art.controller = SafetyController(A & safe[:, None])
+    art.controller = SafetyPolicy(A & safe[:, None])
     _same_reports(art)
 
 
@@ -194,7 +194,7 @@ def test_finite_reports_agree(sys, seed):
     art = _csr_art(n, nu, lists, cost, ctrl=sc)
     art.objective, art.safe, art.value_semantics = "safety", safe, "safety"
     assert _same_reports(art).ok
-    art.controller = SafetyController(sc.allowed ^ (rng.random(sc.allowed.shape) < 0.15))
+    art.controller = SafetyPolicy(sc.allowed ^ (rng.random(sc.allowed.shape) < 0.15))
     _same_reports(art)
 
 
