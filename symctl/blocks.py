@@ -1308,8 +1308,10 @@ def write_blocks(path, spec, plan, sts, ex, meta=None, progress=None, infos=None
     summ = {"inputs": int(nu), "winning_cells": 0, "target_cells": 0, "obstacle_cells": 0}
 
     def fill(f):
-        # pieces of one HDF5 chunk: what a worker and the client hold at a time
-        cuts = piece_bounds(N, -(-N // _RAW_CHUNK), _RAW_CHUNK)
+        # pieces of whole HDF5 chunks, about one block's cells each (at most
+        # 2**21 cells: 30 MB): what a worker and the client hold at a time,
+        # in few round trips
+        cuts = piece_bounds(N, max(B, -(-N // (1 << 21))), _RAW_CHUNK)
         for t, (a, z) in enumerate(zip(cuts[:-1], cuts[1:])):
             V = np.full(z - a, np.inf)
             inp = np.full(z - a, -1, dtype=np.int32)

@@ -62,10 +62,19 @@ def cluster(workers=None, scheduler=None, timeout=60.0, connect_timeout=10.0):
             if workers < 1:
                 raise InputError("--workers must be at least 1")
             warm_kernels()
-            cl = distributed.LocalCluster(
-                n_workers=int(workers), threads_per_worker=1, processes=True,
-                dashboard_address=":0", silence_logs=logging.ERROR, memory_limit=0,
-                env={"NUMBA_NUM_THREADS": "1", "OMP_NUM_THREADS": "1"})
+            try:
+                cl = distributed.LocalCluster(
+                    n_workers=int(workers), threads_per_worker=1, processes=True,
+                    dashboard_address=":0", silence_logs=logging.ERROR, memory_limit=0,
+                    env={"NUMBA_NUM_THREADS": "1", "OMP_NUM_THREADS": "1"})
+            except RuntimeError as e:
+                if "failed to start" not in str(e):
+                    raise
+                raise ClusterError(
+                    "the local Dask worker processes failed to start; in a Python script, "
+                    "call symctl under `if __name__ == \"__main__\":` (each worker process "
+                    "imports the script's main module), and a script read from stdin cannot "
+                    "start local workers") from None
             client = distributed.Client(cl)
         else:
             try:
