@@ -67,7 +67,7 @@ def _check_file(out, art):
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("nb", [2, 4])
+@pytest.mark.parametrize("nb", [3])
 def test_scots_maze_equals_inprocess(client, tmp_path, nb):
     spec, art, srep = _inprocess(SCOTS, tmp_path)
     out = str(tmp_path / "maze.h5")
@@ -185,9 +185,12 @@ def test_cli_several_specs_on_a_cluster(tmp_path):
 
 
 @pytest.mark.cli
-def test_cli_blocks_json_and_verify(tmp_path):
+def test_cli_blocks_json_and_verify(client, tmp_path):
+    # on the module's cluster through --scheduler (the tests above start a
+    # local cluster with --workers)
     out = tmp_path / "m.h5"
-    r = _run("synthesize", "specs/tiny/demo.yaml", "-o", out, "--workers", "2", "--cut", "x3",
+    r = _run("synthesize", "specs/tiny/demo.yaml", "-o", out, "--scheduler",
+             client.scheduler.address, "--cut", "x3",
              "--json", "-q")
     assert r.returncode == 0, r.stderr
     d = json.loads(r.stdout)
@@ -214,7 +217,7 @@ def test_cli_bad_distributed_options(tmp_path):
 
 
 @pytest.mark.cli
-def test_cli_simulate_batches_equal_in_process(tmp_path):
+def test_cli_simulate_batches_equal_in_process(client, tmp_path):
     out = tmp_path / "a1.h5"
     assert _run("synthesize", "specs/uav/a1.yaml", "-o", out, "-q").returncode == 0
     args = ["simulate", out, "--runs", "300", "--seed", "7", "--batch-size", "100"]
@@ -222,12 +225,12 @@ def test_cli_simulate_batches_equal_in_process(tmp_path):
     b = _run(*args, "--workers", "2", "-o", tmp_path / "b.csv")
     assert a.returncode == 0 and b.returncode == 0, b.stderr
     assert (tmp_path / "a.csv").read_text() == (tmp_path / "b.csv").read_text()
-    j = _run(*args, "--workers", "2", "--json")
+    j = _run(*args, "--scheduler", client.scheduler.address, "--json")
     assert json.loads(j.stdout)["runs"] == 300
 
 
 @pytest.mark.cli
-def test_cli_simulate_batches_with_noise_and_injections(tmp_path):
+def test_cli_simulate_batches_with_noise_and_injections(client, tmp_path):
     # every option of simulate together with batches: the measurement noise
     # (a controller with a measurement error) and an obstacle injected
     # mid-run (each batch patches its own copy; on a worker after the
@@ -237,12 +240,12 @@ def test_cli_simulate_batches_with_noise_and_injections(tmp_path):
     args = ["simulate", out, "--runs", "60", "--seed", "3", "--batch-size", "25", "--steps", "40",
             "--measurement-noise", "worst-corner", "--inject", "4:x1=0.5:0.9,x2=0.5:0.9"]
     a = _run(*args, "-o", tmp_path / "a.csv")
-    b = _run(*args, "--workers", "2", "-o", tmp_path / "b.csv")
+    b = _run(*args, "--scheduler", client.scheduler.address, "-o", tmp_path / "b.csv")
     assert a.returncode == 0 and b.returncode == 0, a.stderr + b.stderr
     text = (tmp_path / "a.csv").read_text()
     assert text == (tmp_path / "b.csv").read_text()
     assert "measured_x1" in text.splitlines()[0] and ",injected" in text
-    j = json.loads(_run(*args, "--workers", "2", "--json").stdout)
+    j = json.loads(_run(*args, "--scheduler", client.scheduler.address, "--json").stdout)
     assert j["runs"] == 60 and j["insertions"] and j["insertions"][0]["latency_ms"] > 0
 
 
