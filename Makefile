@@ -5,6 +5,7 @@ PY     := $(VENV)/bin/python
 SYMCTL := $(VENV)/bin/symctl
 STAMP  := $(VENV)/.installed
 WARM   := $(VENV)/.kernels-compiled
+WARM_BLOCKS := $(VENV)/.kernels-compiled-blocks
 # the modules that hold numba kernels: numba's cache of each is keyed on its source
 KERNELS := $(wildcard symctl/kernels/*.py) symctl/rowsets.py
 # the test suite on every core (at most 4 workers; each test module on one
@@ -20,13 +21,20 @@ $(STAMP): pyproject.toml
 	touch $(STAMP)
 
 ## compile every numba kernel into numba's cache once, at installation, so
-## that no command compiles on its first run (one progress line per group)
+## that no command compiles on its first run (one progress line per group);
+## the block kernels of the distributed extra (`--workers`, about 25 s) in a
+## step of their own, which `make demo` leaves out
 $(WARM): $(STAMP) $(KERNELS)
 	@echo "symctl: compiling the numba kernels into their cache (once; about 30-60 s)" >&2
-	$(PY) -m symctl.warmup
+	$(PY) -m symctl.warmup --skip blocks
 	touch $(WARM)
 
-install: $(WARM)
+$(WARM_BLOCKS): $(WARM)
+	@echo "symctl: compiling the block kernels of --workers/--blocks (once; about 25 s)" >&2
+	$(PY) -m symctl.warmup blocks
+	touch $(WARM_BLOCKS)
+
+install: $(WARM) $(WARM_BLOCKS)
 
 ## demo: synthesize the small embedded example, then inspect it
 demo: $(WARM)
@@ -34,14 +42,14 @@ demo: $(WARM)
 	$(SYMCTL) info artifacts/demo.h5
 
 ## test: the whole test suite (property tests, soundness sampling, CLI smoke runs)
-test: $(WARM)
+test: $(WARM) $(WARM_BLOCKS)
 	$(PYTEST)
 
-test-fast: $(WARM)
+test-fast: $(WARM) $(WARM_BLOCKS)
 	$(PYTEST) -m "not slow"
 
 ## bench: problem size, time per phase and peak memory of the benchmarks
-bench: $(WARM)
+bench: $(WARM) $(WARM_BLOCKS)
 	$(PY) bench/run.py
 
 ## lint: pyflakes-level checks with ruff (installed into .venv on first use)

@@ -36,9 +36,10 @@ Groups (:data:`GROUPS`):
     :mod:`symctl.blocks`) on the same two problems cut into two blocks,
     with every counter type.
 
-``python -m symctl.warmup [GROUP ...]`` warms the named groups (default: all)
-and prints one line per group to stderr; ``make install`` runs it to fill
-numba's cache.  Long-running commands (``mission-run``, ``simulate
+``python -m symctl.warmup [GROUP ...] [--skip GROUP ...]`` warms the named
+groups (default: all but the skipped ones) and prints one line per group to
+stderr; ``make install`` runs it to fill numba's cache (``make demo`` with
+``--skip blocks``).  Long-running commands (``mission-run``, ``simulate
 --inject``) call :func:`prepare` before their first step: :func:`warm`, and
 the kernel arrays (predecessor index) of their controllers.
 
@@ -386,14 +387,31 @@ def signatures():
 
 
 def main(argv=None):
-    """``python -m symctl.warmup [GROUP ...]``: one line per group on stderr;
-    exit 2 on an unknown group."""
+    """``python -m symctl.warmup [GROUP ...] [--skip GROUP ...]``: one line
+    per group on stderr; exit 2 on an unknown group."""
     args = list(sys.argv[1:] if argv is None else argv)
     if any(a in ("-h", "--help") for a in args):
-        print(f"usage: python -m symctl.warmup [GROUP ...]\n\nLoad, or compile into numba's "
-              f"cache, the kernels of the groups (default: all): {', '.join(GROUPS)}.",
-              file=sys.stderr)
+        print(f"usage: python -m symctl.warmup [GROUP ...] [--skip GROUP ...]\n\nLoad, or "
+              f"compile into numba's cache, the kernels of the groups (default: all but the "
+              f"skipped ones): {', '.join(GROUPS)}.", file=sys.stderr)
         return 0
+    skip = []
+    while "--skip" in args:
+        k = args.index("--skip")
+        if k + 1 >= len(args):
+            print("symctl warm-up: error: --skip needs a group", file=sys.stderr)
+            return 2
+        skip.append(args.pop(k + 1))
+        args.pop(k)
+    bad = [g for g in skip if g not in GROUPS]
+    if bad:
+        print(f"symctl warm-up: error: unknown group {bad[0]!r}; the groups are "
+              f"{', '.join(GROUPS)}", file=sys.stderr)
+        return 2
+    if skip:
+        args = [g for g in (args or GROUPS) if g not in skip]
+        if not args:
+            return 0
     total = time.perf_counter()
 
     def line(group, seconds):

@@ -172,3 +172,20 @@ def test_module_entry_point():
     r = subprocess.run([sys.executable, "-m", "symctl.warmup", "bogus"], cwd=ROOT,
                        capture_output=True, text=True, timeout=600)
     assert r.returncode == 2 and "unknown warm-up group" in r.stderr
+
+
+@pytest.mark.cli
+def test_module_entry_point_skip():
+    # `make demo` warms every group but the block kernels (--skip blocks);
+    # what is skipped is not warmed, an unknown group is an error
+    r = subprocess.run([sys.executable, "-m", "symctl.warmup", "simulation", "insertion",
+                        "--skip", "insertion"], cwd=ROOT, capture_output=True, text=True,
+                       timeout=600)
+    assert r.returncode == 0, r.stderr
+    groups = [ln.split(":")[1].strip() for ln in r.stderr.splitlines()
+              if not ln.startswith("symctl warm-up: done")]
+    assert groups == ["simulation"]
+    for args in (["--skip", "nope"], ["--skip"]):
+        r = subprocess.run([sys.executable, "-m", "symctl.warmup", *args], cwd=ROOT,
+                           capture_output=True, text=True, timeout=600)
+        assert r.returncode == 2 and r.stderr.count("\n") == 1, r.stderr
