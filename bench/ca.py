@@ -21,8 +21,11 @@ RUNS = 7
 PAPER_S = 0.276
 
 
-def register(benchmark, Section, Column, Check, run_child):
-    """Register the benchmark with ``bench/run.py``'s decorator and types."""
+def register(run):
+    """Register the benchmark with ``bench/run.py``'s decorator (``run`` is
+    that module)."""
+    benchmark, Section, Column, Check = run.benchmark, run.Section, run.Column, run.Check
+    run_child, controller_file = run.run_child, run.controller_file
     columns = [Column("what", "case"), Column("median ms", "median_ms", "{:.2f}"),
                Column("min ms", "min_ms", "{:.2f}"), Column("max ms", "max_ms", "{:.2f}"),
                Column("runs", "runs"), Column("paper ms", "paper_ms", "{:.0f}"),
@@ -34,12 +37,11 @@ def register(benchmark, Section, Column, Check, run_child):
         sec = Section("ca", f"mission-run: CA reaction to H_dyn at t208, {RUNS} processes "
                       "(insertion + new trajectory, after the warm-up)", columns, [])
         for t in CONTROLLERS:
-            p = os.path.join(ctx.out_dir, f"uav-{t}.h5")
-            if not os.path.exists(p):
-                r = run_child([ctx.symctl, "synthesize", f"specs/uav/{t}.yaml", "-o", p, "-q"])
-                if r.returncode != 0:
-                    sec.errors.append(f"specs/uav/{t}.yaml: {r.stderr.strip()}")
-                    return sec
+            err = controller_file(ctx, f"specs/uav/{t}.yaml", os.path.join(ctx.out_dir,
+                                                                            f"uav-{t}.h5"))
+            if err:
+                sec.errors.append(err)
+                return sec
         cas, warm = [], []
         for _ in range(RUNS):
             r = run_child([ctx.symctl, "mission-run", SCENARIO])

@@ -211,6 +211,17 @@ class Section:
 BENCHMARKS: list = []
 
 
+
+def controller_file(ctx, spec, out):
+    """Synthesize ``spec`` (a path relative to the repository) into ``out``
+    unless ``out`` exists and is newer than the spec; returns None, or the
+    error message of a failed synthesis."""
+    p = os.path.join(ROOT, spec)
+    if os.path.exists(out) and os.path.getmtime(out) >= os.path.getmtime(p):
+        return None
+    r = run_child([ctx.symctl, "synthesize", spec, "-o", out, "-q"])
+    return None if r.returncode == 0 else f"{spec}: {r.stderr.strip()}"
+
 def benchmark(name: str):
     """Register ``fn(ctx) -> Section`` under ``name`` (``--only NAME``)."""
 
@@ -483,11 +494,10 @@ def bench_insertion(ctx: Context) -> Section:
                 continue
             name = os.path.splitext(os.path.basename(path))[0]
             out = os.path.join(ctx.out_dir, f"bench-{name}.h5")
-            if not os.path.exists(out) or os.path.getmtime(out) < os.path.getmtime(p):
-                r = run_child([ctx.symctl, "synthesize", path, "-o", out, "-q"])
-                if r.returncode != 0:
-                    sec.errors.append(f"{path}: {r.stderr.strip()}")
-                    continue
+            err = controller_file(ctx, path, out)
+            if err:
+                sec.errors.append(err)
+                continue
             from symctl import artifact
             cells = artifact.load(out).n_cells
             for label, box in (("H0", "x1=20:40,x2=0:4"), ("H1", "x1=20:40,x2=0:8,x4=12:18")):
@@ -601,12 +611,10 @@ def bench_verify(ctx: Context) -> Section:
     for path, heavy in cases:
         name = BenchSpec(path).name
         out = os.path.join(ctx.out_dir, f"bench-{name}.h5")
-        if not os.path.exists(out) or os.path.getmtime(out) < os.path.getmtime(
-                os.path.join(ROOT, path)):
-            r = run_child([ctx.symctl, "synthesize", path, "-o", out, "-q"])
-            if r.returncode != 0:
-                sec.errors.append(f"{path}: {r.stderr.strip()}")
-                continue
+        err = controller_file(ctx, path, out)
+        if err:
+            sec.errors.append(err)
+            continue
         r = run_child([ctx.symctl, "verify", out, "--json", "-q"])
         if r.returncode != 0:
             sec.errors.append(f"verify {out}: exit {r.returncode}: {r.stderr.strip()}")
@@ -671,11 +679,10 @@ def bench_mission(ctx: Context) -> Section:
     names = ["a1", "a2", "a3", "a4", "base"]
     paths = {t: os.path.join(ctx.out_dir, f"uav-{t}.h5") for t in names + ["base1", "base2"]}
     for t, p in paths.items():
-        if not os.path.exists(p):
-            r = run_child([ctx.symctl, "synthesize", f"specs/uav/{t}.yaml", "-o", p, "-q"])
-            if r.returncode != 0:
-                sec.errors.append(f"specs/uav/{t}.yaml: {r.stderr.strip()}")
-                return sec
+        err = controller_file(ctx, f"specs/uav/{t}.yaml", p)
+        if err:
+            sec.errors.append(err)
+            return sec
     named = {t: artifact.load(paths[t]) for t in names}
     specs = {t: load_spec(a.spec_text) for t, a in named.items()}
     x0 = winning_starts(named["a3"], 1, seed=3)
@@ -711,7 +718,7 @@ import scots  # noqa: E402,F401  (registers itself with ``run.benchmark``)
 import solver  # noqa: E402,F401  (registers itself with ``run.benchmark``)
 import startup  # noqa: E402,F401  (registers itself with ``run.benchmark``)
 
-ca.register(benchmark, Section, Column, Check, run_child)
+ca.register(sys.modules[__name__])
 dist_bench.register(sys.modules[__name__])
 
 
