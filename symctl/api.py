@@ -941,10 +941,6 @@ def synthesize_files(specs, output, *, workers=None, scheduler=None, client=None
         from .blocks import parse_cut
 
         for i, s in enumerate(loaded):
-            if getattr(s, "objective", "reach-avoid") == "safety":
-                raise InputError(f"{s.source or s.name}: objective: safety is not solved in "
-                                 "blocks yet; synthesize it in one process (without --blocks; "
-                                 "several specs on --workers run one task each)")
             if cut is not None:
                 if s.kind != "ode":
                     raise InputError(f"{s.source or s.name}: --cut applies to grids (kind: ode)")

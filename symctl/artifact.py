@@ -278,7 +278,9 @@ def _write(f, a: Artifact):
     _ds(c, "value", a.controller.value, compress=False)
     _ds(c, "input", a.controller.input.astype(_input_dtype(a.n_inputs)))
     if a.safety:
-        _ds(c, "allowed", pack_allowed(a.controller.allowed))
+        # (a Deferred ``allowed`` is in the packed layout, filled later)
+        allowed = a.controller.allowed
+        _ds(c, "allowed", allowed if isinstance(allowed, Deferred) else pack_allowed(allowed))
     h = f.create_group("history")
     h.attrs["insertions"] = json.dumps(a.history, default=_json_default)
     # the attributes' own checksum (variable-length strings live in HDF5's

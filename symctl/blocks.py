@@ -468,13 +468,15 @@ class BlockState:
         return loc[ok], ok
 
 
-def _box_block(spec, plan, b):
-    """Set up block ``b`` of a grid: local abstraction, window (internal
-    layout of the box solver), codes, counters, and the window's targets
-    finalized (:func:`symctl.kernels.blocks.box_start`)."""
+def _box_geometry(spec, plan, b):
+    """What every block of a grid computes first, whatever the objective:
+    the block's classes (their boxes and costs), its window (the halo its
+    successor boxes reach, internal order of the box solver), the window's
+    obstacle cells and the owners of its halo cells.  Returns a
+    ``types.SimpleNamespace`` of these (names as in :func:`_box_block`)."""
+    import types
+
     from .kernels import blocks as KBk
-    from .kernels import boxsolve as KS
-    from .kernels import inverse as KI
 
     grid = Grid.from_states(spec.states)
     d = grid.ndim
@@ -588,6 +590,28 @@ def _box_block(spec, plan, b):
     if len(senders) > 255 - KBk.HALO:
         raise InputError(f"block {b} has {len(senders)} neighbours; at most {255 - KBk.HALO}: "
                          "cut into fewer blocks")
+    return types.SimpleNamespace(**{k: v for k, v in locals().items()
+                                    if k not in ("spec", "plan", "b", "types", "KBk")})
+
+
+def _box_block(spec, plan, b):
+    """Set up block ``b`` of a grid: local abstraction, window (internal
+    layout of the box solver), codes, counters, and the window's targets
+    finalized (:func:`symctl.kernels.blocks.box_start`)."""
+    from .kernels import blocks as KBk
+    from .kernels import boxsolve as KS
+    from .kernels import inverse as KI
+
+    g = _box_geometry(spec, plan, b)
+    (grid, d, counts, per, U, nu, radius, lo, hi, dep, trans, perm, dep_mask, gcoords, off, ext,
+     valid, wlo, wn, wper, blo, bhi, istr, Nw, cls_coords, nc, l_off, l_ext, l_valid, cmask,
+     ccoords, cost, l_cost, ccls, st, senders, tgt, target_bits, obs) = (
+        getattr(g, k) for k in (
+            "grid", "d", "counts", "per", "U", "nu", "radius", "lo", "hi", "dep", "trans",
+            "perm", "dep_mask", "gcoords", "off", "ext", "valid", "wlo", "wn", "wper", "blo",
+            "bhi", "istr", "Nw", "cls_coords", "nc", "l_off", "l_ext", "l_valid", "cmask",
+            "ccoords", "cost", "l_cost", "ccls", "st", "senders", "tgt", "target_bits", "obs"))
+    del g
     # the box solver's tables on the window
     counts_w = wn.astype(np.int64)
     off_n, ext_n, vol = KS.box_tables(counts_w, wper, dep_mask, cls_coords, l_off, l_ext, l_valid)
@@ -651,8 +675,12 @@ def _counter_type(vmax):
     return np.int64
 
 
-def _csr_block(spec, plan, b):
-    """Set up block ``b`` of a finite system: local successor lists."""
+def _csr_window(spec, plan, b):
+    """The window of block ``b`` of a finite system: ``(lo, hi, Mb, gids,
+    lptr, lsucc, pred_ptr, pred_x, senders, slot, owner)`` (the block's
+    states ``lo <= x < hi``, ``Mb`` of them, first in ``gids``; local
+    successor lists; predecessors of each window state per input, block
+    states only; the blocks that own the halo)."""
     from .kernels import blocks as KBk
 
     nu = spec.n_inputs
@@ -667,7 +695,6 @@ def _csr_block(spec, plan, b):
     Nw = gids.shape[0]
     inb = (gsucc >= lo) & (gsucc < hi)
     lsucc = np.where(inb, gsucc - lo, Mb + np.searchsorted(outside, gsucc))
-    cost = np.asarray(spec.cost[lo * nu:hi * nu], dtype=np.float64)
     # predecessors of each window cell under each input (block states only)
     lens = np.diff(lptr)
     pair = np.repeat(np.arange(Mb * nu, dtype=np.int64), lens)
@@ -676,10 +703,6 @@ def _csr_block(spec, plan, b):
     pred_x = (pair // nu)[order]
     pred_ptr = np.zeros(Nw * nu + 1, dtype=np.int64)
     np.cumsum(np.bincount(key, minlength=Nw * nu), out=pred_ptr[1:])
-    tg = np.asarray(spec.targets, bool)[gids]
-    ob = np.asarray(spec.obstacles, bool)[gids]
-    raw_tgt = np.packbits(tg)
-    tg &= ~ob
     owner = np.searchsorted(np.asarray(plan.bounds[0][1:]), gids, side="right")
     senders = sorted(int(v) for v in np.unique(owner[Mb:]))
     slot = np.zeros(plan.n_blocks, dtype=np.int64)
@@ -687,6 +710,23 @@ def _csr_block(spec, plan, b):
     if len(senders) > 255 - KBk.HALO:
         raise InputError(f"block {b} has {len(senders)} neighbours; at most {255 - KBk.HALO}: "
                          "cut into fewer blocks")
+    return lo, hi, Mb, gids, lptr, lsucc, pred_ptr, pred_x, senders, slot, owner
+
+
+def _csr_block(spec, plan, b):
+    """Set up block ``b`` of a finite system: local successor lists."""
+    from .kernels import blocks as KBk
+
+    lo, hi, Mb, gids, lptr, lsucc, pred_ptr, pred_x, senders, slot, owner = _csr_window(
+        spec, plan, b)
+    nu = spec.n_inputs
+    Nw = gids.shape[0]
+    lens = np.diff(lptr)
+    cost = np.asarray(spec.cost[lo * nu:hi * nu], dtype=np.float64)
+    tg = np.asarray(spec.targets, bool)[gids]
+    ob = np.asarray(spec.obstacles, bool)[gids]
+    raw_tgt = np.packbits(tg)
+    tg &= ~ob
     st = np.full(Nw, KBk.INNER, dtype=np.uint8)
     st[Mb:] = (KBk.HALO + slot[owner[Mb:]]).astype(np.uint8)
     st[ob] = KBk.OBSTACLE
@@ -712,10 +752,23 @@ def _connect(st, windows):
     (``st.sendto[n] = (own window indices sorted, theirs)``)."""
     from .kernels import blocks as KBk
 
-    plan, w = st.plan, st.window
+    for n, own, theirs in send_pairs(st.plan, st.window, st.b, windows,
+                                     [int(i) for i in st.S[21]] if st.kind == "ode" else None):
+        solve = (st.st[own] == KBk.INNER) | (st.st[own] == KBk.EDGE)
+        own, theirs = own[solve], theirs[solve]
+        if own.shape[0]:
+            st.st[own] = KBk.EDGE
+            st.sendto[n] = (own, theirs)
+
+
+def send_pairs(plan, w, b, windows, perm=None):
+    """The cells of block ``b`` (window ``w``) that lie in another block's
+    window: yields ``(n, own, theirs)`` per such block ``n``, ``own`` their
+    indices in ``w`` (sorted, int64) and ``theirs`` in ``windows[n]``.
+    ``perm``: the internal order of the dimensions (grids)."""
     B = plan.n_blocks
     for n in range(B):
-        if n == st.b:
+        if n == b:
             continue
         wn_ = windows[n]
         if plan.kind == "finite":
@@ -742,16 +795,10 @@ def _connect(st, windows):
                 their_d.append(ti[ok] * wn_.istr[i])
             if not all(len(o) for o in own_d):
                 continue
-            perm = [int(i) for i in st.S[21]]
             own = _outer_sum([own_d[i] for i in perm])
             theirs = _outer_sum([their_d[i] for i in perm])
         order = np.argsort(own, kind="stable")
-        own, theirs = own[order], theirs[order]
-        solve = (st.st[own] == KBk.INNER) | (st.st[own] == KBk.EDGE)
-        own, theirs = own[solve], theirs[solve]
-        if own.shape[0]:
-            st.st[own] = KBk.EDGE
-            st.sendto[n] = (own, theirs)
+        yield n, own[order], theirs[order]
 
 
 KB_N_STATS = 7
@@ -1298,14 +1345,50 @@ def write_blocks(path, spec, plan, sts, ex, meta=None, progress=None, infos=None
     else:
         ab, nu = None, spec.n_inputs
         system = CsrArrays.from_spec(spec)
+    safety = getattr(spec, "objective", "reach-avoid") == "safety"
+    if safety:
+        # the permissive sets, packed as /controller/allowed stores them
+        import types
+
+        ctrl = types.SimpleNamespace(value=Deferred((N,), np.float64),
+                                     input=Deferred((N,), np.int32),
+                                     allowed=Deferred((N, -(-nu // 8)), np.uint8))
+        extra = dict(objective="safety", safe=Deferred((N,), bool), value_semantics="safety")
+    else:
+        ctrl = Policy(Deferred((N,), np.float64), Deferred((N,), np.int32))
+        extra = {}
     art = Artifact(kind=spec.kind, name=spec.name, spec_text=spec.text, abstraction=ab,
                    system=system, state_names=tuple(spec.state_names),
                    input_names=tuple(spec.input_names), target=Deferred((N,), bool),
-                   obstacle=Deferred((N,), bool),
-                   controller=Policy(Deferred((N,), np.float64), Deferred((N,), np.int32)),
-                   meta=dict(meta or {}))
+                   obstacle=Deferred((N,), bool), controller=ctrl, meta=dict(meta or {}),
+                   **extra)
 
     summ = {"inputs": int(nu), "winning_cells": 0, "target_cells": 0, "obstacle_cells": 0}
+    if safety:
+        summ.update(safe_cells=0, allowed_pairs=0)
+
+    def safety_piece(f, a, z):
+        from . import blocks_safety as BS
+        from .artifact import pack_allowed
+
+        al = np.zeros((z - a, nu), dtype=bool)
+        sf = np.zeros(z - a, dtype=bool)
+        obs = np.zeros(z - a, dtype=bool)
+        for pos, al_, sf_, ob_ in ex.gather([ex.submit(BS.block_piece, s, a, z) for s in sts]):
+            al[pos], sf[pos], obs[pos] = al_, sf_, ob_
+        win = al.any(axis=1)
+        inp = np.argmax(al, axis=1).astype(np.int32)
+        inp[~win] = -1
+        f["controller/value"][a:z] = np.where(win, 0.0, np.inf)
+        f["controller/input"][a:z] = inp.astype(f["controller/input"].dtype)
+        f["controller/allowed"][a:z] = pack_allowed(al)
+        f["sets/target"][a:z] = np.zeros(z - a, dtype=np.uint8)
+        f["sets/safe"][a:z] = sf.astype(np.uint8)
+        f["sets/obstacle"][a:z] = obs.astype(np.uint8)
+        summ["winning_cells"] += int(win.sum())
+        summ["obstacle_cells"] += int(obs.sum())
+        summ["safe_cells"] += int((sf & ~obs).sum())
+        summ["allowed_pairs"] += int(al.sum())
 
     def fill(f):
         # pieces of whole HDF5 chunks, about one block's cells each (at most
@@ -1313,6 +1396,11 @@ def write_blocks(path, spec, plan, sts, ex, meta=None, progress=None, infos=None
         # in few round trips
         cuts = piece_bounds(N, max(B, -(-N // (1 << 21))), _RAW_CHUNK)
         for t, (a, z) in enumerate(zip(cuts[:-1], cuts[1:])):
+            if safety:
+                safety_piece(f, a, z)
+                if progress:
+                    progress(z, N)
+                continue
             V = np.full(z - a, np.inf)
             inp = np.full(z - a, -1, dtype=np.int32)
             tgt = np.zeros(z - a, dtype=bool)

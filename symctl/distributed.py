@@ -177,8 +177,14 @@ def synthesize_blocks(spec, client, output, n_blocks=None, cut=None, progress=No
         kw = {"pure": False, "keys": True, "worker_of": place}
     cb = (lambda r, ch: progress("rounds", r, None)) if progress else None
     what = f"{spec.name}: distributed synthesis"
+    safety = getattr(spec, "objective", "reach-avoid") == "safety"
     try:
-        sts, infos, rr = BL.run_rounds(spec.text, plan, ex, progress=cb, submit_kw=kw)
+        if safety:
+            from . import blocks_safety as BS
+
+            sts, infos, rr = BS.run_rounds(spec.text, plan, ex, progress=cb, submit_kw=kw)
+        else:
+            sts, infos, rr = BL.run_rounds(spec.text, plan, ex, progress=cb, submit_kw=kw)
         t1 = time.perf_counter()
         wcb = (lambda done, total: progress("write", done, total)) if progress else None
         summ = BL.write_blocks(output, spec, plan, sts, ex,
@@ -200,6 +206,9 @@ def synthesize_blocks(spec, client, output, n_blocks=None, cut=None, progress=No
            "seconds": {"solve": round(t1 - t0, 6), "write": round(t2 - t1, 6)},
            "workers": workers, "worker_peak_rss_mb": peaks,
            "client_peak_rss_mb": round(_peak_rss_kib() / 1024, 1), "distributed": rr.as_dict()}
+    if safety:
+        rep = {"objective": "safety", **rep, "safe_cells": summ["safe_cells"],
+               "allowed_pairs": summ["allowed_pairs"]}
     return rep
 
 

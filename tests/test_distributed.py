@@ -328,7 +328,53 @@ def test_api_simulate_batches_on_the_cluster(client, tmp_path):
         symctl.simulate(p, [0.5, 0.5, 0.5], batch_size=4)
 
 
-def test_safety_specs_are_refused_in_blocks(tmp_path):
-    r = _run("synthesize", "specs/tiny/dcdc-small.yaml", "-o", tmp_path / "s.h5", "--blocks", "2")
-    assert r.returncode == 2 and r.stderr.count("\n") == 1 and "safety" in r.stderr, r.stderr
-    assert not list(tmp_path.iterdir())
+def _datasets(path):
+    import h5py
+
+    out = {}
+    with h5py.File(path, "r") as f:
+        f.visititems(lambda k, v: out.__setitem__(k, v[()]) if isinstance(v, h5py.Dataset)
+                     else None)
+    return out
+
+
+def _same_datasets(a, b):
+    got, want = _datasets(a), _datasets(b)
+    assert sorted(got) == sorted(want)
+    for k in want:
+        np.testing.assert_array_equal(got[k], want[k], err_msg=k)
+
+
+def test_safety_game_on_the_cluster(client, tmp_path):
+    # the permissive controller of a safety game, solved in blocks on the
+    # workers: the same file datasets as in-process, bit for bit
+    spec, art, srep = _inprocess(os.path.join(ROOT, "specs", "tiny", "dcdc-small.yaml"), tmp_path)
+    ref = str(tmp_path / "ref.h5")
+    artifact.save(ref, art)
+    out = str(tmp_path / "dcdc.h5")
+    d = SD.synthesize_blocks(spec, client, out, n_blocks=3)
+    _same_datasets(out, ref)
+    want = srep.as_dict()
+    for k in ("objective", "winning_cells", "safe_cells", "allowed_pairs", "transitions"):
+        assert d[k] == want[k], k
+    r = d["distributed"]
+    assert r["blocks"] == 3 and r["rounds"] > 1 and r["cells_exchanged"] > 0
+    got = artifact.load(out)
+    assert np.array_equal(got.controller.allowed, art.controller.allowed)
+    assert verify(got).ok
+
+
+@pytest.mark.cli
+def test_cli_safety_game_in_blocks(tmp_path):
+    a, b = tmp_path / "blocks.h5", tmp_path / "ref.h5"
+    r = _run("synthesize", "specs/tiny/dcdc-small.yaml", "-o", a, "--blocks", "3", "--json")
+    assert r.returncode == 0, r.stderr
+    d = json.loads(r.stdout)
+    r = _run("synthesize", "specs/tiny/dcdc-small.yaml", "-o", b, "--json")
+    assert r.returncode == 0, r.stderr
+    ref = json.loads(r.stdout)
+    assert d["distributed"]["blocks"] == 3
+    for k in ("objective", "winning_cells", "safe_cells", "allowed_pairs", "obstacle_cells"):
+        assert d[k] == ref[k], k
+    _same_datasets(a, b)
+    assert _run("verify", a, "-q").returncode == 0

@@ -1,0 +1,332 @@
+"""Safety games (``objective: safety``) solved in blocks.
+
+The safety operator ``S(W) = {x in Safe : exists u valid, F(x, u) ⊆ W}`` is
+monotone; its greatest fixpoint ``W*`` is the in-process winning set
+(:func:`symctl.safety.solve_safety`).  Each block holds its window (block
+cells and halo, :func:`symctl.blocks._box_geometry` /
+:func:`symctl.blocks._csr_window`) with the halo's membership held fixed:
+halo cells start alive where safe (not obstacle) and are only ever removed
+by messages from their owner.  A round runs the in-process kernel
+(:func:`symctl.kernels.safety.invariance_csr`, over explicit predecessor
+lists of the block's own pairs) to the window's local fixpoint, seeded with
+the halo cells removed since the last round, and sends the block cells it
+removed that lie in other blocks' windows.  The rounds end when no block
+sends a cell.
+
+The sets only shrink and always contain ``W*`` (by induction: a cell of
+``W*`` keeps an input whose successors are all in ``W*``, hence alive), and
+after a round without messages every block is at a local fixpoint whose halo
+agrees with the owners: the union is a fixpoint of ``S`` containing ``W*``,
+hence ``W*``.  The permissive sets ``allowed(x, u) = valid(x, u) and F(x, u)
+⊆ W*`` are what the kernel leaves on the block's pairs (a pair is dropped
+as soon as one successor is removed), with the final halo membership.
+``docs/distributed.md`` states the argument.
+
+The round loop takes the executors of :mod:`symctl.blocks`
+(:class:`~symctl.blocks.LocalExecutor`, a ``dask.distributed.Client``).
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from .blocks import (BlockState, RoundReport, Window, _csr_window, _kw, _spec, boundary_cells,
+                     send_pairs)
+from .errors import SynthesisError
+from .sets import region_mask
+
+_I32 = np.zeros(0, dtype=np.int32)
+_I64 = np.zeros(0, dtype=np.int64)
+
+
+class SafetyBlock:
+    """One block of a safety game (lives on a worker, kept from round to
+    round; the round tasks update it in place and return it).
+
+    Attributes
+    ----------
+    window : Window
+    cells : ndarray (M,) int64
+        The window indices of the block's own cells.
+    preds : (ndarray (Nw * nu + 1,) int64, ndarray (T,) int32)
+        Predecessor lists of the block's available pairs over the window.
+    allowed : ndarray (Nw * nu,) uint8
+        The block's pairs still allowed (0 on halo cells).
+    win : ndarray (Nw,) uint8
+        The window's membership (halo: as the owners last told).
+    told : ndarray (Nw,) bool
+        What the other blocks hold of the block's cells (to send removals once).
+    """
+
+    block_local = BlockState.block_local
+
+    def __init__(self, **kw):
+        self.__dict__.update(kw)
+        self.rounds = 0
+        self.outs = {}
+        self.rinfo = {}
+        self.sendto = {}
+        self.seconds = 0.0
+        self.removed = 0
+        self.received_cells = 0
+        self.received_bytes = 0
+
+    def __sizeof__(self):
+        tot = sum(v.nbytes for v in self.__dict__.values() if isinstance(v, np.ndarray))
+        return int(tot + sum(a.nbytes for a in self.preds)) + 1024
+
+
+def _box_safety_block(spec, plan, b):
+    from .blocks import _box_geometry
+    from .kernels import safety as K
+
+    g = _box_geometry(spec, plan, b)
+    d, wn, wper, perm, istr = g.d, g.wn, g.wper, g.perm, g.istr
+    Nw, nu = int(g.Nw), int(g.nu)
+    safe_raw = g.internal(region_mask(g.grid, spec.safe, True, margin=g.z, index=g.wg))
+    safe = safe_raw & ~g.obs
+    # window indices per cell, in the internal order of the window
+    mesh = np.meshgrid(*[np.arange(wn[i]) for i in perm], indexing="ij")
+    cellco = np.empty((Nw, d), dtype=np.int32)
+    for a, i in enumerate(perm):
+        cellco[:, i] = mesh[a].reshape(-1)
+    del mesh
+    # the local class of each cell (the window's sub-grid of the dimensions the dynamics read)
+    cls_of = (cellco.astype(np.int64) * g.cstr[None, :]).sum(axis=1).astype(np.int32)
+    inblock = g.inblock
+    counts_w = wn.astype(np.int64)
+    allowed = np.empty(Nw * nu, dtype=np.uint8)
+    K.box_available(counts_w, wper, cellco, cls_of, g.l_off, g.l_ext, g.l_valid,
+                    (safe & inblock).astype(np.uint8), allowed)
+    preds = K.box_predecessors(counts_w, wper, istr.astype(np.int64), cellco, cls_of, g.l_off,
+                               g.l_ext, allowed)
+    win_ = Window("ode", tuple(int(v) for v in g.wlo), tuple(int(v) for v in wn),
+                  tuple(int(v) for v in wper), tuple(int(v) for v in g.blo),
+                  tuple(int(v) for v in g.bhi), tuple(int(v) for v in g.lo),
+                  tuple(int(v) for v in g.hi), tuple(int(v) for v in istr))
+    classes = {"gcoords": g.gcoords, "off_lo": g.off, "ext": g.ext, "valid": g.valid,
+               "ccoords": g.ccoords, "cost": g.cost, "any_valid": bool(g.valid.any()),
+               "dep_mask": g.dep_mask.astype(bool), "cost_mask": g.cmask, "radius": g.radius,
+               "transitions": _box_transitions(g)}
+    return dict(window=win_, kind="ode", nu=nu, cells=np.flatnonzero(inblock), preds=preds,
+                allowed=allowed, safe=safe, safe_raw=safe_raw, obstacle=g.obs,
+                senders=tuple(g.senders), classes=classes, perm=[int(i) for i in perm],
+                n_cells=int(np.prod(g.hi - g.lo)))
+
+
+def _box_transitions(g):
+    """Transitions of the block's cells (as synthesis.count_transitions
+    counts them; the formula of :func:`symctl.blocks._box_block`)."""
+    o64, e64 = g.off.astype(np.int64), g.ext.astype(np.int64)
+    ok = np.ones(g.off.shape[:2], dtype=np.int64) * g.valid
+    for i in range(g.d):
+        if g.per[i]:
+            nn = 1 if g.dep_mask[i] else int(g.hi[i] - g.lo[i])
+        elif g.dep_mask[i]:
+            c = g.gcoords[:, i][:, None]
+            nn = ((c + o64[..., i] >= 0) & (c + o64[..., i] + e64[..., i] <= g.counts[i]))
+        else:
+            a_ = np.maximum(g.lo[i], -o64[..., i])
+            z_ = np.minimum(g.hi[i], g.counts[i] - o64[..., i] - e64[..., i] + 1)
+            nn = np.clip(z_ - a_, 0, None)
+        ok = ok * nn
+    return int((ok * np.prod(e64, axis=2)).sum())
+
+
+def _csr_safety_block(spec, plan, b):
+    lo, hi, Mb, gids, lptr, lsucc, pred_ptr, pred_x, senders, _, _ = _csr_window(spec, plan, b)
+    nu = spec.n_inputs
+    Nw = gids.shape[0]
+    safe_raw = np.asarray(spec.safe, bool)[gids]
+    obs = np.asarray(spec.obstacles, bool)[gids]
+    safe = safe_raw & ~obs
+    allowed = np.zeros(Nw * nu, dtype=np.uint8)
+    lens = np.diff(lptr).reshape(Mb, nu)
+    allowed[:Mb * nu] = ((lens > 0) & safe[:Mb, None]).reshape(-1)
+    return dict(window=Window("finite", lo=(lo,), hi=(hi,), gids=gids), kind="finite", nu=nu,
+                cells=np.arange(Mb, dtype=np.int64),
+                preds=(pred_ptr, pred_x.astype(np.int32)), allowed=allowed, safe=safe,
+                safe_raw=safe_raw, obstacle=obs, senders=tuple(senders),
+                classes={"transitions": int(lptr[-1]), "any_valid": True}, perm=None,
+                n_cells=Mb)
+
+
+# ------------------------------------------------ task functions (picklable)
+def start_block(spec_text, plan, b):
+    """Build block ``b`` of a safety game: its window, the available pairs
+    of its cells and their predecessor lists."""
+    t0 = time.perf_counter()
+    spec = _spec(spec_text)
+    kw = (_box_safety_block if plan.kind == "ode" else _csr_safety_block)(spec, plan, b)
+    st = SafetyBlock(b=b, plan=plan, **kw)
+    inb = np.zeros(st.safe.shape[0], dtype=bool)
+    inb[st.cells] = True
+    # block cells: alive while they have an allowed pair; halo: while safe
+    st.win = np.where(inb, st.allowed.reshape(-1, st.nu).any(axis=1), st.safe).astype(np.uint8)
+    st.told = st.safe.copy()  # what the neighbours start with
+    st.start_seconds = time.perf_counter() - t0
+    return st
+
+
+def start_info(st):
+    """What the driver needs of a block after its start (small)."""
+    return {"b": st.b, "window": st.window, "cells": st.n_cells,
+            "window_cells": int(st.win.shape[0]), "any_valid": st.classes["any_valid"],
+            "transitions": st.classes["transitions"], "radius": st.classes.get("radius"),
+            "senders": st.senders, "bytes": st.__sizeof__(), "seconds": st.start_seconds}
+
+
+def step_block(st, r, windows, *msgs):
+    """Round ``r`` of block ``st``: remove the halo cells its owners removed
+    (the messages of round ``r - 1``, :func:`outbox`), shrink the window to
+    its local fixpoint, keep the removed cells to send.  ``windows``: every
+    block's window, in round 1.  Returns ``st`` (updated in place)."""
+    if r in st.outs:  # (a task that runs again after a lost result finds it done)
+        return st
+    from .kernels import safety as K
+
+    t0 = time.perf_counter()
+    if r == 1:
+        for n, own, theirs in send_pairs(st.plan, st.window, st.b, windows, st.perm):
+            if own.shape[0]:
+                st.sendto[n] = (own, theirs)
+        seeds = np.flatnonzero(st.win == 0).astype(np.int64)
+    else:
+        parts = [m for m in msgs if m.shape[0]]
+        for m in msgs:
+            st.received_cells += int(m.shape[0])
+            st.received_bytes += int(m.nbytes) + 16
+        seeds = np.concatenate(parts).astype(np.int64) if parts else _I64
+    prog = np.zeros(1, dtype=np.int64)
+    work = 0
+    if seeds.shape[0]:
+        ptr, px = st.preds
+        work = int(K.invariance_csr(ptr, px, st.nu, st.allowed, seeds, st.win, prog))
+    outs = {}
+    sent = 0
+    for n, (own, theirs) in st.sendto.items():
+        gone = st.told[own] & (st.win[own] == 0)
+        outs[n] = theirs[gone].astype(np.int32)
+        sent += int(gone.sum())
+    for own, _ in st.sendto.values():
+        st.told[own] = st.win[own].astype(bool)
+    st.outs[r] = outs
+    st.rounds += 1
+    dt = time.perf_counter() - t0
+    st.seconds += dt
+    st.removed += work
+    st.rinfo[r] = {"b": st.b, "round": r, "sent": sent, "work": work, "seconds": dt,
+                   "received": int(seeds.shape[0]) if r > 1 else 0,
+                   "rx_bytes": st.received_bytes, "rx_cells": st.received_cells,
+                   "total_seconds": st.seconds}
+    return st
+
+
+def outbox(st, r, n):
+    """The cells of ``n``'s window that block ``st`` removed in round ``r``:
+    (K,) int32 window indices of ``n``."""
+    return st.outs[r].get(n, _I32)
+
+
+def round_info(st, r):
+    """The statistics of round ``r`` of block ``st`` (small)."""
+    return st.rinfo[r]
+
+
+def block_piece(st, a, z):
+    """The block's results on the global cells ``a <= id < z``: (positions
+    relative to ``a``, allowed (K, nu) bool, safe (K,) bool, obstacle (K,)
+    bool)."""
+    if st.kind == "finite":
+        lo, hi = st.window.lo[0], st.window.hi[0]
+        a2, z2 = max(a, lo), min(z, hi)
+        if z2 <= a2:
+            return _I64, np.zeros((0, st.nu), bool), np.zeros(0, bool), np.zeros(0, bool)
+        cells = np.arange(a2 - lo, z2 - lo, dtype=np.int64)
+        gid = cells + lo
+    else:
+        gid = np.arange(a, z, dtype=np.int64)
+        gco = np.array(np.unravel_index(gid, st.plan.counts))
+        cells, ok = st.block_local(gco)
+        gid = gid[ok]
+        del gco
+    allowed = st.allowed.reshape(-1, st.nu)[cells].astype(bool)
+    return gid - a, allowed, st.safe_raw[cells], st.obstacle[cells]
+
+
+# ------------------------------------------------------------------ the loop
+def run_rounds(spec_text, plan, ex, progress=None, submit_kw=None):
+    """Solve the safety game of ``plan``'s blocks round by round until no
+    block removes a cell that another block's window holds.
+
+    Parameters and returns as :func:`symctl.blocks.run_rounds` (no
+    schedule: every round runs each block to its local fixpoint).
+    """
+    kw = dict(submit_kw or {})
+    place = kw.pop("worker_of", None)
+    B = plan.n_blocks
+
+    def sub(fn, what, b, *args):
+        k = _kw(kw, what, b)
+        if what == "start" and place is not None:
+            k.update(place(b))
+        return ex.submit(fn, *args, **k)
+
+    t0 = time.perf_counter()
+    sts = [sub(start_block, "start", b, spec_text, plan, b) for b in range(B)]
+    infos = ex.gather([sub(start_info, "info", b, s) for b, s in enumerate(sts)])
+    t_start = time.perf_counter() - t0
+    if plan.kind == "ode" and not any(i["any_valid"] for i in infos):
+        raise SynthesisError("the dynamics are not finite at any cell and input: check the "
+                             "dynamics expressions")
+    windows = [i["window"] for i in infos]
+    bcells, senders = boundary_cells(plan, windows)
+    receivers = [[n for n in range(B) if b in senders[n]] for b in range(B)]
+    outs = {}
+    per_round = []
+    r = 0
+    while True:
+        r += 1
+        for n in range(B):
+            msgs = [outs[(c, n)] for c in senders[n]] if r > 1 else []
+            sts[n] = sub(step_block, "step", n, sts[n], r, windows if r == 1 else None, *msgs)
+        outs = {(b, n): sub(outbox, "outbox", b, sts[b], r, n)
+                for b in range(B) for n in receivers[b]}
+        got = ex.gather([sub(round_info, "info", b, sts[b], r) for b in range(B)])
+        sent = sum(g["sent"] for g in got)
+        per_round.append({"round": r, "work": [g["work"] for g in got], "sent": sent,
+                          "seconds": [round(g["seconds"], 4) for g in got]})
+        if progress:
+            progress(r, sent)
+        if not sent:
+            break
+    rep = RoundReport(
+        blocks=B, cut=plan.describe(), transitions=int(sum(i["transitions"] for i in infos)),
+        rounds=r, boundary_cells=bcells,
+        bytes_exchanged=int(sum(g["rx_bytes"] for g in got)),
+        cells_exchanged=int(sum(g["rx_cells"] for g in got)),
+        window_cells=int(sum(i["window_cells"] for i in infos)),
+        cells=int(sum(i["cells"] for i in infos)),
+        work={"total": int(sum(sum(p["work"]) for p in per_round)),
+              "removed_cells": int(sum(sum(p["work"]) for p in per_round)),
+              "block_seconds": [round(float(g["total_seconds"]), 3) for g in got],
+              "start_seconds": round(t_start, 3),
+              "rounds_seconds": round(time.perf_counter() - t0 - t_start, 3)},
+        per_round=per_round, waits=[[] for _ in range(B)])
+    return sts, infos, rep
+
+
+def gather_controller(plan, sts, ex):
+    """The whole permissive controller, assembled on the caller (tests):
+    (allowed (N, nu) bool, safe (N,) bool, obstacle (N,) bool)."""
+    N = int(np.prod(plan.counts))
+    parts = ex.gather([ex.submit(block_piece, s, 0, N) for s in sts])
+    nu = parts[0][1].shape[1]
+    allowed = np.zeros((N, nu), dtype=bool)
+    safe = np.zeros(N, dtype=bool)
+    obs = np.zeros(N, dtype=bool)
+    for pos, al, sf, ob in parts:
+        allowed[pos], safe[pos], obs[pos] = al, sf, ob
+    return allowed, safe, obs
