@@ -50,7 +50,8 @@ def synthesize_cmd(specs, output, workers, scheduler, blocks, cut, quiet, as_jso
     and solves its blocks, and the rounds exchange boundary values until no
     value changes; the controller equals the in-process one cell by cell.
     Several SPECs run as one task each (or one after another in blocks,
-    with --blocks).  Safety games are not cut into blocks yet.
+    with --blocks).  Safety games are cut into blocks too (the same
+    permissive controller, bit for bit).
 
     \b
     Examples:
@@ -59,6 +60,7 @@ def synthesize_cmd(specs, output, workers, scheduler, blocks, cut, quiet, as_jso
       symctl synthesize specs/scots/dcdc.yaml -o artifacts/dcdc.h5   # a safety game
       symctl synthesize specs/vehicle.yaml -o artifacts/vehicle.h5 --workers 2 --cut x4=13
       symctl synthesize specs/uav/*.yaml -o artifacts/uav/ --workers 2
+      symctl synthesize specs/tiny/dcdc-small.yaml -o d.h5 --blocks 3   # safety, in blocks
       symctl synthesize specs/vehicle.yaml -o v.h5 --scheduler tcp://head:8786 --blocks 64
     """
 
