@@ -156,3 +156,56 @@ def test_dcdc_small_all_block_counts():
         if nb > 1:
             # removals cross the cuts: more than one round, cells exchanged
             assert rep.rounds > 1 and rep.cells_exchanged > 0
+
+
+def test_api_blocks_with_a_cut(tmp_path):
+    # symctl.synthesize(..., blocks=, cut=): the file read back is the
+    # in-process permissive controller; the summary reports the safety game
+    import symctl
+
+    art, srep = synthesize(load_spec("specs/tiny/dcdc-small.yaml"))
+    ctrl = symctl.synthesize("specs/tiny/dcdc-small.yaml", tmp_path / "c.h5", blocks=4,
+                             cut="x1:2,x2:2")
+    d = dict(ctrl.synthesis_report)
+    assert d["distributed"]["cut"] == "x1:2,x2:2" and d["objective"] == "safety"
+    assert d["allowed_pairs"] == srep.allowed_pairs and d["safe_cells"] == srep.safe_cells
+    assert np.array_equal(ctrl.allowed, art.controller.allowed)
+    assert np.array_equal(ctrl.safe, art.safe)
+
+
+def test_finite_safety_game_in_blocks_through_the_api(tmp_path):
+    # a cycle 0 -> 1 -> ... -> 5 -> 0 (input 0) with self-loops (input 1),
+    # the unsafe state 4 on it, and 6 <-> 7 (input 0; 7 -> 4 under input 1),
+    # cut into ranges of states that split the cycle
+    text = "\n".join(["symctl: 1", "name: chain", "kind: finite", "objective: safety",
+                      "states: 8", "inputs: 2", "transitions:",
+                      *[f"  {x}: {{0: [{(x + 1) % 6}], 1: [{x}]}}" for x in range(6)],
+                      "  6: {0: [7]}", "  7: {0: [6], 1: [4]}", "safe: [0, 1, 2, 3, 5, 6, 7]", ""])
+    import symctl
+
+    spec = load_spec(text)
+    art, _ = synthesize(spec)
+    for nb in (1, 2, 3, 4, 8):
+        ctrl = symctl.synthesize(spec, tmp_path / f"f{nb}.h5", blocks=nb)
+        assert np.array_equal(ctrl.allowed, art.controller.allowed), nb
+    # (by hand) every safe state of the cycle keeps its self-loop and its
+    # step along the cycle, but 3 (its step enters 4); 6 <-> 7 under input 0
+    want = np.zeros((8, 2), dtype=bool)
+    want[[0, 1, 2, 3, 5], 1] = True
+    want[[0, 1, 2, 5, 6, 7], 0] = True
+    assert np.array_equal(art.controller.allowed, want)
+
+
+def test_removals_travel_back_through_every_block():
+    # a chain x -> x + 1 ending in the unsafe state 11, a self-loop only at 0:
+    # every state but 0 is lost, the removals crossing every cut in turn
+    text = "\n".join(["symctl: 1", "name: chain", "kind: finite", "objective: safety",
+                      "states: 12", "inputs: 2", "transitions:", "  0: {0: [1], 1: [0]}",
+                      *[f"  {x}: {{0: [{x + 1}]}}" for x in range(1, 11)], "  11:",
+                      "safe: [" + ", ".join(map(str, range(11))) + "]", ""])
+    spec = load_spec(text)
+    for nb in (1, 2, 4, 6):
+        rep = check_against_inprocess(spec, nb)
+        assert rep.rounds == nb  # the last round sends nothing
+    art, _ = synthesize(spec)
+    assert np.flatnonzero(art.controller.winning).tolist() == [0]
