@@ -14,7 +14,9 @@ Registered by ``bench/run.py`` through :func:`register`.  Per spec:
   command: the largest of the client and its worker processes), the
   client's and every worker's own peak RSS (from the JSON summary), rounds,
   boundary cells, bytes exchanged, work;
-* on the reduced vehicle, a table for 1, 2, 4 and 8 blocks on 2 workers.
+* on the reduced vehicle and on SCOTS's DC-DC converter (a safety game;
+  its winning domain, SCOTS's 593,089 cells, checked in every row), a table
+  for 1, 2, 4 and 8 blocks on 2 workers.
 
 Goals (issue 10): the 4-D vehicle with 2 workers at <= 0.65x the in-process
 wall time, and each worker's peak RSS <= (1/B + 15 %) of the in-process
@@ -25,6 +27,10 @@ from __future__ import annotations
 
 import json
 import os
+
+
+#: SCOTS v0.2's winning domain of its DC-DC example (solve_invariance_game).
+DCDC_WINNING = 593089
 
 
 def register(run):
@@ -73,7 +79,8 @@ def register(run):
             sec.errors.append("dask.distributed is not installed (pip install "
                               "'symctl[distributed]')")
             return sec
-        cases = [("specs/tiny/vehicle-reduced.yaml", False)]
+        # SCOTS's DC-DC converter: a safety game (its winning domain first)
+        cases = [("specs/tiny/vehicle-reduced.yaml", False), ("specs/scots/dcdc.yaml", False)]
         for p in ("specs/vehicle.yaml", "specs/scots/aircraft.yaml", "specs/bench/aircraft-box.yaml"):
             if os.path.exists(os.path.join(run.ROOT, p)):
                 cases.append((p, True))
@@ -104,6 +111,13 @@ def register(run):
                     for nb in (1, 4, 8):
                         r2, d2 = synth(ctx, path, "--workers", "2", "--blocks", str(nb))
                         sec.records.append(record(name, "2 workers", r2, d2, base_r))
+                if name == "dcdc":
+                    got = [x["summary"]["winning_cells"] for x in sec.records
+                           if x["spec"] == name]
+                    sec.checks.append(Check(
+                        subject=name, goal="winning domain = SCOTS's 593,089 cells (in-process "
+                        "and every block count)", measured=min(got), limit=593089, unit="cells",
+                        passed=all(g == DCDC_WINNING for g in got)))
             except RuntimeError as e:
                 sec.errors.append(f"{path}: {e}")
         return sec
