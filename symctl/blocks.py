@@ -594,6 +594,26 @@ def _box_geometry(spec, plan, b):
                                     if k not in ("spec", "plan", "b", "types", "KBk")})
 
 
+def block_transitions(off, ext, valid, gcoords, lo, hi, counts, per, dep_mask):
+    """Transitions of a block's cells (as synthesis.count_transitions
+    counts them): per class, input and dimension, how many of the block's
+    positions keep the box in the domain, times the box volume, summed."""
+    o64, e64 = off.astype(np.int64), ext.astype(np.int64)
+    ok = np.ones(off.shape[:2], dtype=np.int64) * valid
+    for i in range(len(counts)):
+        if per[i]:
+            nn = 1 if dep_mask[i] else int(hi[i] - lo[i])
+        elif dep_mask[i]:
+            c = gcoords[:, i][:, None]
+            nn = ((c + o64[..., i] >= 0) & (c + o64[..., i] + e64[..., i] <= counts[i]))
+        else:
+            a_ = np.maximum(lo[i], -o64[..., i])
+            z_ = np.minimum(hi[i], counts[i] - o64[..., i] - e64[..., i] + 1)
+            nn = np.clip(z_ - a_, 0, None)
+        ok = ok * nn
+    return int((ok * np.prod(e64, axis=2)).sum())
+
+
 def _box_block(spec, plan, b):
     """Set up block ``b`` of a grid: local abstraction, window (internal
     layout of the box solver), codes, counters, and the window's targets
@@ -638,21 +658,7 @@ def _box_block(spec, plan, b):
                  tuple(int(v) for v in wper), tuple(int(v) for v in blo),
                  tuple(int(v) for v in bhi), tuple(int(v) for v in lo), tuple(int(v) for v in hi),
                  tuple(int(v) for v in istr))
-    # transitions of the block's cells (as synthesis.count_transitions counts them)
-    o64, e64 = off.astype(np.int64), ext.astype(np.int64)
-    ok = np.ones(off.shape[:2], dtype=np.int64) * valid
-    for i in range(d):
-        if per[i]:
-            nn = 1 if dep_mask[i] else int(hi[i] - lo[i])
-        elif dep_mask[i]:
-            c = gcoords[:, i][:, None]
-            nn = ((c + o64[..., i] >= 0) & (c + o64[..., i] + e64[..., i] <= counts[i]))
-        else:
-            a_ = np.maximum(lo[i], -o64[..., i])
-            z_ = np.minimum(hi[i], counts[i] - o64[..., i] - e64[..., i] + 1)
-            nn = np.clip(z_ - a_, 0, None)
-        ok = ok * nn
-    n_trans = int((ok * np.prod(e64, axis=2)).sum())
+    n_trans = block_transitions(off, ext, valid, gcoords, lo, hi, counts, per, dep_mask)
     classes = {"gcoords": gcoords, "off_lo": off, "ext": ext, "valid": valid, "transitions": n_trans,
                "ccoords": ccoords, "cost": cost, "any_valid": bool(valid.any()),
                "dep_mask": dep_mask.astype(bool), "cost_mask": cmask,

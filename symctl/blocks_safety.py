@@ -32,8 +32,8 @@ import time
 
 import numpy as np
 
-from .blocks import (BlockState, RoundReport, Window, _csr_window, _kw, _spec, boundary_cells,
-                     send_pairs)
+from .blocks import (BlockState, RoundReport, Window, _csr_window, _kw, _spec, block_transitions,
+                     boundary_cells, send_pairs)
 from .errors import SynthesisError
 from .sets import region_mask
 
@@ -109,30 +109,12 @@ def _box_safety_block(spec, plan, b):
     classes = {"gcoords": g.gcoords, "off_lo": g.off, "ext": g.ext, "valid": g.valid,
                "ccoords": g.ccoords, "cost": g.cost, "any_valid": bool(g.valid.any()),
                "dep_mask": g.dep_mask.astype(bool), "cost_mask": g.cmask, "radius": g.radius,
-               "transitions": _box_transitions(g)}
+               "transitions": block_transitions(g.off, g.ext, g.valid, g.gcoords, g.lo, g.hi,
+                                                g.counts, g.per, g.dep_mask)}
     return dict(window=win_, kind="ode", nu=nu, cells=np.flatnonzero(inblock), preds=preds,
                 allowed=allowed, safe=safe, safe_raw=safe_raw, obstacle=g.obs,
                 senders=tuple(g.senders), classes=classes, perm=[int(i) for i in perm],
                 n_cells=int(np.prod(g.hi - g.lo)))
-
-
-def _box_transitions(g):
-    """Transitions of the block's cells (as synthesis.count_transitions
-    counts them; the formula of :func:`symctl.blocks._box_block`)."""
-    o64, e64 = g.off.astype(np.int64), g.ext.astype(np.int64)
-    ok = np.ones(g.off.shape[:2], dtype=np.int64) * g.valid
-    for i in range(g.d):
-        if g.per[i]:
-            nn = 1 if g.dep_mask[i] else int(g.hi[i] - g.lo[i])
-        elif g.dep_mask[i]:
-            c = g.gcoords[:, i][:, None]
-            nn = ((c + o64[..., i] >= 0) & (c + o64[..., i] + e64[..., i] <= g.counts[i]))
-        else:
-            a_ = np.maximum(g.lo[i], -o64[..., i])
-            z_ = np.minimum(g.hi[i], g.counts[i] - o64[..., i] - e64[..., i] + 1)
-            nn = np.clip(z_ - a_, 0, None)
-        ok = ok * nn
-    return int((ok * np.prod(e64, axis=2)).sum())
 
 
 def _csr_safety_block(spec, plan, b):
