@@ -364,6 +364,27 @@ def test_safety_game_on_the_cluster(client, tmp_path):
     assert verify(got).ok
 
 
+def test_worker_killed_mid_safety_solve_gives_the_same_controller(client, tmp_path):
+    spec, art, _ = _inprocess(os.path.join(ROOT, "specs", "tiny", "dcdc-small.yaml"), tmp_path)
+    out = str(tmp_path / "dcdc.h5")
+    killed = []
+
+    def progress(phase, done, total):
+        # as for reach-avoid: SIGKILL one worker after round 3; the block
+        # states are rebuilt from their lineage (start, then every round)
+        if phase == "rounds" and done == 3 and not killed:
+            pid = next(iter(client.run(os.getpid).values()))
+            os.kill(pid, signal.SIGKILL)
+            killed.append(pid)
+
+    d = SD.synthesize_blocks(spec, client, out, n_blocks=8, progress=progress)
+    assert killed and d["distributed"]["rounds"] > 3
+    got = artifact.load(out)
+    assert np.array_equal(got.controller.allowed, art.controller.allowed)
+    assert verify(got).ok
+    client.wait_for_workers(2, timeout=120)
+
+
 @pytest.mark.cli
 def test_cli_safety_game_in_blocks(tmp_path):
     a, b = tmp_path / "blocks.h5", tmp_path / "ref.h5"
