@@ -6,11 +6,15 @@ monotone; its greatest fixpoint ``W*`` is the in-process winning set
 cells and halo, :func:`symctl.blocks._box_geometry` /
 :func:`symctl.blocks._csr_window`) with the halo's membership held fixed:
 halo cells start alive where safe (not obstacle) and are only ever removed
-by messages from their owner.  A round runs the in-process kernel
-(:func:`symctl.kernels.safety.invariance_csr`, over explicit predecessor
-lists of the block's own pairs) to the window's local fixpoint, seeded with
-the halo cells removed since the last round, and sends the block cells it
-removed that lie in other blocks' windows.  The rounds end when no block
+by messages from their owner.  A round runs the in-process kernel to the
+window's local fixpoint, seeded with the halo cells removed since the last
+round, and sends the block cells it removed that lie in other blocks'
+windows.  On a grid the window is a box system of its own
+(:class:`symctl.solver.BoxArrays` over the window's indices, only the
+block's pairs available), and :mod:`symctl.safety` chooses the predecessor
+enumeration as in-process (explicit lists where every cell is its own
+class, the factored index otherwise); a finite system's block uses its
+local predecessor lists (:func:`symctl.kernels.safety.invariance_csr`).  The rounds end when no block
 sends a cell.
 
 The sets only shrink and always contain ``W*`` (by induction: a cell of
@@ -50,8 +54,11 @@ class SafetyBlock:
     window : Window
     cells : ndarray (M,) int64
         The window indices of the block's own cells.
+    arr : BoxArrays or None
+        A grid block's window as a box system (the block's classes; the
+        predecessor enumeration is cached on it).
     preds : (ndarray (Nw * nu + 1,) int64, ndarray (T,) int32)
-        Predecessor lists of the block's available pairs over the window.
+        A finite block's predecessor lists over the window (block states only).
     allowed : ndarray (Nw * nu,) uint8
         The block's pairs still allowed (0 on halo cells).
     win : ndarray (Nw,) uint8
@@ -75,12 +82,27 @@ class SafetyBlock:
 
     def __sizeof__(self):
         tot = sum(v.nbytes for v in self.__dict__.values() if isinstance(v, np.ndarray))
-        return int(tot + sum(a.nbytes for a in self.preds)) + 1024
+        if self.arr is not None:
+            tot += sum(v.nbytes for v in vars(self.arr).values() if isinstance(v, np.ndarray))
+            for t in (self.arr._system, getattr(self.arr, "_safety_preds", None)):
+                tot += sum(a.nbytes for a in _arrays(t))
+        else:
+            tot += sum(a.nbytes for a in self.preds)
+        return int(tot) + 1024
+
+
+def _arrays(t):
+    """The numpy arrays in a nested tuple."""
+    if isinstance(t, np.ndarray):
+        yield t
+    elif isinstance(t, tuple):
+        for v in t:
+            yield from _arrays(v)
 
 
 def _box_safety_block(spec, plan, b):
+    from . import safety as SF
     from .blocks import _box_geometry
-    from .kernels import safety as K
 
     g = _box_geometry(spec, plan, b)
     d, wn, wper, perm, istr = g.d, g.wn, g.wper, g.perm, g.istr
@@ -96,12 +118,18 @@ def _box_safety_block(spec, plan, b):
     # the local class of each cell (the window's sub-grid of the dimensions the dynamics read)
     cls_of = (cellco.astype(np.int64) * g.cstr[None, :]).sum(axis=1).astype(np.int32)
     inblock = g.inblock
-    counts_w = wn.astype(np.int64)
-    allowed = np.empty(Nw * nu, dtype=np.uint8)
-    K.box_available(counts_w, wper, cellco, cls_of, g.l_off, g.l_ext, g.l_valid,
-                    (safe & inblock).astype(np.uint8), allowed)
-    preds = K.box_predecessors(counts_w, wper, istr.astype(np.int64), cellco, cls_of, g.l_off,
-                               g.l_ext, allowed)
+    # the window as a box system of its own (its indices, its classes: the
+    # block's classes filled, the others invalid), for the in-process
+    # safety code: the available pairs and the predecessor enumeration it
+    # chooses (explicit lists, or the factored index)
+    from .solver import BoxArrays
+
+    warr = BoxArrays(counts=wn.astype(np.int64), periodic=wper.astype(np.uint8),
+                     strides=istr.astype(np.int64), cls_of=cls_of, cls_coords=g.cls_coords,
+                     dep_mask=g.dep_mask.astype(np.uint8), off_lo=g.l_off, ext=g.l_ext,
+                     valid=g.l_valid, ccls_of=np.zeros(Nw, dtype=np.int32),
+                     cost=np.ones((1, nu)), cellco=cellco)
+    allowed = SF._available(warr, (safe & inblock).astype(np.uint8))
     win_ = Window("ode", tuple(int(v) for v in g.wlo), tuple(int(v) for v in wn),
                   tuple(int(v) for v in wper), tuple(int(v) for v in g.blo),
                   tuple(int(v) for v in g.bhi), tuple(int(v) for v in g.lo),
@@ -111,7 +139,7 @@ def _box_safety_block(spec, plan, b):
                "dep_mask": g.dep_mask.astype(bool), "cost_mask": g.cmask, "radius": g.radius,
                "transitions": block_transitions(g.off, g.ext, g.valid, g.gcoords, g.lo, g.hi,
                                                 g.counts, g.per, g.dep_mask)}
-    return dict(window=win_, kind="ode", nu=nu, cells=np.flatnonzero(inblock), preds=preds,
+    return dict(window=win_, kind="ode", nu=nu, cells=np.flatnonzero(inblock), arr=warr,
                 allowed=allowed, safe=safe, safe_raw=safe_raw, obstacle=g.obs,
                 senders=tuple(g.senders), classes=classes, perm=[int(i) for i in perm],
                 n_cells=int(np.prod(g.hi - g.lo)))
@@ -129,7 +157,7 @@ def _csr_safety_block(spec, plan, b):
     allowed[:Mb * nu] = ((lens > 0) & safe[:Mb, None]).reshape(-1)
     return dict(window=Window("finite", lo=(lo,), hi=(hi,), gids=gids), kind="finite", nu=nu,
                 cells=np.arange(Mb, dtype=np.int64),
-                preds=(pred_ptr, pred_x.astype(np.int32)), allowed=allowed, safe=safe,
+                arr=None, preds=(pred_ptr, pred_x.astype(np.int32)), allowed=allowed, safe=safe,
                 safe_raw=safe_raw, obstacle=obs, senders=tuple(senders),
                 classes={"transitions": int(lptr[-1]), "any_valid": True}, perm=None,
                 n_cells=Mb)
@@ -184,8 +212,14 @@ def step_block(st, r, windows, *msgs):
     prog = np.zeros(1, dtype=np.int64)
     work = 0
     if seeds.shape[0]:
-        ptr, px = st.preds
-        work = int(K.invariance_csr(ptr, px, st.nu, st.allowed, seeds, st.win, prog))
+        if st.arr is not None:  # the in-process choice of predecessor enumeration
+            from . import safety as SF
+
+            run = SF._kernel(st.arr, st.allowed)
+            work = int(run(st.allowed, seeds, st.win, prog))
+        else:
+            ptr, px = st.preds
+            work = int(K.invariance_csr(ptr, px, st.nu, st.allowed, seeds, st.win, prog))
     outs = {}
     sent = 0
     for n, (own, theirs) in st.sendto.items():

@@ -22,6 +22,7 @@ from hypothesis import given
 from hypothesis import strategies as st
 from test_blocks import finite_specs
 
+import symctl.safety as SF
 from symctl import artifact
 from symctl import blocks as BL
 from symctl import blocks_safety as BS
@@ -127,6 +128,26 @@ def test_random_ode_safety_specs_equal_inprocess(case):
     except InputError:
         return  # the grid is too small for nb blocks
     check_against_inprocess(spec, plan.n_blocks)
+
+
+@pytest.mark.property
+@prop_settings(40)
+@given(ode_safety_specs(), st.sampled_from(["explicit", "factored"]))
+def test_both_predecessor_enumerations(case, engine):
+    # the blocks enumerate predecessors as the in-process solver chooses
+    # (explicit lists where every cell is its own class, the factored index
+    # of the window otherwise); forced either way, the same controller
+    text, nb = case
+    spec = load_spec(text)
+    try:
+        plan = BL.plan_blocks(spec, nb)
+    except InputError:
+        return
+    SF.ENGINE = engine
+    try:
+        check_against_inprocess(spec, plan.n_blocks)
+    finally:
+        SF.ENGINE = None
 
 
 @st.composite
