@@ -29,6 +29,13 @@ import time
 from .errors import ClusterError, InputError
 
 
+#: Dask settings of the local clusters symctl starts (``--workers N``): on
+#: one machine a worker that fetches data from a worker that died gives up
+#: after seconds, not after the default 30 s connect timeout (the lost task
+#: is then recomputed from its lineage).
+LOCAL_CONFIG = {"distributed.comm.timeouts.connect": "5s"}
+
+
 def _import_distributed():
     try:
         import distributed  # noqa: F401
@@ -54,6 +61,8 @@ def cluster(workers=None, scheduler=None, timeout=60.0, connect_timeout=10.0):
         ``timeout`` seconds.
     """
     distributed = _import_distributed()
+    import dask
+
     if (workers is None) == (scheduler is None):
         raise InputError("give exactly one of --workers N and --scheduler ADDRESS")
     cl = None
@@ -63,10 +72,11 @@ def cluster(workers=None, scheduler=None, timeout=60.0, connect_timeout=10.0):
                 raise InputError("--workers must be at least 1")
             warm_kernels()
             try:
-                cl = distributed.LocalCluster(
-                    n_workers=int(workers), threads_per_worker=1, processes=True,
-                    dashboard_address=":0", silence_logs=logging.ERROR, memory_limit=0,
-                    env={"NUMBA_NUM_THREADS": "1", "OMP_NUM_THREADS": "1"})
+                with dask.config.set(LOCAL_CONFIG):
+                    cl = distributed.LocalCluster(
+                        n_workers=int(workers), threads_per_worker=1, processes=True,
+                        dashboard_address=":0", silence_logs=logging.ERROR, memory_limit=0,
+                        env={"NUMBA_NUM_THREADS": "1", "OMP_NUM_THREADS": "1"})
             except RuntimeError as e:
                 if "failed to start" not in str(e):
                     raise

@@ -36,10 +36,16 @@ TIMEOUT = 600
 
 @pytest.fixture(scope="module")
 def client():
+    import dask
+
     SD.warm_kernels()
-    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
-                                  dashboard_address=":0", silence_logs=logging.ERROR,
-                                  memory_limit=0, env={"NUMBA_NUM_THREADS": "1"}) as cl, \
+    # as symctl's own local clusters (SD.LOCAL_CONFIG): a worker that fetches
+    # data from a killed one gives up after seconds, not after Dask's
+    # default 30 s connect timeout
+    with dask.config.set(SD.LOCAL_CONFIG), \
+            distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
+                                     dashboard_address=":0", silence_logs=logging.ERROR,
+                                     memory_limit=0, env={"NUMBA_NUM_THREADS": "1"}) as cl, \
             distributed.Client(cl) as c:
         c.wait_for_workers(2, timeout=120)
         pids = c.run(os.getpid)
