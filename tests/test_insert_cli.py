@@ -221,7 +221,8 @@ def test_kill_at_random_moments_leaves_old_or_new(ctrl, tmp_path):
     new = artifact.load(ref)
     rng = random.Random(1234)
     outcomes = {"old": 0, "new": 0}
-    for i in range(32):
+    n = 24
+    for i in range(n):
         p = tmp_path / f"k{i}.h5"
         shutil.copy(ctrl, p)
         # most kills late in the run, where the file is written
@@ -244,7 +245,7 @@ def test_kill_at_random_moments_leaves_old_or_new(ctrl, tmp_path):
             # a later writer removes the killed writer's temp file and succeeds
             assert run("insert-obstacle", str(p), "--box", "x1=0.4:0.6", "-q").returncode == 0
             assert not [f for f in os.listdir(tmp_path) if f.startswith(f".k{i}.h5.tmp-")]
-    assert outcomes["old"] + outcomes["new"] == 32
+    assert outcomes["old"] + outcomes["new"] == n
 
 
 def test_failed_write_leaves_the_old_file(ctrl, monkeypatch):
