@@ -1187,6 +1187,41 @@ class RoundReport:
                 "waits": self.waits, "per_round": self.per_round}
 
 
+def start_blocks(spec_text, plan, ex, submit_kw, start, info):
+    """The first tasks of a block solve (reach-avoid or safety): every
+    block's ``start(spec_text, plan, b)`` on the executor, their
+    ``info(state)`` gathered, the windows and who sends to whom.
+
+    Returns
+    -------
+    (sub, states, infos, t_start, windows, boundary_cells, senders, receivers)
+        ``sub(fn, what, b, *args)`` submits a task of block ``b`` with the
+        ``submit_kw`` of its kind (``"start"`` tasks placed by
+        ``worker_of``).
+    """
+    kw = dict(submit_kw or {})
+    place = kw.pop("worker_of", None)
+    B = plan.n_blocks
+
+    def sub(fn, what, b, *args):
+        k = _kw(kw, what, b)
+        if what == "start" and place is not None:
+            k.update(place(b))
+        return ex.submit(fn, *args, **k)
+
+    t0 = time.perf_counter()
+    sts = [sub(start, "start", b, spec_text, plan, b) for b in range(B)]
+    infos = ex.gather([sub(info, "info", b, st) for b, st in enumerate(sts)])
+    t_start = time.perf_counter() - t0
+    if plan.kind == "ode" and not any(i["any_valid"] for i in infos):
+        raise SynthesisError("the dynamics are not finite at any cell and input: check the "
+                             "dynamics expressions")
+    windows = [i["window"] for i in infos]
+    bcells, senders = boundary_cells(plan, windows)
+    receivers = [[n for n in range(B) if b in senders[n]] for b in range(B)]
+    return sub, sts, infos, t_start, windows, bcells, senders, receivers
+
+
 def run_rounds(spec_text, plan, ex, progress=None, submit_kw=None, schedule=None):
     """Solve the blocks of ``plan`` round by round until no value changes.
 
@@ -1217,26 +1252,10 @@ def run_rounds(spec_text, plan, ex, progress=None, submit_kw=None, schedule=None
         The blocks' final states (on the workers), their start infos, and
         the report.
     """
-    kw = dict(submit_kw or {})
-    place = kw.pop("worker_of", None)
     B = plan.n_blocks
-
-    def sub(fn, what, b, *args):
-        k = _kw(kw, what, b)
-        if what == "start" and place is not None:
-            k.update(place(b))
-        return ex.submit(fn, *args, **k)
-
-    t0 = time.perf_counter()
-    sts = [sub(start_block, "start", b, spec_text, plan, b) for b in range(B)]
-    infos = ex.gather([sub(start_info, "info", b, s) for b, s in enumerate(sts)])
-    t_start = time.perf_counter() - t0
-    if plan.kind == "ode" and not any(i["any_valid"] for i in infos):
-        raise SynthesisError("the dynamics are not finite at any cell and input: check the "
-                             "dynamics expressions")
-    windows = [i["window"] for i in infos]
-    bcells, senders = boundary_cells(plan, windows)
-    receivers = [[n for n in range(B) if b in senders[n]] for b in range(B)]
+    sub, sts, infos, t_start, windows, bcells, senders, receivers = start_blocks(
+        spec_text, plan, ex, submit_kw, start_block, start_info)
+    t0 = time.perf_counter() - t_start  # (when the block starts were submitted)
     skw = dict(schedule or {})
     skw.setdefault("window", float(np.median([i["cost_median"] for i in infos])))
     sched = Schedule(senders, **skw)

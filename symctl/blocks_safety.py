@@ -36,9 +36,8 @@ import time
 
 import numpy as np
 
-from .blocks import (BlockState, RoundReport, Window, _csr_window, _kw, _spec, block_transitions,
-                     boundary_cells, send_pairs)
-from .errors import SynthesisError
+from .blocks import (BlockState, RoundReport, Window, _csr_window, _spec, block_transitions,
+                     send_pairs, start_blocks)
 from .sets import region_mask
 
 _I32 = np.zeros(0, dtype=np.int32)
@@ -280,26 +279,10 @@ def run_rounds(spec_text, plan, ex, progress=None, submit_kw=None):
     Parameters and returns as :func:`symctl.blocks.run_rounds` (no
     schedule: every round runs each block to its local fixpoint).
     """
-    kw = dict(submit_kw or {})
-    place = kw.pop("worker_of", None)
     B = plan.n_blocks
-
-    def sub(fn, what, b, *args):
-        k = _kw(kw, what, b)
-        if what == "start" and place is not None:
-            k.update(place(b))
-        return ex.submit(fn, *args, **k)
-
-    t0 = time.perf_counter()
-    sts = [sub(start_block, "start", b, spec_text, plan, b) for b in range(B)]
-    infos = ex.gather([sub(start_info, "info", b, s) for b, s in enumerate(sts)])
-    t_start = time.perf_counter() - t0
-    if plan.kind == "ode" and not any(i["any_valid"] for i in infos):
-        raise SynthesisError("the dynamics are not finite at any cell and input: check the "
-                             "dynamics expressions")
-    windows = [i["window"] for i in infos]
-    bcells, senders = boundary_cells(plan, windows)
-    receivers = [[n for n in range(B) if b in senders[n]] for b in range(B)]
+    sub, sts, infos, t_start, windows, bcells, senders, receivers = start_blocks(
+        spec_text, plan, ex, submit_kw, start_block, start_info)
+    t0 = time.perf_counter() - t_start  # (when the block starts were submitted)
     outs = {}
     per_round = []
     r = 0
