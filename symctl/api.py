@@ -915,7 +915,6 @@ def synthesize_files(specs, output, *, workers=None, scheduler=None, client=None
     import contextlib
 
     from . import artifact
-    from .synthesis import synthesize as _synth
 
     t0 = time.perf_counter()
     if isinstance(specs, (str, os.PathLike)) or not specs:
@@ -955,12 +954,9 @@ def synthesize_files(specs, output, *, workers=None, scheduler=None, client=None
 
     def inprocess(i):
         t1 = time.perf_counter()
-        art, rep = _synth(loaded[i], progress=progress)
-        t2 = time.perf_counter()
-        artifact.save(outs[i], art)
-        rep.seconds["write"] = time.perf_counter() - t2
-        rep.seconds["process"] = time.perf_counter() - (t0 if len(loaded) == 1 else t1)
-        finish(i, rep.as_dict())
+        d = dict(synthesize(loaded[i], outs[i], progress=progress).synthesis_report)
+        d["seconds"]["process"] = time.perf_counter() - (t0 if len(loaded) == 1 else t1)
+        finish(i, d)
 
     if not distributed and not blockwise:
         for i in range(len(loaded)):
