@@ -39,7 +39,7 @@ cell to its class (0 outside the dimensions ``f`` reads, so 0 at ``b``).
 from __future__ import annotations
 
 import numpy as np
-from numba import njit
+from .kernels._jit import njit
 
 _ONE = np.uint64(1)
 _ALL = np.uint64(0xFFFFFFFFFFFFFFFF)

@@ -4,7 +4,7 @@
 not load numba (importing it costs about a third of a second, loading the
 first compiled kernel as much again); the subcommand modules are imported
 lazily by the click group (``symctl.cli.main.LazyGroup``).  Every check runs
-``main()`` in a fresh interpreter and inspects ``sys.modules`` afterwards.
+the command line (``run()``) in a fresh interpreter and inspects ``sys.modules`` afterwards.
 """
 
 from __future__ import annotations
@@ -17,18 +17,13 @@ import pytest
 
 pytestmark = pytest.mark.cli
 
-#: Run symctl's main() with argv, then report the loaded modules on stdout
+#: Run symctl's command line (``run()``) with argv, then report the loaded modules on stdout
 #: after a marker line (the command's own output comes first).
 PROBE = """\
 import json, sys
 sys.argv = ["symctl"] + json.loads(sys.argv[1])
-from symctl.cli.main import main
-try:
-    main()
-except SystemExit as e:
-    code = e.code
-else:
-    code = 0
+from symctl.cli.main import run
+code = run()  # main() = fast_exit(run()) would end the process here
 print("@@MODULES@@")
 print(json.dumps({"code": code, "modules": sorted(sys.modules)}))
 """

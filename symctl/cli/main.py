@@ -118,17 +118,55 @@ def cli():
     """
 
 
-def main():
+def run():
+    """Run the command line and return its exit code (every error already
+    reported on stderr)."""
     try:
         rv = cli.main(prog_name="symctl", standalone_mode=False)
     except click.UsageError as e:
         where = e.ctx.command_path if e.ctx is not None else "symctl"
         click.echo(f"symctl: error: {e.format_message()} (see '{where} --help')", err=True)
-        sys.exit(EXIT_BAD_INPUT)
+        return EXIT_BAD_INPUT
     except click.ClickException as e:
         click.echo(f"symctl: error: {e.format_message()}", err=True)
-        sys.exit(e.exit_code)
+        return e.exit_code
     except click.Abort:
         click.echo("symctl: interrupted", err=True)
-        sys.exit(130)
-    sys.exit(rv if isinstance(rv, int) else 0)
+        return 130
+    except SystemExit as e:
+        code = e.code
+        if code is None:
+            return 0
+        if not isinstance(code, int):
+            print(code, file=sys.stderr)
+            return 1
+        return code
+    return rv if isinstance(rv, int) else 0
+
+
+def fast_exit(code):
+    """End the process with ``code`` without the interpreter's tear-down.
+
+    Once a command has finished, every file it wrote is closed and renamed
+    and every cluster it started is shut down; what is left is Python
+    freeing each module and object one by one, and numba's and LLVM's own
+    clean-up: 0.1-0.35 s after a synthesis, a fifth of a small one.  The
+    standard streams are flushed first.  Python's normal exit is kept when a
+    Dask cluster was used in this process (its clean-up handlers stop what
+    it may have left) and when ``SYMCTL_NORMAL_EXIT=1`` is set."""
+    try:
+        sys.stdout.flush()
+    except (BrokenPipeError, OSError, ValueError):
+        pass
+    try:
+        sys.stderr.flush()
+    except (OSError, ValueError):
+        pass
+    if "distributed" in sys.modules or os.environ.get("SYMCTL_NORMAL_EXIT"):
+        sys.exit(code)
+    os._exit(code)
+
+
+def main():
+    """The ``symctl`` console script."""
+    fast_exit(run())

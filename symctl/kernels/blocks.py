@@ -49,7 +49,7 @@ rounds and paths without the bitmaps (every counter is kept).
 from __future__ import annotations
 
 import numpy as np
-from numba import njit
+from ._jit import njit
 
 from .boxsolve import MAXSEG, _expand, _grow, _heap_add, _pop, init_counters
 

@@ -33,7 +33,7 @@ F(x, u)} V(y)`` exactly (in floating point), over the available pairs.
 from __future__ import annotations
 
 import numpy as np
-from numba import njit
+from ._jit import njit
 
 INF = np.inf
 _ONE = np.uint64(1)

@@ -12,7 +12,7 @@ tables per entry)."""
 from __future__ import annotations
 
 import numpy as np
-from numba import njit
+from ._jit import njit
 
 from .boxes import box_fails, pred_cells, workspace
 
