@@ -42,6 +42,7 @@ from .abstraction import (class_boxes, cost_table, growth_radii, input_grid, sub
                           subgrid_strides)
 from .errors import InputError, SynthesisError
 from .grid import Grid
+from .kernels.codes import N_STATS as KB_N_STATS
 from .sets import region_mask
 
 _I64 = np.zeros(0, dtype=np.int64)
@@ -807,8 +808,6 @@ def send_pairs(plan, w, b, windows, perm=None):
         yield n, own[order], theirs[order]
 
 
-KB_N_STATS = 7
-
 
 def _round(st, r, ctrl, msgs):
     """Run round ``r`` of block ``st`` (in place)."""
@@ -1292,7 +1291,7 @@ def run_rounds(spec_text, plan, ex, progress=None, submit_kw=None, schedule=None
         got = ex.gather(pending.pop(q))
         last = got
         per_round.append(_round_summary(q, got))
-    from .kernels.blocks import ST_HALO, ST_HALO_LATE, ST_LATE, ST_POPS, ST_SCAN, ST_WORK
+    from .kernels.codes import ST_HALO, ST_HALO_LATE, ST_LATE, ST_POPS, ST_SCAN, ST_WORK
 
     tot = np.sum([g["stats"] for g in last], axis=0)
     rep = RoundReport(

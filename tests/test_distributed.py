@@ -168,9 +168,16 @@ def test_unreachable_scheduler_is_a_clear_error():
 
 
 # ------------------------------------------------------------------ the CLI
-def _run(*args, timeout=TIMEOUT):
+def _run(*args, timeout=TIMEOUT, env=None):
     return subprocess.run([SYMCTL, *map(str, args)], capture_output=True, text=True,
-                          timeout=timeout, cwd=ROOT)
+                          timeout=timeout, cwd=ROOT,
+                          env=None if env is None else dict(os.environ, **env))
+
+
+def _imported(stderr):
+    """Top-level packages in a ``PYTHONPROFILEIMPORTTIME=1`` report."""
+    return {ln.split("|")[-1].strip().split(".")[0] for ln in stderr.splitlines()
+            if ln.startswith("import time:") and "|" in ln}
 
 
 @pytest.mark.cli
@@ -197,8 +204,11 @@ def test_cli_blocks_json_and_verify(client, tmp_path):
     out = tmp_path / "m.h5"
     r = _run("synthesize", "specs/tiny/demo.yaml", "-o", out, "--scheduler",
              client.scheduler.address, "--cut", "x3",
-             "--json", "-q")
+             "--json", "-q", env={"PYTHONPROFILEIMPORTTIME": "1"})
     assert r.returncode == 0, r.stderr
+    # the client only plans, schedules and writes: the workers run the kernels
+    mods = _imported(r.stderr)
+    assert "distributed" in mods and "numba" not in mods
     d = json.loads(r.stdout)
     assert d["distributed"]["cut"] == "x3:2" and d["workers"] == 2
     for k in ("rounds", "boundary_cells", "bytes_exchanged", "work"):
@@ -282,8 +292,7 @@ def test_no_dask_import_without_distributed_options():
         r = subprocess.run([SYMCTL, *args], capture_output=True, text=True,
                            env=dict(os.environ, PYTHONPROFILEIMPORTTIME="1"))
         assert r.returncode == 0
-        assert "distributed" not in {ln.split("|")[-1].strip().split(".")[0]
-                                     for ln in r.stderr.splitlines() if "|" in ln}
+        assert "distributed" not in _imported(r.stderr)
 
 
 

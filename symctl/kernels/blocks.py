@@ -53,18 +53,11 @@ from ._jit import njit
 
 from .boxsolve import MAXSEG, _expand, _grow, _heap_add, _pop, init_counters
 
-OBSTACLE = 0
-TARGET = 1
-INNER = 2
-EDGE = 3
-HALO = 4
+from .codes import (EDGE, HALO, INNER, N_STATS, OBSTACLE, ST_HALO,  # noqa: F401
+                    ST_HALO_LATE, ST_IMPROVE_LATE, ST_LATE, ST_POPS, ST_SCAN, ST_WORK, TARGET)
 
 INF = np.inf
 _ONE = np.uint64(1)
-
-#: ``stats`` entries (int64) accumulated by the round kernels.
-ST_POPS, ST_LATE, ST_WORK, ST_SCAN, ST_HALO_LATE, ST_IMPROVE_LATE, ST_HALO = range(7)
-N_STATS = 7
 
 
 @njit(cache=True, nogil=True, inline='always')

@@ -1,0 +1,17 @@
+"""Constants shared by the block kernels (:mod:`symctl.kernels.blocks`) and
+the code that schedules and reports block solves (:mod:`symctl.blocks`),
+in a module of their own that imports nothing, so that a client of a Dask
+cluster (which only plans, schedules and writes) never imports numba.
+"""
+
+# Cell codes of a block's window (uint8): a halo cell of the block's s-th
+# sender has the code HALO + s.
+OBSTACLE = 0
+TARGET = 1
+INNER = 2
+EDGE = 3
+HALO = 4
+
+#: ``stats`` entries (int64) accumulated by the round kernels.
+ST_POPS, ST_LATE, ST_WORK, ST_SCAN, ST_HALO_LATE, ST_IMPROVE_LATE, ST_HALO = range(7)
+N_STATS = 7
