@@ -6,6 +6,8 @@ SYMCTL := $(VENV)/bin/symctl
 STAMP  := $(VENV)/.installed
 WARM   := $(VENV)/.kernels-compiled
 WARM_BLOCKS := $(VENV)/.kernels-compiled-blocks
+BYTECODE := $(VENV)/.bytecode
+SOURCES := $(shell find symctl -name '*.py')
 # the modules that hold numba kernels: numba's cache of each is keyed on its source
 KERNELS := $(wildcard symctl/kernels/*.py) symctl/rowsets.py
 # the test suite on every core (at most 4 workers; each test module on one
@@ -24,6 +26,14 @@ $(STAMP): pyproject.toml
 ## that no command compiles on its first run (one progress line per group);
 ## the block kernels of the distributed extra (`--workers`, about 25 s) in a
 ## step of their own, which `make demo` leaves out
+## byte-compile symctl's modules, as a regular (non-editable) pip install
+## does: the editable install compiles them on import only where Python may
+## write bytecode (not under PYTHONDONTWRITEBYTECODE=1), else every command
+## would compile them again (0.05-0.1 s of each process)
+$(BYTECODE): $(STAMP) $(SOURCES)
+	$(PY) -m compileall -q symctl
+	touch $(BYTECODE)
+
 $(WARM): $(STAMP) $(KERNELS)
 	@echo "symctl: compiling the numba kernels into their cache (once; about 30-60 s)" >&2
 	$(PY) -m symctl.warmup --skip blocks
@@ -34,22 +44,22 @@ $(WARM_BLOCKS): $(WARM)
 	$(PY) -m symctl.warmup blocks
 	touch $(WARM_BLOCKS)
 
-install: $(WARM) $(WARM_BLOCKS)
+install: $(BYTECODE) $(WARM) $(WARM_BLOCKS)
 
 ## demo: synthesize the small embedded example, then inspect it
-demo: $(WARM)
+demo: $(BYTECODE) $(WARM)
 	$(SYMCTL) synthesize specs/tiny/demo.yaml -o artifacts/demo.h5
 	$(SYMCTL) info artifacts/demo.h5
 
 ## test: the whole test suite (property tests, soundness sampling, CLI smoke runs)
-test: $(WARM) $(WARM_BLOCKS)
+test: $(BYTECODE) $(WARM) $(WARM_BLOCKS)
 	$(PYTEST)
 
-test-fast: $(WARM) $(WARM_BLOCKS)
+test-fast: $(BYTECODE) $(WARM) $(WARM_BLOCKS)
 	$(PYTEST) -m "not slow"
 
 ## bench: problem size, time per phase and peak memory of the benchmarks
-bench: $(WARM) $(WARM_BLOCKS)
+bench: $(BYTECODE) $(WARM) $(WARM_BLOCKS)
 	$(PY) bench/run.py
 
 ## lint: pyflakes-level checks with ruff (installed into .venv on first use)

@@ -127,7 +127,7 @@ def _box_safety_block(spec, plan, b):
                      strides=istr.astype(np.int64), cls_of=cls_of, cls_coords=g.cls_coords,
                      dep_mask=g.dep_mask.astype(np.uint8), off_lo=g.l_off, ext=g.l_ext,
                      valid=g.l_valid, ccls_of=np.zeros(Nw, dtype=np.int32),
-                     cost=np.ones((1, nu)), cellco=cellco)
+                     cost=np.ones((1, nu)), _cellco=cellco)
     allowed = SF._available(warr, (safe & inblock).astype(np.uint8))
     win_ = Window("ode", tuple(int(v) for v in g.wlo), tuple(int(v) for v in wn),
                   tuple(int(v) for v in wper), tuple(int(v) for v in g.blo),

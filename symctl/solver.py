@@ -64,6 +64,35 @@ class Policy:
 
 
 # ------------------------------------------------------------------ systems
+def grid_index(counts, stride):
+    """``sum_i j_i * stride_i`` for every cell ``j`` of the row-major grid
+    with ``counts`` (a class or cost-class index): (N,) int32.
+
+    Built by broadcasting one dimension at a time (no (d, N) index
+    temporaries: on SCOTS's 8.1-million-cell aircraft 0.05 s instead of
+    1.7 s and 260 MB)."""
+    shape = tuple(int(c) for c in counts)
+    out = np.zeros(shape, dtype=np.int32)
+    for i, st in enumerate(stride):
+        if st:
+            sh = [1] * len(shape)
+            sh[i] = shape[i]
+            out += (np.arange(shape[i], dtype=np.int64) * int(st)).astype(np.int32).reshape(sh)
+    return out.reshape(-1)
+
+
+def grid_coords(counts):
+    """Every cell's grid indices, row-major: (N, d) int32."""
+    shape = tuple(int(c) for c in counts)
+    d = len(shape)
+    co = np.empty(shape + (d,), dtype=np.int32)
+    for i in range(d):
+        sh = [1] * d
+        sh[i] = shape[i]
+        co[..., i] = np.arange(shape[i], dtype=np.int32).reshape(sh)
+    return co.reshape(-1, d)
+
+
 _I64 = np.zeros(0, dtype=np.int64)
 _I32 = np.zeros(0, dtype=np.int32)
 _U8 = np.zeros(0, dtype=np.uint8)
@@ -90,27 +119,31 @@ class BoxArrays:
     valid: np.ndarray
     ccls_of: np.ndarray
     cost: np.ndarray
-    cellco: np.ndarray
+    _cellco: np.ndarray = None
     _system: tuple = None
     _layout: tuple = None
 
     @classmethod
     def from_abstraction(cls, ab):
         g = ab.grid
-        N = g.size
-        flat = np.arange(N, dtype=np.int64)
-        idx = np.array(np.unravel_index(flat, tuple(g.counts)))
-        cls_of = (idx * ab.cls_stride[:, None]).sum(axis=0).astype(np.int32)
-        ccls_of = (idx * ab.cost_stride[:, None]).sum(axis=0).astype(np.int32)
         dep_mask = np.zeros(g.ndim, dtype=np.uint8)
         dep_mask[ab.dep_dims] = 1
         return cls(counts=g.counts.astype(np.int64), periodic=g.periodic.astype(np.uint8),
-                   strides=g.strides, cls_of=cls_of, cls_coords=ab.cls_coords,
+                   strides=g.strides, cls_of=grid_index(g.counts, ab.cls_stride),
+                   cls_coords=ab.cls_coords,
                    dep_mask=dep_mask, off_lo=np.ascontiguousarray(ab.off_lo, dtype=np.int32),
                    ext=np.ascontiguousarray(ab.ext, dtype=np.int32),
                    valid=np.ascontiguousarray(ab.valid, dtype=np.uint8),
-                   ccls_of=ccls_of, cost=np.ascontiguousarray(ab.cost, dtype=np.float64),
-                   cellco=np.ascontiguousarray(idx.T, dtype=np.int32))
+                   ccls_of=grid_index(g.counts, ab.cost_stride),
+                   cost=np.ascontiguousarray(ab.cost, dtype=np.float64))
+
+    @property
+    def cellco(self):
+        """(N, d) int32: every cell's grid indices (built on first use: the
+        synthesis solver does without them)."""
+        if self._cellco is None:
+            self._cellco = grid_coords(self.counts)
+        return self._cellco
 
     @property
     def n_cells(self):

@@ -496,3 +496,20 @@ def test_small_specs_same_controller_as_the_old_solver(name):
 @pytest.mark.parametrize("name", _MEDIUM_SPECS)
 def test_medium_specs_same_controller_as_the_old_solver(name):
     _spec_engines_agree(name)
+
+
+@pytest.mark.property
+@given(st.lists(st.integers(1, 7), min_size=1, max_size=4), st.data())
+def test_grid_index_and_coords_equal_unravel(counts, data):
+    # oracle: numpy's unravel_index of every flat cell id
+    from symctl.solver import grid_coords, grid_index
+
+    stride = data.draw(st.lists(st.integers(0, 50), min_size=len(counts), max_size=len(counts)))
+    N = int(np.prod(counts))
+    idx = np.array(np.unravel_index(np.arange(N), tuple(counts)))  # (d, N)
+    got = grid_index(np.array(counts), np.array(stride))
+    assert got.dtype == np.int32 and got.shape == (N,)
+    assert np.array_equal(got, (idx * np.array(stride)[:, None]).sum(axis=0))
+    co = grid_coords(np.array(counts))
+    assert co.dtype == np.int32 and co.shape == (N, len(counts))
+    assert np.array_equal(co, idx.T)
