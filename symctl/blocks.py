@@ -98,6 +98,13 @@ class BlockPlan:
         hi = np.array([self.bounds[i][ix[i] + 1] for i in range(len(ix))], dtype=np.int64)
         return lo, hi
 
+    def id_range(self, b):
+        """The least and the largest global (row-major) cell id of block
+        ``b``: its cells lie in ``[first, last]``; ints."""
+        lo, hi = self.block_range(b)
+        return (int(np.ravel_multi_index(tuple(lo), self.counts)),
+                int(np.ravel_multi_index(tuple(hi - 1), self.counts)))
+
     def describe(self):
         """``'x3:2,x4:2'``-style text of the cut (``'none'`` for one block);
         uneven pieces show their boundary indices, ``'x4:2@39'``."""
@@ -453,20 +460,6 @@ class BlockState:
     @property
     def heap_top(self):
         return float(self.hv[0]) if self.n > 0 else math.inf
-
-    # ------------------------------------------------------------ geometry
-    def block_local(self, gco):
-        """Window indices of global cells ``gco`` (d, M) that lie in the
-        block (internal order), and the mask of those: ((K,) int64, (M,) bool)."""
-        w = self.window
-        counts, per = self.plan.counts, self.plan.periodic
-        ok = np.ones(gco.shape[1], dtype=bool)
-        loc = np.zeros(gco.shape[1], dtype=np.int64)
-        for i in range(len(counts)):
-            ok &= (gco[i] >= w.lo[i]) & (gco[i] < w.hi[i])
-            li = w.dim_index(i, gco[i], counts[i], per[i])
-            loc += np.maximum(li, 0) * w.istr[i]
-        return loc[ok], ok
 
 
 def _box_geometry(spec, plan, b):
@@ -951,29 +944,48 @@ def finish_block(st):
     return st
 
 
+def own_cells(st):
+    """The block's own cells in increasing global id: ``(gid, loc)``, the
+    global row-major ids (N_b,) int64, sorted, and the window indices
+    (N_b,) int64 of the same cells; computed once (by broadcasting over the
+    block's box: a block is a box of the global grid, so its cells in
+    row-major order have increasing global ids)."""
+    if getattr(st, "_own", None) is None:
+        if st.kind == "finite":
+            lo, hi = st.window.lo[0], st.window.hi[0]
+            loc = np.arange(hi - lo, dtype=np.int64)
+            st._own = (loc + lo, loc)
+        else:
+            w, counts, per = st.window, st.plan.counts, st.plan.periodic
+            d = len(counts)
+            shape = tuple(int(h - l) for l, h in zip(w.lo, w.hi))
+            gid = np.zeros(shape, dtype=np.int64)
+            loc = np.zeros(shape, dtype=np.int64)
+            gstr = 1
+            for i in range(d - 1, -1, -1):
+                sh = [1] * d
+                sh[i] = shape[i]
+                j = np.arange(w.lo[i], w.hi[i], dtype=np.int64)
+                gid += (j * gstr).reshape(sh)
+                loc += (w.dim_index(i, j, counts[i], per[i]) * w.istr[i]).reshape(sh)
+                gstr *= int(counts[i])
+            st._own = (gid.reshape(-1), loc.reshape(-1))
+    return st._own
+
+
 def block_piece(st, a, z):
     """The block's results on the global cells ``a <= id < z``: (positions
-    relative to ``a``, value, input, target, obstacle)."""
+    relative to ``a`` (int32), value, input, target, obstacle); work and
+    data in proportion to the block's cells in the range."""
     from .kernels import blocks as KBk
 
     finish_block(st)
-    if st.kind == "finite":
-        lo, hi = st.window.lo[0], st.window.hi[0]
-        a2, z2 = max(a, lo), min(z, hi)
-        if z2 <= a2:
-            return _I64, _F64, _I32, np.zeros(0, bool), np.zeros(0, bool)
-        cells = np.arange(a2 - lo, z2 - lo, dtype=np.int64)
-        gid = cells + lo
-    else:
-        gid = np.arange(a, z, dtype=np.int64)
-        gco = np.array(np.unravel_index(gid, st.plan.counts))
-        cells, ok = st.block_local(gco)
-        gid = gid[ok]
-        del gco
+    gid, loc = own_cells(st)
+    i0, i1 = np.searchsorted(gid, (a, z))
+    cells = loc[i0:i1]
     code = st.st[cells]
-    V = st.V[cells].copy()
-    inp = st.inp[cells].copy()
-    return gid - a, V, inp, st.raw_target[cells], code == KBk.OBSTACLE
+    return ((gid[i0:i1] - a).astype(np.int32), st.V[cells], st.inp[cells], st.raw_target[cells],
+            code == KBk.OBSTACLE)
 
 
 def class_piece(st, which, a, z):
@@ -1398,7 +1410,8 @@ def write_blocks(path, spec, plan, sts, ex, meta=None, progress=None, infos=None
         al = np.zeros((z - a, nu), dtype=bool)
         sf = np.zeros(z - a, dtype=bool)
         obs = np.zeros(z - a, dtype=bool)
-        for pos, al_, sf_, ob_ in ex.gather([ex.submit(BS.block_piece, s, a, z) for s in sts]):
+        for pos, al_, sf_, ob_ in ex.gather([ex.submit(BS.block_piece, sts[b], a, z)
+                                             for b in blocks_in(a, z)]):
             al[pos], sf[pos], obs[pos] = al_, sf_, ob_
         win = al.any(axis=1)
         inp = np.argmax(al, axis=1).astype(np.int32)
@@ -1413,6 +1426,12 @@ def write_blocks(path, spec, plan, sts, ex, meta=None, progress=None, infos=None
         summ["obstacle_cells"] += int(obs.sum())
         summ["safe_cells"] += int((sf & ~obs).sum())
         summ["allowed_pairs"] += int(al.sum())
+
+    ids = [plan.id_range(b) for b in range(B)]
+
+    def blocks_in(a, z):
+        """The blocks with cells in ``[a, z)`` (each piece asks only those)."""
+        return [b for b in range(B) if ids[b][0] < z and ids[b][1] >= a]
 
     def fill(f):
         # pieces of whole HDF5 chunks, about one block's cells each (at most
@@ -1429,7 +1448,8 @@ def write_blocks(path, spec, plan, sts, ex, meta=None, progress=None, infos=None
             inp = np.full(z - a, -1, dtype=np.int32)
             tgt = np.zeros(z - a, dtype=bool)
             obs = np.zeros(z - a, dtype=bool)
-            for pos, v, i, tg, ob in ex.gather([ex.submit(block_piece, s, a, z) for s in sts]):
+            for pos, v, i, tg, ob in ex.gather([ex.submit(block_piece, sts[b], a, z)
+                                                 for b in blocks_in(a, z)]):
                 V[pos], inp[pos], tgt[pos], obs[pos] = v, i, tg, ob
             f["controller/value"][a:z] = V
             f["controller/input"][a:z] = inp.astype(f["controller/input"].dtype)

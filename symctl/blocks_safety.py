@@ -36,8 +36,8 @@ import time
 
 import numpy as np
 
-from .blocks import (BlockState, RoundReport, Window, _csr_window, _spec, block_transitions,
-                     send_pairs, start_blocks)
+from .blocks import (RoundReport, Window, _csr_window, _spec, block_transitions,
+                     own_cells, send_pairs, start_blocks)
 from .sets import region_mask
 
 _I32 = np.zeros(0, dtype=np.int32)
@@ -65,8 +65,6 @@ class SafetyBlock:
     told : ndarray (Nw,) bool
         What the other blocks hold of the block's cells (to send removals once).
     """
-
-    block_local = BlockState.block_local
 
     def __init__(self, **kw):
         self.__dict__.update(kw)
@@ -252,23 +250,14 @@ def round_info(st, r):
 
 def block_piece(st, a, z):
     """The block's results on the global cells ``a <= id < z``: (positions
-    relative to ``a``, allowed (K, nu) bool, safe (K,) bool, obstacle (K,)
-    bool)."""
-    if st.kind == "finite":
-        lo, hi = st.window.lo[0], st.window.hi[0]
-        a2, z2 = max(a, lo), min(z, hi)
-        if z2 <= a2:
-            return _I64, np.zeros((0, st.nu), bool), np.zeros(0, bool), np.zeros(0, bool)
-        cells = np.arange(a2 - lo, z2 - lo, dtype=np.int64)
-        gid = cells + lo
-    else:
-        gid = np.arange(a, z, dtype=np.int64)
-        gco = np.array(np.unravel_index(gid, st.plan.counts))
-        cells, ok = st.block_local(gco)
-        gid = gid[ok]
-        del gco
+    relative to ``a`` (int32), allowed (K, nu) bool, safe (K,) bool,
+    obstacle (K,) bool); work in proportion to the block's cells there
+    (:func:`symctl.blocks.own_cells`)."""
+    gid, loc = own_cells(st)
+    i0, i1 = np.searchsorted(gid, (a, z))
+    cells = loc[i0:i1]
     allowed = st.allowed.reshape(-1, st.nu)[cells].astype(bool)
-    return gid - a, allowed, st.safe_raw[cells], st.obstacle[cells]
+    return (gid[i0:i1] - a).astype(np.int32), allowed, st.safe_raw[cells], st.obstacle[cells]
 
 
 # ------------------------------------------------------------------ the loop

@@ -139,6 +139,40 @@ def test_random_ode_specs_equal_inprocess(case):
     check_against_inprocess(spec, plan.n_blocks)
 
 
+@pytest.mark.property
+@prop_settings(40)
+@given(ode_specs(), st.data())
+def test_block_pieces_of_any_range_equal_inprocess(case, data):
+    # what write_blocks asks each block for: its cells among the global ids
+    # a <= id < z (positions, values, inputs, sets), for any range
+    text, nb = case
+    spec = load_spec(text)
+    try:
+        plan = BL.plan_blocks(spec, nb)
+    except InputError:
+        return
+    art, _ = synthesize(spec)
+    ex = BL.LocalExecutor()
+    sts, _, _ = BL.run_rounds(spec.text, plan, ex)
+    N = art.n_cells
+    a = data.draw(st.integers(0, N - 1))
+    z = data.draw(st.integers(a, N))
+    seen = np.zeros(z - a, dtype=int)
+    for b, s in enumerate(sts):
+        pos, v, i, tg, ob = ex.gather([ex.submit(BL.block_piece, s, a, z)])[0]
+        lo, hi = plan.block_range(b)
+        gco = np.array(np.unravel_index(np.arange(a, z), plan.counts))
+        mine = np.all((gco >= lo[:, None]) & (gco < hi[:, None]), axis=0)
+        assert np.array_equal(np.sort(pos), np.flatnonzero(mine))  # exactly its cells
+        seen[pos] += 1
+        np.testing.assert_array_equal(v, art.controller.value[a + pos])
+        np.testing.assert_array_equal(i, art.controller.input[a + pos])
+        assert np.array_equal(tg, art.target[a + pos]) and np.array_equal(ob, art.obstacle[a + pos])
+        first, last = plan.id_range(b)
+        assert np.all((a + pos >= first) & (a + pos <= last))
+    assert np.all(seen == 1)  # the blocks partition the range
+
+
 @st.composite
 def finite_specs(draw):
     n = draw(st.integers(1, 16))
