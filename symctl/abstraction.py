@@ -87,12 +87,16 @@ def subgrid_coords(counts, dims):
     """Per-class cell coordinates of the sub-grid over ``dims``:
     (n_class, d) int64, zero in the other dimensions."""
     dims = sorted(dims)
-    n = int(np.prod([counts[i] for i in dims])) if dims else 1
+    sub = [int(counts[i]) for i in dims]
+    n = int(np.prod(sub)) if dims else 1
     coords = np.zeros((n, len(counts)), dtype=np.int64)
     if dims:
-        sub = np.array(np.unravel_index(np.arange(n), tuple(int(counts[i]) for i in dims)))
+        # by broadcasting into the (sub-grid, d) view: no unravel temporaries
+        view = coords.reshape(*sub, len(counts))
         for row, i in enumerate(dims):
-            coords[:, i] = sub[row]
+            sh = [1] * len(sub)
+            sh[row] = sub[row]
+            view[..., i] = np.arange(sub[row], dtype=np.int64).reshape(sh)
     return coords
 
 

@@ -61,22 +61,27 @@ def count_transitions(ab):
     dep[ab.dep_dims] = True
     coords = ab.cls_coords
     shape = ab.ext.shape[:2]
-    cells = ab.valid.astype(np.int64)
+    ok = ab.valid.astype(bool)  # (n_class, nu): the pair's box stays in the domain
+    mult = np.ones(shape, dtype=np.int64)  # positions of the class that keep it there
     vol = np.ones(shape, dtype=np.int64)
     for i in range(g.ndim):
-        lo = ab.off_lo[:, :, i].astype(np.int64)
-        ex = ab.ext[:, :, i].astype(np.int64)
+        lo = ab.off_lo[:, :, i]
+        ex = ab.ext[:, :, i]
         vol *= ex
         if g.periodic[i]:
             if not dep[i]:
-                cells *= int(n[i])
+                mult *= int(n[i])
             continue
         if dep[i]:
-            first = coords[:, i, None] + lo
-            cells *= (first >= 0) & (first + ex <= n[i])
+            first = lo + coords[:, i, None].astype(lo.dtype)
+            ok &= first >= 0
+            first += ex
+            ok &= first <= n[i]
         else:
-            cells *= np.clip(np.minimum(n[i] - 1, n[i] - lo - ex) - np.maximum(0, -lo) + 1, 0, None)
-    return int((cells * vol).sum())
+            lo64 = lo.astype(np.int64)
+            mult *= np.clip(np.minimum(n[i] - 1, n[i] - lo64 - ex) - np.maximum(0, -lo64) + 1,
+                            0, None)
+    return int((vol * mult)[ok].sum())
 
 
 def synthesize(spec, progress=None):
