@@ -165,8 +165,13 @@ class Ctx:
 
 # -- reading the text -------------------------------------------------------
 
-class _UniqueKeyLoader(yaml.SafeLoader):
-    """A SafeLoader that rejects duplicate mapping keys."""
+#: libyaml's parser where PyYAML has it (about 8x faster on a spec), else
+#: the pure-Python one; the constructor (safe tags only) is Python either way.
+_SafeBase = getattr(yaml, "CSafeLoader", yaml.SafeLoader)
+
+
+class _UniqueKeyLoader(_SafeBase):
+    """A safe loader that rejects duplicate mapping keys."""
 
 
 def _construct_mapping(loader, node, deep=False):
@@ -186,7 +191,7 @@ def _construct_mapping(loader, node, deep=False):
                 f"duplicate key {show(key)}", key_node.start_mark,
             )
         seen[key] = True
-    return yaml.SafeLoader.construct_mapping(loader, node, deep=deep)
+    return yaml.constructor.SafeConstructor.construct_mapping(loader, node, deep=deep)
 
 
 _UniqueKeyLoader.add_constructor(
@@ -217,7 +222,7 @@ def read(path_or_text, source):
     else:
         raise SpecError("", f"expected a spec file path or YAML text, got {show(path_or_text)}", source)
     try:
-        data = yaml.load(text, Loader=_UniqueKeyLoader)  # a SafeLoader subclass
+        data = yaml.load(text, Loader=_UniqueKeyLoader)  # a safe loader
     except yaml.YAMLError as exc:
         mark = getattr(exc, "problem_mark", None) or getattr(exc, "context_mark", None)
         problem = getattr(exc, "problem", None) or str(exc)
