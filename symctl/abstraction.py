@@ -73,6 +73,14 @@ AFFINE = True
 MARGIN = 1e-10
 
 
+#: (class, input) pairs per batch of :func:`class_boxes`: small enough that
+#: the batch's float64 temporaries (RK4 stages, the growth radius) stay in
+#: the cache (SCOTS's aircraft: 1.31 s at 2**18, 0.91 s at 2**15, 0.83 s at
+#: 2**13, 1.07 s at 2**11); the boxes do not depend on it (every class is
+#: computed elementwise on its own).
+CHUNK = 1 << 15
+
+
 def subgrid_strides(counts, dims):
     """Strides of the row-major sub-grid over ``dims``; 0 elsewhere: (d,) int64."""
     s = np.zeros(len(counts), dtype=np.int64)
@@ -327,7 +335,7 @@ def _initial_radius(grid, z):
     return grid.width / 2 + MARGIN * grid.width + z
 
 
-def class_boxes(spec, grid, U, radius, coords, progress=None, chunk=1 << 18):
+def class_boxes(spec, grid, U, radius, coords, progress=None, chunk=CHUNK):
     """Successor boxes of the classes with the given cell coordinates.
 
     Every class is computed on its own (elementwise numpy, and the growth
@@ -480,7 +488,7 @@ def _affine_apply(P, c, dx):
     return out
 
 
-def build_abstraction(spec, progress=None, chunk=1 << 18):
+def build_abstraction(spec, progress=None, chunk=CHUNK):
     """Compute the growth-bound abstraction of an :class:`~symctl.spec.OdeSpec`.
 
     Parameters

@@ -353,3 +353,20 @@ def test_count_transitions_equals_brute_force(case):
 
     ab = case[0]
     assert count_transitions(ab) == sum(len(s) for s in brute_successors(ab))
+
+
+@pytest.mark.parametrize("name", ["tiny/vehicle-small.yaml", "tiny/dcdc-small.yaml",
+                                  "scots/vehicle.yaml"])
+def test_boxes_do_not_depend_on_the_batch_size(name):
+    # class_boxes integrates (class, input) pairs in batches of `chunk`; each
+    # class is computed elementwise on its own, so every batch size gives the
+    # same bits (the default batch is chosen for speed alone)
+    from pathlib import Path
+
+    spec = load_spec(Path(__file__).resolve().parents[1] / "specs" / name)
+    ref = build_abstraction(spec, chunk=1 << 22)
+    nu = ref.n_inputs
+    for chunk in (1, nu, 3 * nu + 1, 1 << 10):
+        ab = build_abstraction(spec, chunk=chunk)
+        for k in ("off_lo", "ext", "valid", "cost", "radius"):
+            np.testing.assert_array_equal(getattr(ab, k), getattr(ref, k), err_msg=f"{k} {chunk}")
