@@ -122,7 +122,7 @@ def _box_safety_block(spec, plan, b):
     from .solver import BoxArrays
 
     warr = BoxArrays(counts=wn.astype(np.int64), periodic=wper.astype(np.uint8),
-                     strides=istr.astype(np.int64), cls_of=cls_of, cls_coords=g.cls_coords,
+                     strides=istr.astype(np.int64), _cls_of=cls_of, cls_coords=g.cls_coords,
                      dep_mask=g.dep_mask.astype(np.uint8), off_lo=g.l_off, ext=g.l_ext,
                      valid=g.l_valid, ccls_of=np.zeros(Nw, dtype=np.int32),
                      cost=np.ones((1, nu)), _cellco=cellco)

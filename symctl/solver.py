@@ -111,7 +111,7 @@ class BoxArrays:
     counts: np.ndarray
     periodic: np.ndarray
     strides: np.ndarray
-    cls_of: np.ndarray
+    _cls_of: np.ndarray
     cls_coords: np.ndarray
     dep_mask: np.ndarray
     off_lo: np.ndarray
@@ -129,13 +129,23 @@ class BoxArrays:
         dep_mask = np.zeros(g.ndim, dtype=np.uint8)
         dep_mask[ab.dep_dims] = 1
         return cls(counts=g.counts.astype(np.int64), periodic=g.periodic.astype(np.uint8),
-                   strides=g.strides, cls_of=grid_index(g.counts, ab.cls_stride),
-                   cls_coords=ab.cls_coords,
+                   strides=g.strides, _cls_of=None, cls_coords=ab.cls_coords,
                    dep_mask=dep_mask, off_lo=np.ascontiguousarray(ab.off_lo, dtype=np.int32),
                    ext=np.ascontiguousarray(ab.ext, dtype=np.int32),
                    valid=np.ascontiguousarray(ab.valid, dtype=np.uint8),
                    ccls_of=grid_index(g.counts, ab.cost_stride),
                    cost=np.ascontiguousarray(ab.cost, dtype=np.float64))
+
+    @property
+    def cls_of(self):
+        """(N,) int32: every cell's class (built on first use: the synthesis
+        solver works on the classes' coordinates instead)."""
+        if self._cls_of is None:
+            from .abstraction import subgrid_strides
+
+            stride = subgrid_strides(self.counts, np.flatnonzero(self.dep_mask).tolist())
+            self._cls_of = grid_index(self.counts, stride)
+        return self._cls_of
 
     @property
     def cellco(self):
@@ -147,7 +157,7 @@ class BoxArrays:
 
     @property
     def n_cells(self):
-        return int(self.cls_of.shape[0])
+        return int(np.prod(self.counts))
 
     def system(self):
         """The kernels' system tuple (see :mod:`symctl.kernels.boxes`), built once:
@@ -291,7 +301,8 @@ def solve(arr, target, obstacle, progress=None, engine="auto"):
     obstacle = np.asarray(obstacle, bool)
     tgt = np.asarray(target, bool) & ~obstacle
     N = tgt.shape[0]
-    cells = np.flatnonzero(~tgt & ~obstacle).astype(np.int64)
+    free = ~tgt & ~obstacle
+    n_free = int(np.count_nonzero(free))  # (the progress total)
     prog = np.zeros(1, dtype=np.int64)
     if engine == "auto" and isinstance(arr, BoxArrays):
         from .kernels.boxsolve import dijkstra_box
@@ -301,12 +312,13 @@ def solve(arr, target, obstacle, progress=None, engine="auto"):
         state[~obstacle] = 1
         state[tgt] = 2
         state_i = arr.to_internal(state)
+        del state, free  # (only the internal-order copy is read by the kernel)
         ccls_i = arr.to_internal(arr.ccls_of)
         Vi = np.empty(N)
         cnt = np.empty(N * vol.shape[1], dtype=_counter_dtype(int(vol.max(initial=0))))
         _run(lambda: dijkstra_box(arr.counts, arr.periodic, dep, trans, off_n, ext_n, vol,
                                   inv_ptr, inv_k, ccls_i, arr.cost, state_i, Vi, cnt, prog),
-             prog, cells.size, progress)
+             prog, n_free, progress)
         del cnt
         V = arr.from_internal(Vi)
     else:
@@ -316,6 +328,7 @@ def solve(arr, target, obstacle, progress=None, engine="auto"):
         V[tgt] = 0.0
         inp = np.full(N, NO_INPUT, dtype=np.int32)
         final = tgt.astype(np.uint8)
+        cells = np.flatnonzero(free).astype(np.int64)
         final_list = np.flatnonzero(tgt).astype(np.int64)
         if final_list.size == 0 or final_list.size > cells.size:
             final_list = _I64
