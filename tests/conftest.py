@@ -285,3 +285,19 @@ def tiny_abstractions():
 
 def is_root():
     return hasattr(os, "geteuid") and os.geteuid() == 0
+
+
+def planned(case):
+    """``(spec, plan)`` of a random block case ``(spec text, blocks)``, or
+    None when the grid is too small for that many blocks (a clear error that
+    tests/test_blocks.py checks on its own)."""
+    from symctl import blocks as BL
+    from symctl.errors import InputError
+    from symctl.spec import load_spec
+
+    text, nb = case
+    spec = load_spec(text)
+    try:
+        return spec, BL.plan_blocks(spec, nb)
+    except InputError:
+        return None

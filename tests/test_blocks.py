@@ -15,7 +15,7 @@ import tempfile
 
 import numpy as np
 import pytest
-from conftest import prop_settings
+from conftest import planned, prop_settings
 from hypothesis import example, given
 from hypothesis import strategies as st
 
@@ -130,12 +130,10 @@ def ode_specs(draw):
 @prop_settings(60)
 @given(ode_specs())
 def test_random_ode_specs_equal_inprocess(case):
-    text, nb = case
-    spec = load_spec(text)
-    try:
-        plan = BL.plan_blocks(spec, nb)
-    except InputError:
-        return  # the grid is too small for nb blocks (a clear error, tested below)
+    got = planned(case)
+    if got is None:
+        return  # the grid is too small for that many blocks
+    spec, plan = got
     check_against_inprocess(spec, plan.n_blocks)
 
 
@@ -145,12 +143,10 @@ def test_random_ode_specs_equal_inprocess(case):
 def test_block_pieces_of_any_range_equal_inprocess(case, data):
     # what write_blocks asks each block for: its cells among the global ids
     # a <= id < z (positions, values, inputs, sets), for any range
-    text, nb = case
-    spec = load_spec(text)
-    try:
-        plan = BL.plan_blocks(spec, nb)
-    except InputError:
-        return
+    got = planned(case)
+    if got is None:
+        return  # the grid is too small for that many blocks
+    spec, plan = got
     art, _ = synthesize(spec)
     ex = BL.LocalExecutor()
     sts, _, _ = BL.run_rounds(spec.text, plan, ex)
@@ -280,12 +276,10 @@ def test_block_window_reach_covers_every_successor():
 def test_random_ode_specs_any_schedule(case, budget, wait):
     # tiny work budgets: many rounds, blocks far ahead of each other, halo
     # values that arrive late (the late path), waits: the same controller
-    text, nb = case
-    spec = load_spec(text)
-    try:
-        plan = BL.plan_blocks(spec, nb)
-    except InputError:
-        return
+    got = planned(case)
+    if got is None:
+        return  # the grid is too small for that many blocks
+    spec, plan = got
     check_against_inprocess(spec, plan.n_blocks, schedule={"budget": budget, "wait": wait})
 
 

@@ -17,7 +17,7 @@ import tempfile
 import h5py
 import numpy as np
 import pytest
-from conftest import prop_settings
+from conftest import planned, prop_settings
 from hypothesis import given
 from hypothesis import strategies as st
 from test_blocks import finite_specs
@@ -26,7 +26,6 @@ import symctl.safety as SF
 from symctl import artifact
 from symctl import blocks as BL
 from symctl import blocks_safety as BS
-from symctl.errors import InputError
 from symctl.spec import load_spec
 from symctl.synthesis import synthesize
 from symctl.verification import verify
@@ -121,12 +120,10 @@ def ode_safety_specs(draw):
 @prop_settings(60)
 @given(ode_safety_specs())
 def test_random_ode_safety_specs_equal_inprocess(case):
-    text, nb = case
-    spec = load_spec(text)
-    try:
-        plan = BL.plan_blocks(spec, nb)
-    except InputError:
-        return  # the grid is too small for nb blocks
+    got = planned(case)
+    if got is None:
+        return  # the grid is too small for that many blocks
+    spec, plan = got
     check_against_inprocess(spec, plan.n_blocks)
 
 
@@ -137,12 +134,10 @@ def test_both_predecessor_enumerations(case, engine):
     # the blocks enumerate predecessors as the in-process solver chooses
     # (explicit lists where every cell is its own class, the factored index
     # of the window otherwise); forced either way, the same controller
-    text, nb = case
-    spec = load_spec(text)
-    try:
-        plan = BL.plan_blocks(spec, nb)
-    except InputError:
-        return
+    got = planned(case)
+    if got is None:
+        return  # the grid is too small for that many blocks
+    spec, plan = got
     SF.ENGINE = engine
     try:
         check_against_inprocess(spec, plan.n_blocks)
