@@ -91,20 +91,21 @@ def subgrid_strides(counts, dims):
     return s
 
 
-def subgrid_coords(counts, dims):
-    """Per-class cell coordinates of the sub-grid over ``dims``:
-    (n_class, d) int64, zero in the other dimensions."""
+def subgrid_coords(counts, dims, dtype=np.int64):
+    """Per-class cell coordinates of the row-major sub-grid over ``dims``:
+    (n_class, d) ``dtype``, zero in the other dimensions (with every
+    dimension: every cell's grid indices)."""
     dims = sorted(dims)
     sub = [int(counts[i]) for i in dims]
     n = int(np.prod(sub)) if dims else 1
-    coords = np.zeros((n, len(counts)), dtype=np.int64)
+    coords = np.zeros((n, len(counts)), dtype=dtype)
     if dims:
         # by broadcasting into the (sub-grid, d) view: no unravel temporaries
         view = coords.reshape(*sub, len(counts))
         for row, i in enumerate(dims):
             sh = [1] * len(sub)
             sh[row] = sub[row]
-            view[..., i] = np.arange(sub[row], dtype=np.int64).reshape(sh)
+            view[..., i] = np.arange(sub[row], dtype=dtype).reshape(sh)
     return coords
 
 

@@ -106,14 +106,15 @@ def _box_safety_block(spec, plan, b):
     Nw, nu = int(g.Nw), int(g.nu)
     safe_raw = g.internal(region_mask(g.grid, spec.safe, True, margin=g.z, index=g.wg))
     safe = safe_raw & ~g.obs
-    # window indices per cell, in the internal order of the window
-    mesh = np.meshgrid(*[np.arange(wn[i]) for i in perm], indexing="ij")
-    cellco = np.empty((Nw, d), dtype=np.int32)
-    for a, i in enumerate(perm):
-        cellco[:, i] = mesh[a].reshape(-1)
-    del mesh
-    # the local class of each cell (the window's sub-grid of the dimensions the dynamics read)
-    cls_of = (cellco.astype(np.int64) * g.cstr[None, :]).sum(axis=1).astype(np.int32)
+    # window indices per cell, in the internal order of the window (row-major
+    # over the dimensions in the order perm), and the local class of each
+    # cell (the window's sub-grid of the dimensions the dynamics read)
+    from .abstraction import subgrid_coords
+    from .solver import grid_index
+
+    pwn = np.asarray(wn)[list(perm)]
+    cellco = subgrid_coords(pwn, range(d), np.int32)[:, np.argsort(perm)]
+    cls_of = grid_index(pwn, np.asarray(g.cstr)[list(perm)])
     inblock = g.inblock
     # the window as a box system of its own (its indices, its classes: the
     # block's classes filled, the others invalid), for the in-process

@@ -81,18 +81,6 @@ def grid_index(counts, stride):
     return out.reshape(-1)
 
 
-def grid_coords(counts):
-    """Every cell's grid indices, row-major: (N, d) int32."""
-    shape = tuple(int(c) for c in counts)
-    d = len(shape)
-    co = np.empty(shape + (d,), dtype=np.int32)
-    for i in range(d):
-        sh = [1] * d
-        sh[i] = shape[i]
-        co[..., i] = np.arange(shape[i], dtype=np.int32).reshape(sh)
-    return co.reshape(-1, d)
-
-
 _I64 = np.zeros(0, dtype=np.int64)
 _I32 = np.zeros(0, dtype=np.int32)
 _U8 = np.zeros(0, dtype=np.uint8)
@@ -152,7 +140,9 @@ class BoxArrays:
         """(N, d) int32: every cell's grid indices (built on first use: the
         synthesis solver does without them)."""
         if self._cellco is None:
-            self._cellco = grid_coords(self.counts)
+            from .abstraction import subgrid_coords
+
+            self._cellco = subgrid_coords(self.counts, range(len(self.counts)), np.int32)
         return self._cellco
 
     @property

@@ -500,9 +500,10 @@ def test_medium_specs_same_controller_as_the_old_solver(name):
 
 @pytest.mark.property
 @given(st.lists(st.integers(1, 7), min_size=1, max_size=4), st.data())
-def test_grid_index_and_coords_equal_unravel(counts, data):
+def test_grid_index_and_cell_coords_equal_unravel(counts, data):
     # oracle: numpy's unravel_index of every flat cell id
-    from symctl.solver import grid_coords, grid_index
+    from symctl.abstraction import subgrid_coords
+    from symctl.solver import grid_index
 
     stride = data.draw(st.lists(st.integers(0, 50), min_size=len(counts), max_size=len(counts)))
     N = int(np.prod(counts))
@@ -510,6 +511,6 @@ def test_grid_index_and_coords_equal_unravel(counts, data):
     got = grid_index(np.array(counts), np.array(stride))
     assert got.dtype == np.int32 and got.shape == (N,)
     assert np.array_equal(got, (idx * np.array(stride)[:, None]).sum(axis=0))
-    co = grid_coords(np.array(counts))
+    co = subgrid_coords(np.array(counts), range(len(counts)), np.int32)
     assert co.dtype == np.int32 and co.shape == (N, len(counts))
     assert np.array_equal(co, idx.T)

@@ -13,9 +13,8 @@ datetime, polynomial, unicode, ... implementations) and rebuilds the typing
 tables.  That is what compiling needs; loading object code that is already
 compiled needs only numba's runtime (NRT: the allocator the kernels' arrays
 use) to be initialised.  On this project's kernels the refresh costs
-0.25-0.35 s of a fresh process, more than half of a small synthesis (SCOTS's
-maze: the whole ``symctl synthesize`` process 0.75 s -> 0.45 s less the
-solve).
+0.25-0.35 s of a fresh process: about a third of a small synthesis (SCOTS's
+maze: the whole ``symctl synthesize`` process took about 0.9 s with it).
 
 :func:`install` therefore replaces ``Cache.load_overload`` by the same
 function without the refresh, but with ``rtsys.initialize`` (which the
@@ -34,7 +33,7 @@ refresh would have called first).  Nothing else changes:
 
 Every test of the kernels runs with it (each test process loads the kernels
 from the cache that ``make test`` fills first), and
-``tests/kernels/test_jit.py`` runs a fresh process with and without it and
+``tests/test_jit.py`` runs fresh processes with and without it and
 compares the controllers bit for bit.
 """
 
