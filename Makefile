@@ -7,11 +7,15 @@ STAMP  := $(VENV)/.installed
 WARM   := $(VENV)/.kernels-compiled
 WARM_BLOCKS := $(VENV)/.kernels-compiled-blocks
 BYTECODE := $(VENV)/.bytecode
+AOT    := $(VENV)/.kernels-aot
 SOURCES := $(shell find symctl -name '*.py')
 # the modules that hold numba kernels: numba's cache of each is keyed on its source
 KERNELS := $(wildcard symctl/kernels/*.py) symctl/rowsets.py
 # the test suite on every core (at most 4 workers; each test module on one
 # worker, so that its module fixtures are built once), the 10 slowest tests at the end
+# the tests of the ahead-of-time kernels fail (not skip) when a C compiler is
+# there but the kernels were not built
+REQUIRE_AOT := $(shell command -v cc >/dev/null 2>&1 && echo 1 || echo 0)
 PYTEST := $(PY) -m pytest -q -n auto --maxprocesses 4 --dist loadscope --durations=10
 
 .PHONY: install demo test test-fast bench lint clean fig3 fig4 fig5 fig7 fig8 uav-controllers
@@ -44,7 +48,16 @@ $(WARM_BLOCKS): $(WARM)
 	$(PY) -m symctl.warmup blocks
 	touch $(WARM_BLOCKS)
 
-install: $(BYTECODE) $(WARM) $(WARM_BLOCKS)
+## compile the entry points of an in-process synthesis ahead of time (numba's
+## pycc, about 15 s; needs a C compiler, else it says why and numba's kernels
+## run): a command then neither imports numba nor loads its cache
+## (symctl/kernels/compiled.py); rebuilt when a kernel source changes
+$(AOT): $(WARM) $(KERNELS)
+	@echo "symctl: compiling the synthesis kernels ahead of time (once; about 15 s)" >&2
+	$(PY) -m symctl.kernels.aot_build
+	touch $(AOT)
+
+install: $(BYTECODE) $(WARM) $(WARM_BLOCKS) $(AOT)
 
 ## demo: synthesize the small embedded example, then inspect it
 demo: $(BYTECODE) $(WARM)
@@ -52,14 +65,14 @@ demo: $(BYTECODE) $(WARM)
 	$(SYMCTL) info artifacts/demo.h5
 
 ## test: the whole test suite (property tests, soundness sampling, CLI smoke runs)
-test: $(BYTECODE) $(WARM) $(WARM_BLOCKS)
-	$(PYTEST)
+test: $(BYTECODE) $(WARM) $(WARM_BLOCKS) $(AOT)
+	SYMCTL_REQUIRE_AOT=$(REQUIRE_AOT) $(PYTEST)
 
-test-fast: $(BYTECODE) $(WARM) $(WARM_BLOCKS)
-	$(PYTEST) -m "not slow"
+test-fast: $(BYTECODE) $(WARM) $(WARM_BLOCKS) $(AOT)
+	SYMCTL_REQUIRE_AOT=$(REQUIRE_AOT) $(PYTEST) -m "not slow"
 
 ## bench: problem size, time per phase and peak memory of the benchmarks
-bench: $(BYTECODE) $(WARM) $(WARM_BLOCKS)
+bench: $(BYTECODE) $(WARM) $(WARM_BLOCKS) $(AOT)
 	$(PY) bench/run.py
 
 ## lint: pyflakes-level checks with ruff (installed into .venv on first use)
@@ -100,4 +113,4 @@ fig8: artifacts/mission/summary.json
 	$(PY) scripts/mission_figs.py 8 --run artifacts/mission -o artifacts/fig8.png
 
 clean:
-	rm -rf $(VENV) build *.egg-info .pytest_cache artifacts/*.h5 artifacts/*.png
+	rm -rf $(VENV) build *.egg-info .pytest_cache artifacts/*.h5 artifacts/*.png symctl/kernels/_aot*.so symctl/kernels/_aot.json

@@ -24,8 +24,9 @@ in the same run.  The section prints
   whole processes (``os.wait4``, as ``run_child``), medians over
   ``--repeat`` alternating pairs of runs (one pair for the aircraft), and
   the *floor ratio*: a bare interpreter importing numpy, h5py, click, yaml
-  and numba (what every synthesis pays before computing) against SCOTS, the
-  least ratio any Python process of symctl can reach on that example;
+  and the ahead-of-time compiled kernels (numba where they are not built:
+  what every synthesis pays before computing) against SCOTS, the least
+  ratio any Python process of symctl can reach on that example;
 * the transitions of both (for the maze those of the non-obstacle cells:
   SCOTS computes none for the cells its ``avoid`` function marks).
 
@@ -82,8 +83,18 @@ COLUMNS = [
 
 #: The start-up floor of any symctl synthesis: the interpreter importing what
 #: a synthesis imports before its first computation (its ratio to SCOTS bounds
-#: what the whole-process ratio can reach).
-FLOOR = "import numpy, h5py, click, yaml, numba"
+#: what the whole-process ratio can reach): with the ahead-of-time compiled
+#: kernels (symctl/kernels/compiled.py) their extension module, else numba.
+FLOOR_AOT = "import numpy, h5py, click, yaml, symctl.kernels._aot"
+FLOOR_JIT = "import numpy, h5py, click, yaml, numba"
+
+
+def floor_code():
+    """The floor's import line for this installation (:data:`FLOOR_AOT` when
+    the compiled kernels are usable)."""
+    from symctl.kernels import compiled
+
+    return FLOOR_AOT if compiled.status()[0] else FLOOR_JIT
 
 
 # --------------------------------------------------------------------------- the checkout
@@ -153,6 +164,11 @@ def bench_scots(ctx) -> R.Section:
         print("bench: scots: skipped: g++ not found", file=sys.stderr, flush=True)
         sec.title += " -- skipped: no g++"
         return sec
+    from symctl.kernels import compiled
+
+    ok, why = compiled.status()
+    sec.title += ("; symctl's kernels: ahead-of-time compiled where they apply" if ok
+                  else f"; symctl's kernels: numba's (the ahead-of-time ones: {why})")
     build_dir = os.path.join(ctx.out_dir, "scots-build")
     for name, spec, objective, heavy, goals in EXAMPLES:
         if heavy and not ctx.full:
@@ -237,7 +253,9 @@ def _pairs(ctx, exe, spec, objective, n, work, warm):
     }
     rec["wall_ratio"] = _ratio(rec["wall_s"], rec["scots_wall_s"])
     rec["peak_ratio"] = _ratio(rec["peak_mb"], rec["scots_peak_mb"])
-    rec["floor_s"] = statistics.median(R.run_child([sys.executable, "-c", FLOOR]).wall_s
+    floor = floor_code()
+    rec["floor"] = floor
+    rec["floor_s"] = statistics.median(R.run_child([sys.executable, "-c", floor]).wall_s
                                        for _ in range(max(3, len(runs_m))))
     rec["floor_ratio"] = _ratio(rec["floor_s"], rec["scots_wall_s"])
     scs = os.path.join(scots_dir, "controller.scs")

@@ -178,8 +178,10 @@ class BoxArrays:
         """The box solver's tables, built once: ``(dep, trans, off_n, ext_n,
         vol, inv_ptr, inv_k)`` (see :mod:`symctl.kernels.boxsolve`)."""
         if self._layout is None:
-            from .kernels import boxsolve as KS
-            from .kernels import inverse as KI
+            from .kernels import compiled
+
+            KS = compiled.kernels("boxsolve", compiled.allowed())
+            KI = compiled.kernels("inverse", compiled.allowed())
 
             dep = np.flatnonzero(self.dep_mask).astype(np.int64)
             trans = np.flatnonzero(self.dep_mask == 0).astype(np.int64)
@@ -295,7 +297,11 @@ def solve(arr, target, obstacle, progress=None, engine="auto"):
     n_free = int(np.count_nonzero(free))  # (the progress total)
     prog = np.zeros(1, dtype=np.int64)
     if engine == "auto" and isinstance(arr, BoxArrays):
-        from .kernels.boxsolve import dijkstra_box
+        from .kernels import compiled
+
+        nu = arr.off_lo.shape[1]
+        dijkstra_box = compiled.kernels(
+            "boxsolve", compiled.allowed(N * nu, progress is not None)).dijkstra_box
 
         dep, trans, off_n, ext_n, vol, inv_ptr, inv_k = arr.layout()
         state = np.zeros(N, dtype=np.uint8)
@@ -388,8 +394,9 @@ def canonical_inputs(arr, V, target, obstacle):
         When a cell with a finite value has no input that attains it (``V``
         is not the fixpoint: a bug).
     """
-    from .kernels import boxsolve as KS
+    from .kernels import compiled
 
+    KS = compiled.kernels("boxsolve", compiled.allowed())
     obstacle = np.asarray(obstacle, bool)
     tgt = np.asarray(target, bool) & ~obstacle
     N = tgt.shape[0]

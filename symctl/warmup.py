@@ -65,7 +65,8 @@ def _kernel_modules():
     import os
 
     here = os.path.join(os.path.dirname(os.path.abspath(__file__)), "kernels")
-    names = sorted(f[:-3] for f in os.listdir(here) if f.endswith(".py") and f != "__init__.py")
+    names = sorted(f[:-3] for f in os.listdir(here) if f.endswith(".py")
+                   and f not in ("__init__.py", "compiled.py", "aot_build.py"))
     return tuple(f"symctl.kernels.{n}" for n in names) + ("symctl.rowsets",)
 
 
@@ -314,10 +315,13 @@ def warm(groups=None, progress=None):
     if unknown:
         raise InputError(f"unknown warm-up group(s) {', '.join(map(repr, unknown))}; "
                          f"expected: {', '.join(GROUPS)}")
+    from .kernels import compiled
+
     out = {}
     for g in dict.fromkeys(names):
         t0 = time.perf_counter()
-        _RUN[g]()
+        with compiled.disabled():  # numba's kernels (their cache is what this fills)
+            _RUN[g]()
         out[g] = time.perf_counter() - t0
         if progress is not None:
             progress(g, out[g])

@@ -301,3 +301,50 @@ def planned(case):
         return spec, BL.plan_blocks(spec, nb)
     except InputError:
         return None
+
+
+#: The kernel backends a solver test runs with: numba's JIT kernels and the
+#: ahead-of-time compiled ones (symctl.kernels.compiled).
+BACKENDS = ("jit", "aot")
+
+
+def require_aot():
+    """Skip unless the ahead-of-time kernels are usable; under
+    ``SYMCTL_REQUIRE_AOT=1`` (``make test`` where a C compiler is) fail."""
+    from symctl.kernels import compiled
+
+    ok, why = compiled.status()
+    if not ok:
+        if os.environ.get("SYMCTL_REQUIRE_AOT") == "1":
+            pytest.fail(f"the ahead-of-time kernels are required here but {why}")
+        pytest.skip(f"ahead-of-time kernels: {why}")
+
+
+class kernel_backend:
+    """Context manager: run the solvers with one backend of
+    :data:`BACKENDS`.  ``"aot"`` checks on exit that the compiled kernels
+    ran; where they are not built it skips, or fails under
+    ``SYMCTL_REQUIRE_AOT=1`` (``make test`` sets it where a C compiler is)."""
+
+    def __init__(self, name):
+        from symctl.kernels import compiled
+
+        self.name, self.compiled = name, compiled
+
+    def __enter__(self):
+        c = self.compiled
+        if self.name == "jit":
+            self.ctx = c.disabled()
+            self.ctx.__enter__()
+            return self
+        require_aot()
+        assert c.allowed(), "the ahead-of-time kernels are built but not allowed"
+        self.before = c.CALLS["aot"]
+        return self
+
+    def __exit__(self, *exc):
+        if self.name == "jit":
+            return self.ctx.__exit__(*exc)
+        if exc[0] is None:
+            assert self.compiled.CALLS["aot"] > self.before, "no compiled kernel ran"
+        return False

@@ -31,7 +31,8 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 import symctl.safety as SF
-from conftest import ROOT, box_abstractions, brute_successors, prop_settings, to_csr
+from conftest import (BACKENDS, ROOT, box_abstractions, brute_successors, kernel_backend,
+                      prop_settings, to_csr)
 from symctl import artifact
 from symctl.artifact import Artifact
 from symctl.safety import SafetyPolicy, shrink, solve_safety
@@ -95,11 +96,13 @@ def csr(n, nu, lists):
 
 
 @pytest.mark.property
+@pytest.mark.parametrize("backend", BACKENDS)
 @prop_settings(300)
-@given(finite_games())
-def test_finite_safety_equals_greatest_fixpoint(game):
+@given(game=finite_games())
+def test_finite_safety_equals_greatest_fixpoint(backend, game):
     n, nu, lists, safe, _ = game
-    ctrl = solve_safety(csr(n, nu, lists), safe)
+    with kernel_backend(backend):
+        ctrl = solve_safety(csr(n, nu, lists), safe)
     want = gfp_oracle(n, nu, lists, safe)
     assert np.array_equal(ctrl.allowed, want)
     check_invariant(ctrl, nu, lists)
@@ -115,9 +118,10 @@ def engine(request):
 
 
 @pytest.mark.property
+@pytest.mark.parametrize("backend", BACKENDS)
 @prop_settings(250)
-@given(box_abstractions())
-def test_box_safety_equals_greatest_fixpoint(case):
+@given(case=box_abstractions())
+def test_box_safety_equals_greatest_fixpoint(backend, case):
     ab, target, obstacle = case
     lists = brute_successors(ab)
     n, nu = ab.grid.size, ab.n_inputs
@@ -127,7 +131,8 @@ def test_box_safety_equals_greatest_fixpoint(case):
     try:
         for eng in ("explicit", "factored"):
             SF.ENGINE = eng
-            ctrl = solve_safety(BoxArrays.from_abstraction(ab), safe)
+            with kernel_backend(backend):
+                ctrl = solve_safety(BoxArrays.from_abstraction(ab), safe)
             assert np.array_equal(ctrl.allowed, want), eng
             check_invariant(ctrl, nu, lists)
     finally:

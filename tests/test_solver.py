@@ -29,8 +29,8 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from conftest import (attractor, box_abstractions, brute_costs, brute_successors,
-                      check_controller, make_grid, prop_settings, to_csr)
+from conftest import (BACKENDS, attractor, box_abstractions, brute_costs, brute_successors,
+                      check_controller, kernel_backend, make_grid, prop_settings, to_csr)
 from symctl import reference
 from symctl.abstraction import BoxAbstraction
 from symctl.solver import (NO_INPUT, TARGET, BoxArrays, CsrArrays, canonical_inputs, solve,
@@ -206,15 +206,17 @@ def _solve_boxes_checked(ab, target, obstacle):
 
 
 @pytest.mark.property
+@pytest.mark.parametrize("backend", BACKENDS)
 @prop_settings(250)
-@given(box_abstractions())
-def test_solve_boxes_equals_value_iteration(case):
+@given(case=box_abstractions())
+def test_solve_boxes_equals_value_iteration(backend, case):
     ab, target, obstacle = case
     g = ab.grid
     nu = ab.n_inputs
     lists = brute_successors(ab)
     cost = brute_costs(ab)
-    ctrl = solve_boxes(BoxArrays.from_abstraction(ab), target, obstacle)
+    with kernel_backend(backend):
+        ctrl = solve_boxes(BoxArrays.from_abstraction(ab), target, obstacle)
     assert ctrl.value.shape == (g.size,)
     _compare_with_vi(g.size, nu, lists, cost, target, obstacle, ctrl)
     check_controller(ctrl, nu, lists, cost, target, obstacle)
@@ -293,12 +295,14 @@ def _engines_agree(arr, n, nu, lists, cost, target, obstacle):
 
 
 @pytest.mark.property
+@pytest.mark.parametrize("backend", BACKENDS)
 @prop_settings(250)
-@given(box_abstractions())
-def test_box_engines_agree_bitwise_and_follow_the_rule(case):
+@given(case=box_abstractions())
+def test_box_engines_agree_bitwise_and_follow_the_rule(backend, case):
     ab, target, obstacle = case
-    _engines_agree(BoxArrays.from_abstraction(ab), ab.grid.size, ab.n_inputs,
-                   brute_successors(ab), brute_costs(ab), target, obstacle)
+    with kernel_backend(backend):
+        _engines_agree(BoxArrays.from_abstraction(ab), ab.grid.size, ab.n_inputs,
+                       brute_successors(ab), brute_costs(ab), target, obstacle)
 
 
 @pytest.mark.property

@@ -79,5 +79,8 @@ def synthesize_cmd(specs, output, workers, scheduler, blocks, cut, quiet, as_jso
             click.echo(json.dumps(d))
 
     with PhaseProgress(enabled=not quiet) as bar:
+        # (-q: no callback at all, so the solver runs in this thread and may
+        # use the ahead-of-time kernels at any size: docs/design.md)
         api.synthesize_files(list(specs), output, workers=workers, scheduler=scheduler,
-                             blocks=blocks, cut=cut, progress=bar, on_done=report)
+                             blocks=blocks, cut=cut, progress=None if quiet else bar,
+                             on_done=report)

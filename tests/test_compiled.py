@@ -1,0 +1,155 @@
+"""The ahead-of-time compiled kernels (symctl.kernels.compiled): their
+dispatch key is numba's, a stale build is never used, the policy, and a
+whole command on them (the solvers' oracle tests run with both backends:
+tests/test_solver.py, tests/test_safety.py)."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+
+import h5py
+import numpy as np
+import pytest
+from hypothesis import given
+from hypothesis import strategies as st
+
+from conftest import ROOT, kernel_backend, prop_settings, require_aot
+from symctl.kernels import compiled
+
+DTYPES = ["int8", "uint8", "int16", "uint16", "int32", "uint32", "int64", "uint64",
+          "float32", "float64", "bool"]
+
+
+@st.composite
+def arrays(draw):
+    dt = np.dtype(draw(st.sampled_from(DTYPES)))
+    shape = tuple(draw(st.lists(st.integers(1, 4), min_size=1, max_size=3)))
+    a = np.zeros(shape, dtype=dt)
+    how = draw(st.sampled_from(["c", "t", "step", "ro"]))
+    if how == "t":
+        a = a.T
+    elif how == "step":
+        a = a[tuple(slice(None, None, 2) for _ in shape)]
+    elif how == "ro":
+        a.setflags(write=False)
+    return a
+
+
+@pytest.mark.property
+@prop_settings(300)
+@given(st.one_of(arrays(), st.integers(-2**62, 2**62), st.floats(allow_nan=False),
+                 st.booleans(), st.sampled_from([np.int32(3), np.uint8(1), np.float64(2.5),
+                                                 np.int64(-1), np.bool_(True)])))
+def test_dispatch_key_is_numbas_type(a):
+    """The key computed without numba equals the builder's key of
+    numba.typeof(a): a compiled kernel runs only on the argument types it was
+    compiled for."""
+    import numba
+
+    from symctl.kernels.aot_build import _key
+
+    assert compiled.arg_key(a) == _key(numba.typeof(a))
+
+
+def test_stale_or_foreign_builds_are_not_used(monkeypatch):
+    require_aot()
+    saved = compiled._state.pop("loaded")
+    try:
+        monkeypatch.setattr(compiled, "source_hash", lambda: "0" * 64)
+        assert compiled.status() == (False, "stale: the kernel sources changed since it was built")
+        assert not compiled.allowed()
+        compiled._state.pop("loaded")
+        monkeypatch.undo()
+        monkeypatch.setattr(compiled, "cpu_tag", lambda: "other")
+        assert compiled.status() == (False, "built on another CPU")
+        # a namespace without a usable build is numba's module itself
+        from symctl.kernels import boxsolve
+
+        assert compiled.kernels("boxsolve") is boxsolve
+    finally:
+        compiled._state["loaded"] = saved
+
+
+def test_policy(monkeypatch):
+    require_aot()
+    assert compiled.allowed(10**9, progress=False)
+    assert compiled.allowed(compiled.PROGRESS_PAIRS, progress=True)
+    assert not compiled.allowed(compiled.PROGRESS_PAIRS + 1, progress=True)
+    with compiled.disabled():
+        assert not compiled.allowed()
+    monkeypatch.setenv("SYMCTL_AOT", "0")
+    assert not compiled.allowed()
+    monkeypatch.delenv("SYMCTL_AOT")
+    # inside a Dask worker's task (get_worker() answers): numba's kernels
+    import types
+
+    fake = types.SimpleNamespace(get_worker=lambda: object())
+    monkeypatch.setitem(sys.modules, "distributed", fake)
+    assert not compiled.allowed()
+
+    def no_worker():
+        raise ValueError("No worker found")
+
+    fake.get_worker = no_worker  # a client, or no task: allowed
+    assert compiled.allowed()
+
+
+def test_a_kernel_falls_back_for_other_argument_types():
+    """An argument type the build did not see (here: a strided array) runs
+    numba's kernel, with the same result."""
+    with kernel_backend("aot"):
+        KS = compiled.kernels("boxsolve")
+        cost = np.array([[1.0, 2.0], [0.5, 3.0]])
+        n = compiled.CALLS["jit"]
+        g = KS.gmin_per_class(cost)  # not exported: numba's
+        assert compiled.CALLS["jit"] == n  # (a plain attribute, not counted)
+        from symctl.kernels import boxsolve
+
+        assert KS.gmin_per_class is boxsolve.gmin_per_class
+        np.testing.assert_array_equal(g, [1.0, 0.5])
+        # box_tables on a strided argument: numba's dispatcher
+        args = [np.array([3, 3]), np.zeros(2, np.uint8), np.ones(2, np.uint8),
+                np.zeros((1, 2), np.int64), np.zeros((1, 1, 2), np.int32),
+                np.ones((1, 1, 2), np.int32), np.ones((1, 1), np.uint8)]
+        a = KS.box_tables(*args)
+        args[3] = np.zeros((1, 4), np.int64)[:, ::2]
+        before = compiled.CALLS["jit"]
+        b = KS.box_tables(*args)
+        assert compiled.CALLS["jit"] == before + 1
+        for x, y in zip(a, b):
+            np.testing.assert_array_equal(x, y)
+
+
+SYMCTL = os.path.join(os.path.dirname(sys.executable), "symctl")
+
+
+def _synth(spec, out, **env):
+    return subprocess.run([SYMCTL, "synthesize", spec, "-o", str(out), "-q"], capture_output=True, text=True, cwd=ROOT,
+                          env=dict(os.environ, **env), timeout=300)
+
+
+@pytest.mark.cli
+@pytest.mark.parametrize("spec", ["specs/tiny/demo.yaml", "specs/tiny/dcdc-small.yaml"])
+def test_a_synthesis_without_numba_writes_the_same_file(spec, tmp_path):
+    """A whole `symctl synthesize` on the compiled kernels never imports
+    numba and writes the same controller as numba's kernels."""
+    require_aot()
+    # (a normal exit: os._exit would drop the C-level buffer of the report)
+    r = _synth(spec, tmp_path / "a.h5", PYTHONPROFILEIMPORTTIME="1", SYMCTL_NORMAL_EXIT="1")
+    assert r.returncode == 0, r.stderr
+    mods = {ln.split("|")[-1].strip().split(".")[0] for ln in r.stderr.splitlines()
+            if ln.startswith("import time:") and "|" in ln}
+    assert "numpy" in mods and "numba" not in mods and "llvmlite" not in mods
+    r = _synth(spec, tmp_path / "j.h5", SYMCTL_AOT="0", PYTHONPROFILEIMPORTTIME="1",
+               SYMCTL_NORMAL_EXIT="1")
+    assert r.returncode == 0, r.stderr
+    assert "numba" in r.stderr
+    with h5py.File(tmp_path / "a.h5") as fa, h5py.File(tmp_path / "j.h5") as fj:
+        names = []
+        fa["controller"].visit(names.append)
+        assert names
+        for k in names:
+            if isinstance(fa["controller"][k], h5py.Dataset):
+                np.testing.assert_array_equal(fa["controller"][k][()], fj["controller"][k][()])
