@@ -263,7 +263,13 @@ def warm_up():
     thread, so that a command overlaps it with reading its controller file
     (a fresh process pays ≈ 0.2 s for its first compiled call).  Does nothing
     when the kernel is not cached yet (it would compile for seconds, perhaps
-    for nothing).  Returns the thread or None."""
+    for nothing), or when the ahead-of-time compiled kernels will run it
+    (:mod:`symctl.kernels.compiled`: nothing to load).  Returns the thread
+    or None."""
+    from .kernels import compiled
+
+    if compiled.allowed():
+        return None
     from . import rowsets as R
 
     try:
@@ -284,15 +290,27 @@ def warm_up():
     return t
 
 
+def pick_bit_dim(counts, dep_dims, min_count=16):
+    """The dimension the row engine (:mod:`symctl.rowsets`) stores as bits:
+    the longest one that ``f`` does not read (at least ``min_count`` cells),
+    or -1 when there is none."""
+    best = -1
+    dep = set(int(k) for k in dep_dims)
+    for i, n in enumerate(counts):
+        if i in dep or n < min_count:
+            continue
+        if best < 0 or n > counts[best]:
+            best = i
+    return best
+
+
 def _bit_dim(art, force):
     """The bit dimension for the row engine, or -1 (finite systems, or ``f``
     reads every long dimension)."""
     if art.kind != "ode":
         return -1
-    from . import rowsets as R
-
     ab = art.abstraction
-    return R.pick_bit_dim(ab.grid.counts, ab.dep_dims, min_count=1 if force else 16)
+    return pick_bit_dim(ab.grid.counts, ab.dep_dims, min_count=1 if force else 16)
 
 
 def _stopgap_rows(art, b, inp, forbidden, F):
@@ -300,7 +318,9 @@ def _stopgap_rows(art, b, inp, forbidden, F):
     consistent state: ``F`` are the cells forbidden last, whose predecessors
     have not been re-examined.  Returns (rounds, rewritten cells, the inputs
     they had before)."""
-    from . import rowsets as R
+    from .kernels.compiled import get
+
+    R = get("rowsets")
 
     ab = art.abstraction
     g = ab.grid
@@ -511,8 +531,9 @@ def _stopgap(art, system, H, inp, forbidden):
                 rewritten.append(ch)
                 was.append(w)
                 continue
-        from .kernels import insertion as K
+        from .kernels.compiled import get
 
+        K = get("insertion")
         S = system()
         if dead is None:
             dead = np.zeros(N * ((nu + 63) // 64), dtype=np.uint64)
@@ -621,8 +642,9 @@ def insert(art, new_mask, mode="stopgap", evaluate=False):
         changed, orig = changed[keep], orig[keep]
         V[changed[inp[changed] == NO_INPUT]] = np.inf
         if evaluate:
-            from .kernels import dijkstra as KD
-            from .kernels import insertion as K
+            from .kernels.compiled import get
+
+            KD, K = get("dijkstra"), get("insertion")
 
             # the worst-case cost of the patched closed loop where it changed
             seeds = changed[inp[changed] >= 0]
@@ -647,8 +669,9 @@ def insert(art, new_mask, mode="stopgap", evaluate=False):
         else:
             semantics = "lower-bound" if prev in ("optimal", "lower-bound") else "stale"
     else:
-        from .kernels import dijkstra as KD
-        from .kernels import insertion as K
+        from .kernels.compiled import get
+
+        KD, K = get("dijkstra"), get("insertion")
 
         t1 = time.perf_counter()
         if not art.optimal:

@@ -66,18 +66,6 @@ def row_geometry(counts, b):
     return acc, (counts[b] + 63) // 64, rstrides
 
 
-def pick_bit_dim(counts, dep_dims, min_count=16):
-    """The dimension to store as bits: the longest one that ``f`` does not
-    read (at least ``min_count`` cells), or -1 when there is none."""
-    best = -1
-    for i, n in enumerate(counts):
-        if i in set(int(k) for k in dep_dims) or n < min_count:
-            continue
-        if best < 0 or n > counts[best]:
-            best = i
-    return best
-
-
 # ------------------------------------------------------------------ row words
 @njit(cache=True, nogil=True)
 def _last_mask(nb, W):

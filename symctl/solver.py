@@ -153,8 +153,10 @@ class BoxArrays:
         """The kernels' system tuple (see :mod:`symctl.kernels.boxes`), built once:
         it includes the factored predecessors."""
         if self._system is None:
-            from .kernels import boxes as KB
-            from .kernels import inverse as KI
+            from .kernels.codes import BOX
+            from .kernels.compiled import get
+
+            KB, KI = get("boxes"), get("inverse")
 
             dep = np.flatnonzero(self.dep_mask).astype(np.int64)
             inv_ptr, inv_k = KI.build_inverse(self.counts, self.periodic, dep, self.cls_coords,
@@ -166,7 +168,7 @@ class BoxArrays:
             per_qu = dptr[inv_ptr[1:]] - dptr[inv_ptr[:-1]]  # predecessors per (class, input)
             maxpred = int(per_qu.max()) if per_qu.size else 1
             maxsucc = int(KB.max_box_volume(self.ext))
-            self._system = (KB.BOX, nu, self.n_cells, self.counts, self.periodic, self.strides,
+            self._system = (BOX, nu, self.n_cells, self.counts, self.periodic, self.strides,
                             self.cls_of, self.cls_coords, self.dep_mask, self.off_lo, self.ext,
                             self.valid, inv_ptr, inv_k, dptr, delta, ylo, yhi, self.ccls_of,
                             self.cost, _I64, _I64, _I64, _I64, _F64, maxsucc, maxpred,
@@ -238,7 +240,7 @@ class CsrArrays:
     def system(self):
         """The kernels' system tuple, with predecessor lists per (cell, input)."""
         if self._system is None:
-            from .kernels.boxes import CSR
+            from .kernels.codes import CSR
 
             nu, n = self.n_inputs, self.n_states
             npairs = n * nu
@@ -318,7 +320,11 @@ def solve(arr, target, obstacle, progress=None, engine="auto"):
         del cnt
         V = arr.from_internal(Vi)
     else:
-        from .kernels.dijkstra import dijkstra
+        from .kernels import compiled
+
+        nu = arr.off_lo.shape[1] if isinstance(arr, BoxArrays) else arr.n_inputs
+        dijkstra = compiled.kernels(
+            "dijkstra", compiled.allowed(N * max(nu, 1), progress is not None)).dijkstra
 
         V = np.full(N, np.inf)
         V[tgt] = 0.0

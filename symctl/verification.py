@@ -212,7 +212,10 @@ def numpy_work(art, n_pairs):
 def _kernel_checks(art):
     """The kernels' version of :func:`_max_over_successors` for ``art``: the
     static arrays converted once."""
-    from .kernels.verify import box_pairs, csr_pairs
+    from .kernels.compiled import get
+
+    KV = get("verify")
+    box_pairs, csr_pairs = KV.box_pairs, KV.csr_pairs
 
     def mask(m, N):
         if m is None:

@@ -350,8 +350,11 @@ def prepare(artifacts, groups=("insertion",)):
     groups = list(groups)
     if any(getattr(a, "safety", False) for a in artifacts) and "safety" not in groups:
         groups.append("safety")
+    from .kernels import compiled
+
     t0 = time.perf_counter()
     warm(groups)
+    compiled.status()  # imports the ahead-of-time compiled module, where there is one
     t1 = time.perf_counter()
     for art in artifacts:
         if getattr(art, "safety", False):

@@ -37,15 +37,19 @@ def arrays(draw):
     return a
 
 
+LEAVES = st.one_of(arrays(), st.integers(-2**62, 2**62), st.floats(allow_nan=False),
+                   st.booleans(), st.sampled_from([np.int32(3), np.uint8(1), np.float64(2.5),
+                                                   np.int64(-1), np.bool_(True)]))
+
+
 @pytest.mark.property
 @prop_settings(300)
-@given(st.one_of(arrays(), st.integers(-2**62, 2**62), st.floats(allow_nan=False),
-                 st.booleans(), st.sampled_from([np.int32(3), np.uint8(1), np.float64(2.5),
-                                                 np.int64(-1), np.bool_(True)])))
+@given(st.recursive(LEAVES, lambda inner: st.lists(inner, max_size=5).map(tuple), max_leaves=12))
 def test_dispatch_key_is_numbas_type(a):
     """The key computed without numba equals the builder's key of
-    numba.typeof(a): a compiled kernel runs only on the argument types it was
-    compiled for."""
+    numba.typeof(a), for arrays, scalars and (nested) tuples of them such
+    as the kernels' system tuple: a compiled kernel runs only on the
+    argument types it was compiled for."""
     import numba
 
     from symctl.kernels.aot_build import _key

@@ -9,8 +9,8 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from conftest import (box_abstractions, brute_costs, brute_successors, make_grid, prop_settings,
-                      to_csr)
+from conftest import (BACKENDS, box_abstractions, brute_costs, brute_successors, kernel_backend,
+                      make_grid, prop_settings, to_csr)
 from hypothesis import given
 from hypothesis import strategies as st
 
@@ -204,22 +204,26 @@ def run_all_checks(make, lists, cost, target, obstacle, H1, H2):
 
 
 @pytest.mark.property
+@pytest.mark.parametrize("backend", BACKENDS)
 @prop_settings(320)
-@given(finite_systems())
-def test_insertion_on_random_finite_systems(case):
+@given(case=finite_systems())
+def test_insertion_on_random_finite_systems(backend, case):
     n, nu, lists, cost, target, obstacle, H1, H2 = case
-    run_all_checks(lambda: finite_artifact(n, nu, lists, cost, target, obstacle),
-                   lists, cost, target, obstacle, H1, H2)
+    with kernel_backend(backend):
+        run_all_checks(lambda: finite_artifact(n, nu, lists, cost, target, obstacle),
+                       lists, cost, target, obstacle, H1, H2)
 
 
 @pytest.mark.property
+@pytest.mark.parametrize("backend", BACKENDS)
 @pytest.mark.parametrize("tables", [None, "numpy", "pred", "table", "rows"])
 @prop_settings(60)
 @given(case=box_abstractions(max_dims=3, max_count=5), seed=st.integers(0, 2**32 - 1))
-def test_insertion_on_random_box_abstractions(tables, case, seed):
+def test_insertion_on_random_box_abstractions(backend, tables, case, seed):
     """Every way of running Alg. 1's waves on grids (numpy summed-area-table
     waves, predecessor enumeration, summed-area-table kernels, bit rows)
-    satisfies every property."""
+    satisfies every property, with numba's kernels and with the
+    ahead-of-time compiled ones."""
     import symctl.insertion as ins
 
     saved, ins.ENGINE = ins.ENGINE, tables
@@ -241,7 +245,8 @@ def test_insertion_on_random_box_abstractions(tables, case, seed):
 
     ins._stopgap_rows, ins._stopgap, ins._numpy_wave = spy_rows, spy_stopgap, spy_numpy
     try:
-        _box_case(case, seed)
+        with kernel_backend(backend):
+            _box_case(case, seed)
     finally:
         ins.ENGINE = saved
         ins._stopgap_rows, ins._stopgap, ins._numpy_wave = rows, stopgap, npw

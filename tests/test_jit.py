@@ -51,6 +51,7 @@ SPECS = [str(ROOT / "specs/tiny/demo.yaml"), str(ROOT / "specs/tiny/dcdc-small.y
 
 def _probe(full_refresh):
     env = {k: v for k, v in os.environ.items() if k != "SYMCTL_NUMBA_FULL_REFRESH"}
+    env["SYMCTL_AOT"] = "0"  # numba's kernels (what this loader loads)
     if full_refresh:
         env["SYMCTL_NUMBA_FULL_REFRESH"] = "1"
     r = subprocess.run([sys.executable, "-c", PROBE, *SPECS], capture_output=True, text=True,

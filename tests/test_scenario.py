@@ -155,8 +155,11 @@ print(json.dumps({"new": new, "ca": ca, "landed": res["summary"]["landed"]}))
 
 
 def _probe(sc_path, warm, engine="auto"):
+    # numba's kernels, whose loading the warm-up is about (the ahead-of-time
+    # compiled ones load nothing: the warm-up imports their module)
     r = subprocess.run([sys.executable, "-c", PROBE, str(sc_path), "1" if warm else "0", engine],
-                       cwd=ROOT, capture_output=True, text=True, timeout=600)
+                       cwd=ROOT, capture_output=True, text=True, timeout=600,
+                       env=dict(os.environ, SYMCTL_AOT="0"))
     assert r.returncode == 0, r.stderr
     return json.loads(r.stdout.splitlines()[-1])
 

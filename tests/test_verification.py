@@ -22,7 +22,8 @@ import copy
 
 import numpy as np
 import pytest
-from conftest import box_abstractions, brute_successors, make_grid, prop_settings, to_csr
+from conftest import (BACKENDS, box_abstractions, brute_successors, kernel_backend, make_grid,
+                      prop_settings, to_csr)
 from hypothesis import given
 from hypothesis import strategies as st
 
@@ -96,16 +97,18 @@ def _check_engines(art, lists, nu, cells, inputs, V, mask):
 
 
 @pytest.mark.property
+@pytest.mark.parametrize("backend", BACKENDS)
 @prop_settings(300)
-@given(box_abstractions(), st.integers(0, 2**32 - 1), st.booleans())
-def test_box_pair_checks_match_the_reference_and_the_definition(case, seed, masked):
+@given(case=box_abstractions(), seed=st.integers(0, 2**32 - 1), masked=st.booleans())
+def test_box_pair_checks_match_the_reference_and_the_definition(backend, case, seed, masked):
     ab = case[0]
     rng = np.random.default_rng(seed)
     n, nu = ab.grid.size, ab.n_inputs
     cells, inputs = _random_pairs(rng, n, nu)
     V = _random_values(rng, n)
     mask = rng.random(n) < rng.choice([0.5, 0.9, 1.0]) if masked else None
-    _check_engines(_box_art(ab), brute_successors(ab), nu, cells, inputs, V, mask)
+    with kernel_backend(backend):
+        _check_engines(_box_art(ab), brute_successors(ab), nu, cells, inputs, V, mask)
 
 
 @st.composite
@@ -121,15 +124,17 @@ def finite_systems(draw, max_states=20, max_inputs=4):
 
 
 @pytest.mark.property
+@pytest.mark.parametrize("backend", BACKENDS)
 @prop_settings(300)
-@given(finite_systems(), st.integers(0, 2**32 - 1), st.booleans())
-def test_csr_pair_checks_match_the_reference_and_the_definition(sys, seed, masked):
+@given(sys=finite_systems(), seed=st.integers(0, 2**32 - 1), masked=st.booleans())
+def test_csr_pair_checks_match_the_reference_and_the_definition(backend, sys, seed, masked):
     n, nu, lists, cost = sys
     rng = np.random.default_rng(seed)
     cells, inputs = _random_pairs(rng, n, nu)
     V = _random_values(rng, n)
     mask = rng.random(n) < rng.choice([0.5, 0.9, 1.0]) if masked else None
-    _check_engines(_csr_art(n, nu, lists, cost), lists, nu, cells, inputs, V, mask)
+    with kernel_backend(backend):
+        _check_engines(_csr_art(n, nu, lists, cost), lists, nu, cells, inputs, V, mask)
 
 
 # -- whole reports -------------------------------------------------------------

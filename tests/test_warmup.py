@@ -7,6 +7,7 @@ tests hides a specialization the warm-up misses.
 from __future__ import annotations
 
 import json
+import os
 import subprocess
 import sys
 import textwrap
@@ -110,9 +111,11 @@ SAFETY_SPECS = {
 
 
 def _workload(groups):
+    # numba's kernels, whose loading the warm-up is about
     r = subprocess.run([sys.executable, "-c", WORKLOAD, json.dumps(groups),
                         json.dumps(SAFETY_SPECS)], cwd=ROOT,
-                       capture_output=True, text=True, timeout=600)
+                       capture_output=True, text=True, timeout=600,
+                       env=dict(os.environ, SYMCTL_AOT="0"))
     assert r.returncode == 0, r.stderr
     return json.loads(r.stdout.splitlines()[-1])
 

@@ -2,13 +2,14 @@
 
 ``python -m symctl.kernels.aot_build`` (``make install`` runs it):
 
-1. warms the ``solver`` and ``safety`` groups of :mod:`symctl.warmup` with
-   numba's kernels, so that every entry point of :data:`compiled.EXPORTS`
+1. warms every group of :mod:`symctl.warmup` but ``blocks`` with numba's
+   kernels, so that every entry point of :data:`compiled.EXPORTS`
    holds the specializations (argument types) an in-process synthesis uses;
 2. exports each of those specializations with numba's ``pycc`` (plus the
-   other counter types of ``dijkstra_box``: 8, 16, 32 and 64 bits, chosen by
-   the largest box volume) into the extension module
-   ``symctl/kernels/_aot<suffix>``, built in a temporary directory;
+   8- and 16-bit counter types of ``dijkstra_box``, chosen by the largest box
+   volume; boxes of more than 65,535 cells run numba's kernel) into the
+   extension module ``symctl/kernels/_aot<suffix>``, built in a temporary
+   directory;
 3. renames the module into place and writes the index ``_aot.json`` (each
    export's module, name and dispatch key; the hash of the kernel sources;
    numpy's major version; the CPU it was compiled for) last, also by rename:
@@ -34,7 +35,7 @@ from . import compiled
 
 #: Extra counter types of ``dijkstra_box`` (argument 13, ``cnt``).
 _CNT_ARG = 13
-_CNT_TYPES = ("uint8", "uint16", "int32", "int64")
+_CNT_TYPES = ("uint8", "uint16")  # (larger boxes: numba's kernel)
 
 
 def _key(t):
@@ -49,6 +50,9 @@ def _key(t):
         return f"{dt.str}{t.ndim}{t.layout}{'' if t.mutable else 'r'}"
     if isinstance(t, (types.Integer, types.Float, types.Boolean)):
         return np.dtype(str(t) if not isinstance(t, types.Boolean) else "bool").str
+    if isinstance(t, types.BaseTuple):
+        keys = [_key(e) for e in t.types]
+        return None if None in keys else "(" + ",".join(keys) + ")"
     return None
 
 
@@ -62,7 +66,7 @@ def specializations():
 
     out = []
     for module, names in compiled.EXPORTS.items():
-        mod = importlib.import_module(f"symctl.kernels.{module}")
+        mod = importlib.import_module(compiled.module_path(module))
         for name in names:
             disp = getattr(mod, name)
             sigs = []
@@ -101,7 +105,7 @@ def build(verbose=True):
 
     t0 = time.perf_counter()
     with compiled.disabled():
-        warmup.warm(("solver", "safety"))
+        warmup.warm(("solver", "insertion", "simulation", "safety", "verify"))
     specs = specializations()
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")

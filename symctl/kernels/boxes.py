@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 from ._jit import njit
+from .codes import BOX, CSR  # noqa: F401  (the system tuple's kinds)
 
 INF = np.inf
 
@@ -157,8 +158,7 @@ def heap_pop(hv, hx, n):
 #
 # Unused arrays of the other kind are empty.  The Python side builds them in
 # :mod:`symctl.solver` (``BoxArrays.system()`` and ``CsrArrays.system()``).
-BOX = 0
-CSR = 1
+# The kinds BOX and CSR live in :mod:`.codes` (imported above).
 
 
 @njit(cache=True, nogil=True, inline='always')

@@ -1,8 +1,12 @@
-"""Constants shared by the block kernels (:mod:`symctl.kernels.blocks`) and
-the code that schedules and reports block solves (:mod:`symctl.blocks`),
-in a module of their own that imports nothing, so that a client of a Dask
-cluster (which only plans, schedules and writes) never imports numba.
+"""Constants shared by the kernels and the Python code that calls them, in a
+module of their own that imports nothing: a client of a Dask cluster (which
+only plans, schedules and writes) and a process on the ahead-of-time
+compiled kernels (:mod:`symctl.kernels.compiled`) never import numba.
 """
+
+#: The kind of a system tuple (:mod:`symctl.kernels.boxes`, first entry).
+BOX = 0
+CSR = 1
 
 # Cell codes of a block's window (uint8): a halo cell of the block's s-th
 # sender has the code HALO + s.

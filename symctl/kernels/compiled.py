@@ -51,12 +51,27 @@ HERE = os.path.dirname(os.path.abspath(__file__))
 INDEX = os.path.join(HERE, "_aot.json")
 
 #: The entry points compiled ahead of time, per kernel module: those of an
-#: in-process synthesis (box reach-avoid, box safety with explicit lists).
+#: in-process synthesis (box and explicit systems, reach-avoid and safety),
+#: of obstacle insertion (Alg. 1's waves, the repair's closure and
+#: re-solve) and of ``symctl verify``.
 EXPORTS = {
     "boxsolve": ("box_tables", "dijkstra_box", "canonical_box", "canonical_csr"),
-    "inverse": ("build_inverse",),
-    "safety": ("box_available", "box_predecessors", "invariance_csr"),
+    "boxes": ("max_box_volume",),
+    "dijkstra": ("dijkstra",),
+    "inverse": ("build_inverse", "build_inverse_deltas"),
+    "insertion": ("affected_region", "backward_closure", "stopgap_wave", "stopgap_wave_sat"),
+    "safety": ("box_available", "box_predecessors", "invariance", "invariance_csr"),
+    "verify": ("box_pairs", "csr_pairs"),
+    "rowsets": ("stopgap_rows",),
 }
+
+#: Kernel modules outside :mod:`symctl.kernels` (by their short name).
+OUTSIDE = {"rowsets": "symctl.rowsets"}
+
+
+def module_path(module):
+    """The importable name of a kernel module given by its short name."""
+    return OUTSIDE.get(module, f"symctl.kernels.{module}")
 
 #: Above this many pairs (cells x inputs) a caller that shows progress gets
 #: numba's kernels (they release the GIL for the progress thread); below,
@@ -68,14 +83,16 @@ _state = {}
 
 def source_hash():
     """sha256 of the kernel sources (``symctl/kernels/*.py`` but this
-    module, sorted by name): what the compiled module must have been
-    compiled from."""
+    module, sorted by name, and ``symctl/rowsets.py``): what the compiled
+    module must have been compiled from."""
     h = hashlib.sha256()
-    for name in sorted(os.listdir(HERE)):
-        if name.endswith(".py") and name != "compiled.py":
-            h.update(name.encode())
-            with open(os.path.join(HERE, name), "rb") as f:
-                h.update(f.read())
+    files = [os.path.join(HERE, n) for n in sorted(os.listdir(HERE))
+             if n.endswith(".py") and n != "compiled.py"]
+    files.append(os.path.join(os.path.dirname(HERE), "rowsets.py"))
+    for path in files:
+        h.update(os.path.basename(path).encode())
+        with open(path, "rb") as f:
+            h.update(f.read())
     return h.hexdigest()
 
 
@@ -171,7 +188,8 @@ def allowed(pairs=0, progress=False):
 def arg_key(a):
     """The dispatch key of one argument, as the builder derives it from the
     numba type: ``dtype.str + ndim + layout (+ 'r' when read-only)`` for an
-    array, ``dtype.str`` for a scalar; None for anything else."""
+    array, ``dtype.str`` for a scalar, ``(key,key,...)`` for a tuple; None
+    for anything else."""
     if isinstance(a, np.ndarray):
         fl = a.flags
         lay = "C" if fl.c_contiguous else ("F" if fl.f_contiguous else "A")
@@ -184,6 +202,9 @@ def arg_key(a):
         return "<f8"
     if isinstance(a, np.generic):
         return a.dtype.str
+    if isinstance(a, tuple):
+        keys = [arg_key(e) for e in a]
+        return None if None in keys else "(" + ",".join(keys) + ")"
     return None
 
 
@@ -201,7 +222,7 @@ class _Kernel:
         self.module, self.name, self.mod, self.table = module, name, mod, table
 
     def __repr__(self):
-        return f"<symctl.kernels.{self.module}.{self.name}, ahead-of-time compiled where it can>"
+        return f"<{module_path(self.module)}.{self.name}, ahead-of-time compiled where it can>"
 
     def __call__(self, *args):
         ex = self.table.get(tuple(arg_key(a) for a in args))
@@ -209,7 +230,7 @@ class _Kernel:
             CALLS["aot"] += 1
             return getattr(self.mod, ex)(*args)
         CALLS["jit"] += 1
-        return getattr(importlib.import_module(f"symctl.kernels.{self.module}"), self.name)(*args)
+        return getattr(importlib.import_module(module_path(self.module)), self.name)(*args)
 
 
 class _Namespace:
@@ -219,7 +240,7 @@ class _Namespace:
     def __getattr__(self, name):
         t = self._table.get((self._module, name))
         if t is None:
-            f = getattr(importlib.import_module(f"symctl.kernels.{self._module}"), name)
+            f = getattr(importlib.import_module(module_path(self._module)), name)
         else:
             f = _Kernel(self._module, name, self._mod, t)
         setattr(self, name, f)
@@ -227,7 +248,8 @@ class _Namespace:
 
 
 def kernels(module, allow=True):
-    """The functions of ``symctl.kernels.<module>``: the compiled ones where
+    """The functions of ``symctl.kernels.<module>`` (or ``symctl.rowsets``):
+    the compiled ones where
     ``allow`` and they exist (per call, for the argument types they were
     compiled for), numba's otherwise.  With ``allow`` False, or without a
     usable compiled module, the numba module itself.
@@ -241,11 +263,16 @@ def kernels(module, allow=True):
     """
     mod, table = _load() if allow else (None, None)
     if mod is None or not any(m == module for m, _ in table):
-        return importlib.import_module(f"symctl.kernels.{module}")
+        return importlib.import_module(module_path(module))
     key = ("ns", module)
     if key not in _state:
         _state[key] = _Namespace(module, mod, table)
     return _state[key]
+
+
+def get(module):
+    """``kernels(module, allowed())``: a caller without progress to show."""
+    return kernels(module, allowed())
 
 
 if __name__ == "__main__":  # pragma: no cover - a diagnostic for users
