@@ -118,10 +118,10 @@ def bench_startup(ctx) -> R.Section:
 
         cases += [
             ("compile every kernel (make install, empty cache)", [py, "-m", "symctl.warmup"],
-             {"NUMBA_CACHE_DIR": cold}, None, empty_cache),
+             {"NUMBA_CACHE_DIR": cold, "SYMCTL_AOT": "0"}, None, empty_cache),
             ("synthesize demo, compiling on first use (empty cache)",
              [exe, "synthesize", "specs/tiny/demo.yaml", "-o", demo, "-q"],
-             {"NUMBA_CACHE_DIR": cold}, None, empty_cache),
+             {"NUMBA_CACHE_DIR": cold, "SYMCTL_AOT": "0"}, None, empty_cache),
         ]
     floor = None
     try:
