@@ -85,16 +85,17 @@ COLUMNS = [
 #: a synthesis imports before its first computation (its ratio to SCOTS bounds
 #: what the whole-process ratio can reach): with the ahead-of-time compiled
 #: kernels (symctl/kernels/compiled.py) their extension module, else numba.
-FLOOR_AOT = "import numpy, h5py, click, yaml, symctl.kernels._aot"
+FLOOR_AOT = "import numpy, h5py, click, yaml, {module}"
 FLOOR_JIT = "import numpy, h5py, click, yaml, numba"
 
 
 def floor_code():
-    """The floor's import line for this installation (:data:`FLOOR_AOT` when
-    the compiled kernels are usable)."""
+    """The floor's import line for this installation (:data:`FLOOR_AOT` with
+    the compiled module's name when it is usable)."""
     from symctl.kernels import compiled
 
-    return FLOOR_AOT if compiled.status()[0] else FLOOR_JIT
+    mod = compiled._load()[0]
+    return FLOOR_AOT.format(module=mod.__name__) if mod is not None else FLOOR_JIT
 
 
 # --------------------------------------------------------------------------- the checkout

@@ -157,3 +157,49 @@ def test_a_synthesis_without_numba_writes_the_same_file(spec, tmp_path):
         for k in names:
             if isinstance(fa["controller"][k], h5py.Dataset):
                 np.testing.assert_array_equal(fa["controller"][k][()], fj["controller"][k][()])
+
+
+def test_install_renames_module_then_index_and_drops_older_modules(tmp_path, monkeypatch):
+    """The builder's last step: the new module and its index by rename, the
+    modules of older builds removed, no temporary file left."""
+    import json
+    import sysconfig
+
+    from symctl.kernels import aot_build
+
+    suffix = sysconfig.get_config_var("EXT_SUFFIX")
+    monkeypatch.setattr(compiled, "HERE", str(tmp_path))
+    monkeypatch.setattr(compiled, "INDEX", str(tmp_path / "_aot.json"))
+    (tmp_path / f"_aot_old{suffix}").write_bytes(b"old")
+    (tmp_path / "other.py").write_text("# not a module of a build")
+    built = tmp_path / "build-out"
+    built.write_bytes(b"new module")
+    aot_build._install(str(built), f"_aot_new{suffix}", {"module": "_aot_new", "exports": []})
+    names = sorted(p.name for p in tmp_path.iterdir())
+    assert names == sorted(["_aot.json", f"_aot_new{suffix}", "build-out", "other.py"])
+    assert (tmp_path / f"_aot_new{suffix}").read_bytes() == b"new module"
+    assert json.loads((tmp_path / "_aot.json").read_text())["module"] == "_aot_new"
+
+
+@pytest.mark.filterwarnings("ignore:The 'pycc' module is pending deprecation")
+def test_a_failed_build_changes_nothing(monkeypatch, capsys):
+    """A build whose compiler fails (no C compiler) says why, returns 0 and
+    leaves the installed build as it was."""
+    require_aot()
+    from numba.pycc import CC
+
+    from symctl.kernels import aot_build
+
+    before = sorted(os.listdir(compiled.HERE))
+    with open(compiled.INDEX) as f:
+        index = f.read()
+
+    def fail(self):
+        raise OSError("no C compiler (test)")
+
+    monkeypatch.setattr(CC, "compile", fail)
+    assert aot_build.build() == 0
+    assert "not built (OSError: no C compiler (test))" in capsys.readouterr().err
+    assert sorted(os.listdir(compiled.HERE)) == before
+    with open(compiled.INDEX) as f:
+        assert f.read() == index

@@ -8,13 +8,16 @@
 2. exports each of those specializations with numba's ``pycc`` (plus the
    8- and 16-bit counter types of ``dijkstra_box``, chosen by the largest box
    volume; boxes of more than 65,535 cells run numba's kernel) into the
-   extension module ``symctl/kernels/_aot<suffix>``, built in a temporary
-   directory;
-3. renames the module into place and writes the index ``_aot.json`` (each
-   export's module, name and dispatch key; the hash of the kernel sources;
-   numpy's major version; the CPU it was compiled for) last, also by rename:
-   a build that fails or is killed leaves no index that names a missing
-   or partial module.
+   extension module ``symctl/kernels/_aot_<hash><suffix>``, built in a
+   temporary directory;
+3. renames the module into place under a name that holds the hash of the
+   kernel sources (``_aot_<hash>``), then the index ``_aot.json`` (the
+   module's name; each export's kernel module, name and dispatch key; the
+   hash of the kernel sources; numpy's major version; the CPU it was
+   compiled for), also by rename, and removes older modules: an index only
+   ever names a complete module compiled from the sources it records, and
+   a build that fails or is killed leaves the previous build usable (or
+   unused, when the sources changed).
 
 Needs a C compiler (pycc compiles a small C wrapper); without one it prints
 why and exits 0: everything runs with numba's kernels as before.
@@ -98,64 +101,95 @@ def cpu_tag():
 
 def build(verbose=True):
     """Build the module and its index (module docstring); returns the
-    number of exports, or 0 when the build is not possible here."""
+    number of exports, or 0 when the build is not possible here (it says
+    why on stderr when ``verbose``)."""
     import numpy as np
 
     from .. import warmup
 
+    def skip(why):
+        if verbose:
+            print(f"symctl: ahead-of-time kernels not built ({why}); numba's kernels are used",
+                  file=sys.stderr)
+        return 0
+
     t0 = time.perf_counter()
+    sources = compiled.source_hash()  # (what is compiled: the sources imported now)
     with compiled.disabled():
         warmup.warm(("solver", "insertion", "simulation", "safety", "verify"))
     specs = specializations()
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         from numba.pycc import CC
+    # the module's name holds the sources' hash: a process that read the
+    # previous index imports the previous module, never a new one under an
+    # old index
+    name = f"_aot_{sources[:12]}"
     tmp = tempfile.mkdtemp(prefix="symctl-aot-")
     try:
-        cc = CC("_aot", source_module="symctl.kernels")
+        cc = CC(name, source_module="symctl.kernels")
         cc.output_dir = tmp
         cc.target_cpu = "host"
         cc.verbose = False
         exports = []
-        for i, (module, name, fn, sig, keys) in enumerate(specs):
-            ex = f"{module}__{name}__{i}"
+        for i, (module, kname, fn, sig, keys) in enumerate(specs):
+            ex = f"{module}__{kname}__{i}"
             cc.export(ex, sig)(fn)
-            exports.append({"module": module, "name": name, "export": ex, "key": list(keys)})
+            exports.append({"module": module, "name": kname, "export": ex, "key": list(keys)})
         try:
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore")
                 cc.compile()
         except Exception as e:  # no compiler, no Python headers, ...
-            if verbose:
-                print(f"symctl: ahead-of-time kernels not built ({type(e).__name__}: {e}); "
-                      f"numba's kernels are used", file=sys.stderr)
-            return 0
+            return skip(f"{type(e).__name__}: {e}")
         suffix = sysconfig.get_config_var("EXT_SUFFIX")
-        built = [f for f in os.listdir(tmp) if f.startswith("_aot") and f.endswith(suffix)]
-        if not built:
-            return 0  # pragma: no cover - pycc wrote nothing
-        dst = os.path.join(compiled.HERE, "_aot" + suffix)
-        # the index goes first (no index: the module is not used), then the
-        # module, then the new index
+        built = os.path.join(tmp, name + suffix)
+        if not os.path.exists(built):
+            return skip("pycc wrote no module")  # pragma: no cover
         try:
-            os.unlink(compiled.INDEX)
-        except FileNotFoundError:
-            pass
-        part = dst + ".tmp-build"
-        shutil.copyfile(os.path.join(tmp, built[0]), part)
-        os.replace(part, dst)
-        idx = {"sources": compiled.source_hash(), "numpy": np.__version__.split(".")[0],
-               "cpu": compiled.cpu_tag(), "exports": exports}
-        part = compiled.INDEX + ".tmp-build"
-        with open(part, "w") as f:
-            json.dump(idx, f, indent=1)
-        os.replace(part, compiled.INDEX)
+            _install(built, name + suffix, {
+                "module": name, "sources": sources, "numpy": np.__version__.split(".")[0],
+                "cpu": compiled.cpu_tag(), "exports": exports})
+        except OSError as e:  # a read-only installation, a full disk
+            return skip(f"cannot write into {compiled.HERE}: {e}")
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
     if verbose:
         print(f"symctl: {len(exports)} ahead-of-time kernels built in "
               f"{time.perf_counter() - t0:.1f} s", file=sys.stderr)
     return len(exports)
+
+
+def _part(path):
+    """A temporary name beside ``path`` (unique: builds may run at once)."""
+    fd, part = tempfile.mkstemp(dir=os.path.dirname(path), prefix=".aot-", suffix=".tmp-build")
+    os.close(fd)
+    return part
+
+
+def _install(built, filename, idx):
+    """Rename the module into place, then the index, then remove the
+    modules of older builds (a process that imported one keeps it)."""
+    dst = os.path.join(compiled.HERE, filename)
+    part = _part(dst)
+    try:
+        shutil.copyfile(built, part)
+        os.chmod(part, 0o755)
+        os.replace(part, dst)
+        part = _part(compiled.INDEX)
+        with open(part, "w") as f:
+            json.dump(idx, f, indent=1)
+        os.replace(part, compiled.INDEX)
+    finally:
+        if os.path.exists(part):
+            os.unlink(part)
+    suffix = sysconfig.get_config_var("EXT_SUFFIX")
+    for f in os.listdir(compiled.HERE):
+        if f.startswith("_aot") and f.endswith(suffix) and f != filename:
+            try:
+                os.unlink(os.path.join(compiled.HERE, f))
+            except OSError:  # pragma: no cover - another build removed it
+                pass
 
 
 if __name__ == "__main__":  # pragma: no cover - make install

@@ -7,9 +7,10 @@ numba's cache (0.02-0.08 s per kernel group), and about 100 MB of resident
 memory.  On a small problem that is most of the run: SCOTS's maze solves in
 0.17 s inside a 0.6 s process.
 
-``make install`` therefore also compiles the entry points of the in-process
-synthesis (:data:`EXPORTS`) ahead of time with numba's ``pycc`` into one
-extension module, ``symctl/kernels/_aot<suffix>`` (see
+``make install`` therefore also compiles the entry points of an in-process
+synthesis, of obstacle insertion and of ``symctl verify`` (:data:`EXPORTS`)
+ahead of time with numba's ``pycc`` into one
+extension module, ``symctl/kernels/_aot_<hash><suffix>`` (see
 :mod:`symctl.kernels.aot_build`).  It is the same numba code, compiled once
 more for the argument types the warm-up saw; the module needs numpy at run
 time, not numba.  This module, which imports neither, hands a caller each
@@ -143,8 +144,8 @@ def _load():
             res = (None, "built on another CPU")
         else:
             try:
-                mod = importlib.import_module("symctl.kernels._aot")
-            except ImportError as e:
+                mod = importlib.import_module(f"symctl.kernels.{idx['module']}")
+            except (ImportError, KeyError) as e:
                 res = (None, f"cannot be imported ({e})")
             else:
                 table = {}
