@@ -54,34 +54,29 @@ def count_transitions(ab):
     Per class, input and dimension: how many of the class's positions keep
     the box inside the domain (all of them in a periodic dimension; the
     class's own position in a dimension ``f`` reads); the product over the
-    dimensions, times the box volume, summed."""
+    dimensions, times the box volume, summed over the pairs that do not
+    fail (one weight array and one mask over the (class, input) pairs)."""
     g = ab.grid
     n = g.counts
     dep = np.zeros(g.ndim, dtype=bool)
     dep[ab.dep_dims] = True
-    coords = ab.cls_coords
-    shape = ab.ext.shape[:2]
     ok = ab.valid.astype(bool)  # (n_class, nu): the pair's box stays in the domain
-    mult = np.ones(shape, dtype=np.int64)  # positions of the class that keep it there
-    vol = np.ones(shape, dtype=np.int64)
+    w = np.ones(ab.ext.shape[:2], dtype=np.int64)  # volume x positions that keep it there
     for i in range(g.ndim):
         lo = ab.off_lo[:, :, i]
         ex = ab.ext[:, :, i]
-        vol *= ex
+        w *= ex
         if g.periodic[i]:
             if not dep[i]:
-                mult *= int(n[i])
-            continue
-        if dep[i]:
-            first = lo + coords[:, i, None].astype(lo.dtype)
-            ok &= first >= 0
-            first += ex
-            ok &= first <= n[i]
+                w *= int(n[i])
+        elif dep[i]:
+            first = lo + ab.cls_coords[:, i, None].astype(lo.dtype)
+            ok &= (first >= 0) & (first <= n[i] - ex)
         else:
             lo64 = lo.astype(np.int64)
-            mult *= np.clip(np.minimum(n[i] - 1, n[i] - lo64 - ex) - np.maximum(0, -lo64) + 1,
-                            0, None)
-    return int((vol * mult)[ok].sum())
+            w *= np.clip(np.minimum(n[i] - 1, n[i] - lo64 - ex) - np.maximum(0, -lo64) + 1,
+                         0, None)
+    return int(w.reshape(-1) @ ok.reshape(-1))
 
 
 def synthesize(spec, progress=None):
