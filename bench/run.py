@@ -128,30 +128,78 @@ class ChildResult:
     peak_rss_mb: Optional[float]
 
 
+#: The launcher of :func:`run_child` (run as ``python -S -I -c``): forks,
+#: execs ``argv``, waits with ``os.wait4`` and writes ``wall maxrss status``
+#: to the file descriptor it is given.
+_LAUNCHER = """\
+import os, sys, time
+fd, argv = int(sys.argv[1]), sys.argv[2:]
+t0 = time.perf_counter()
+pid = os.fork()
+if pid == 0:
+    try:
+        os.execvp(argv[0], argv)
+    except OSError as e:
+        os.write(2, ("%s: %s\\n" % (argv[0], e)).encode())
+    finally:
+        os._exit(127)
+_, status, ru = os.wait4(pid, 0)
+wall = time.perf_counter() - t0
+os.write(fd, ("%r %d %d" % (wall, ru.ru_maxrss, status)).encode())
+"""
+
+
 def run_child(argv, cwd=ROOT) -> ChildResult:
     """Run ``argv``; wall time of the whole process and its peak RSS.
 
     The peak RSS comes from ``os.wait4`` (the rusage of exactly this child,
-    unlike the cumulative ``RUSAGE_CHILDREN``).
+    unlike the cumulative ``RUSAGE_CHILDREN``), taken by a small launcher
+    process that forks and execs ``argv``: on Linux a child's ``ru_maxrss``
+    includes the resident size of the process it was forked from before
+    its ``exec`` (the kernel keeps the larger of the old and the new image),
+    so a child forked from this benchmark process (hundreds of MB after a
+    few benchmarks) would report at least that; forked from the launcher
+    (a bare ``python -S -I``, about 10 MB) it reports its own peak.  The
+    wall time is the launcher's, from its fork to the child's exit.
     """
     with tempfile.TemporaryFile(mode="w+") as err:
-        t0 = time.perf_counter()
-        p = subprocess.Popen(argv, cwd=cwd, stdout=subprocess.PIPE, stderr=err, text=True)
-        out = p.stdout.read()
-        p.stdout.close()
-        if hasattr(os, "wait4"):
-            _, status, ru = os.wait4(p.pid, 0)
-            wall = time.perf_counter() - t0
-            p.returncode = os.waitstatus_to_exitcode(status)
+        if hasattr(os, "wait4") and hasattr(os, "fork"):
+            r, w = os.pipe()
+            try:
+                p = subprocess.Popen([sys.executable, "-S", "-I", "-c", _LAUNCHER, str(w),
+                                      *map(str, argv)], cwd=cwd, stdout=subprocess.PIPE,
+                                     stderr=err, text=True, pass_fds=(w,))
+                os.close(w)
+                w = None
+                out = p.stdout.read()
+                p.stdout.close()
+                p.wait()
+                with os.fdopen(r, "rb") as f:
+                    r = None
+                    msg = f.read().decode()
+            finally:
+                for fd in (r, w):
+                    if fd is not None:
+                        os.close(fd)
+            if not msg:  # the launcher failed (its traceback is on stderr)
+                err.seek(0)
+                return ChildResult(p.returncode or 1, out, err.read(), 0.0, None)
+            wall_s, maxrss, status = msg.split()
+            wall = float(wall_s)
+            returncode = os.waitstatus_to_exitcode(int(status))
             # ru_maxrss: KiB on Linux, bytes on macOS
-            kib = ru.ru_maxrss / 1024 if sys.platform == "darwin" else ru.ru_maxrss
+            kib = int(maxrss) / 1024 if sys.platform == "darwin" else int(maxrss)
             peak = kib / 1024
         else:  # pragma: no cover - not POSIX
+            t0 = time.perf_counter()
+            p = subprocess.Popen(argv, cwd=cwd, stdout=subprocess.PIPE, stderr=err, text=True)
+            out = p.stdout.read()
+            p.stdout.close()
             p.wait()
             wall = time.perf_counter() - t0
-            peak = None
+            returncode, peak = p.returncode, None
         err.seek(0)
-        return ChildResult(p.returncode, out, err.read(), wall, peak)
+        return ChildResult(returncode, out, err.read(), wall, peak)
 
 
 # --------------------------------------------------------------------------- benchmark registry
