@@ -9,7 +9,10 @@
    8- and 16-bit counter types of ``dijkstra_box``, chosen by the largest box
    volume; boxes of more than 65,535 cells run numba's kernel) into the
    extension module ``symctl/kernels/_aot_<hash><suffix>``, built in a
-   temporary directory;
+   temporary directory, for this CPU's model *and features* as numba's JIT
+   targets them (pycc alone takes the model's default features; on this
+   project's virtual machine, whose CPU reports a model it does not quite
+   match, the repair's ``dijkstra`` ran 1.6 times slower that way);
 3. renames the module into place under a name that holds the hash of the
    kernel sources (``_aot_<hash>``), then the index ``_aot.json`` (the
    module's name; each export's kernel module, name and dispatch key; the
@@ -126,6 +129,14 @@ def build(verbose=True):
     # old index
     name = f"_aot_{sources[:12]}"
     tmp = tempfile.mkdtemp(prefix="symctl-aot-")
+    # the CPU's own features, as numba's JIT targets them (pycc takes the
+    # CPU model's defaults, which a virtual machine's CPU need not have)
+    from numba.core import codegen
+
+    aot_cg = getattr(codegen, "AOTCPUCodegen", None)
+    saved = getattr(aot_cg, "_customize_tm_features", None)
+    if saved is not None and hasattr(aot_cg, "_get_host_cpu_features"):
+        aot_cg._customize_tm_features = lambda self: self._get_host_cpu_features()
     try:
         cc = CC(name, source_module="symctl.kernels")
         cc.output_dir = tmp
@@ -153,6 +164,8 @@ def build(verbose=True):
         except OSError as e:  # a read-only installation, a full disk
             return skip(f"cannot write into {compiled.HERE}: {e}")
     finally:
+        if saved is not None:
+            aot_cg._customize_tm_features = saved
         shutil.rmtree(tmp, ignore_errors=True)
     if verbose:
         print(f"symctl: {len(exports)} ahead-of-time kernels built in "

@@ -22,6 +22,37 @@ from .boxes import (  # noqa: F401
 )
 
 
+# ---------------------------------------------------------------- heap
+@njit(cache=True, nogil=True, inline='always')
+def _push(hv, hx, n, v, x):
+    """:func:`heap_push` on a heap with room for one more entry (the same
+    order of entries, bit for bit); returns the new size."""
+    i = n
+    hv[i] = v
+    hx[i] = x
+    while i > 0:
+        p = (i - 1) // 2
+        if hv[p] <= hv[i]:
+            break
+        hv[p], hv[i] = hv[i], hv[p]
+        hx[p], hx[i] = hx[i], hx[p]
+        i = p
+    return n + 1
+
+
+@njit(cache=True, nogil=True)
+def _room(hv, hx, n, room):
+    """The heap arrays, reallocated when fewer than ``room`` places are free."""
+    if n + room <= hv.shape[0]:
+        return hv, hx
+    m = max(2 * hv.shape[0], n + room)
+    hv2 = np.empty(m, dtype=hv.dtype)
+    hx2 = np.empty(m, dtype=hx.dtype)
+    hv2[:n] = hv[:n]
+    hx2[:n] = hx[:n]
+    return hv2, hx2
+
+
 # ---------------------------------------------------------------- solver
 @njit(cache=True, nogil=True)
 def dijkstra(S, cells, final, final_list, V, inp, scan, fixed, prog):
@@ -51,7 +82,12 @@ def dijkstra(S, cells, final, final_list, V, inp, scan, fixed, prog):
     scan : bool
         Take the max over the whole successor set when a pair finishes
         (needed when final cells may exceed the popped value, as in a local
-        repair); otherwise the last finalized successor's value.
+        repair); otherwise the last finalized successor's value.  Without
+        ``final_list``, on a region of at most ``N / 8`` cells, the max over
+        the successors that are final on entry is taken once, while the
+        counters are set, and a pair that finishes has ``max(that, v)``:
+        its other successors were finalized in order of value, the last one
+        at ``v`` (the same double as a walk over them all).
     fixed : (N,) int32 or (0,)
         When given, only the pair (x, fixed[x]) of each cell is used: the
         closed-loop cost of a fixed controller (policy evaluation).
@@ -85,6 +121,11 @@ def dijkstra(S, cells, final, final_list, V, inp, scan, fixed, prog):
         counter = np.full(M * nu, -1, dtype=np.int32)
         gmin = np.full(M, INF)
     by_inverse = final_list.shape[0] > 0
+    # (scan without the inverse start, on a sparse region: the max over the
+    # successors final on entry, per pair, taken during the walk that counts
+    # the others; a dense region keeps the walks: N * nu doubles more)
+    use_maxf = scan and not by_inverse and not dense
+    maxf = np.full(counter.shape[0] if use_maxf else 0, -INF)
     for i in range(M):
         x = cells[i]
         r = x if dense else i
@@ -130,6 +171,7 @@ def dijkstra(S, cells, final, final_list, V, inp, scan, fixed, prog):
                 if not inside:
                     continue
                 c = 0
+                mf = -INF
                 for _ in range(total):
                     yy = 0
                     for i in range(d):
@@ -139,21 +181,30 @@ def dijkstra(S, cells, final, final_list, V, inp, scan, fixed, prog):
                         yy += a0 * strides[i]
                     if not final[yy]:
                         c += 1
+                    elif V[yy] > mf:
+                        mf = V[yy]
                     for i in range(d - 1, -1, -1):
                         sc[i] += 1
                         if sc[i] < ext[k, u, i]:
                             break
                         sc[i] = 0
                 counter[r * nu + u] = c
+                if use_maxf:
+                    maxf[r * nu + u] = mf
             else:
                 m = succ_cells(kind, nu, counts, periodic, strides, cls_of, off_lo, ext, valid, succ_ptr, succ, cellco, x, u, buf, j, lo, ex, sc)
                 if m < 0:
                     continue
                 c = 0
+                mf = -INF
                 for t in range(m):
                     if not final[buf[t]]:
                         c += 1
+                    elif V[buf[t]] > mf:
+                        mf = V[buf[t]]
                 counter[r * nu + u] = c
+                if use_maxf:
+                    maxf[r * nu + u] = mf
             g = pair_cost(kind, nu, ccls_of, cost2d, cost1d, x, u)
             if g < gmin[r]:
                 gmin[r] = g
@@ -175,11 +226,14 @@ def dijkstra(S, cells, final, final_list, V, inp, scan, fixed, prog):
         for u in range(nu):
             if counter[r * nu + u] != 0:
                 continue
-            m = succ_cells(kind, nu, counts, periodic, strides, cls_of, off_lo, ext, valid, succ_ptr, succ, cellco, x, u, buf2, j2, lo2, ex2, sc2)
-            mx = -INF
-            for t in range(m):
-                if V[buf2[t]] > mx:
-                    mx = V[buf2[t]]
+            if use_maxf:
+                mx = maxf[r * nu + u]  # (every successor is final)
+            else:
+                m = succ_cells(kind, nu, counts, periodic, strides, cls_of, off_lo, ext, valid, succ_ptr, succ, cellco, x, u, buf2, j2, lo2, ex2, sc2)
+                mx = -INF
+                for t in range(m):
+                    if V[buf2[t]] > mx:
+                        mx = V[buf2[t]]
             cand = pair_cost(kind, nu, ccls_of, cost2d, cost1d, x, u) + mx
             if cand < V[x] or (cand == V[x] and u < inp[x]):
                 V[x] = cand
@@ -187,10 +241,15 @@ def dijkstra(S, cells, final, final_list, V, inp, scan, fixed, prog):
                 hv, hx, n = heap_push(hv, hx, n, cand, x)
     done = 0
     d = counts.shape[0]
+    # pushes per finalized cell: at most one per predecessor pair
+    room = nu * max(maxsucc, maxpred, 1)
     while n > 0:
         v, y, n = heap_pop(hv, hx, n)
         if final[y] or v > V[y]:
             continue
+        # (the heap grows here, between cells: an array rebound inside the
+        # loops below would cost reference counting on every pass of them)
+        hv, hx = _room(hv, hx, n, room)
         final[y] = 1
         done += 1
         if (done & 1023) == 0:
@@ -234,7 +293,11 @@ def dijkstra(S, cells, final, final_list, V, inp, scan, fixed, prog):
                 c -= 1
                 counter[r * nu + u] = c
                 if c == 0 and not final[x]:
-                    if scan and kind == BOX:
+                    if use_maxf:
+                        mx = maxf[r * nu + u]
+                        if v > mx:
+                            mx = v
+                    elif scan and kind == BOX:
                         decode(x, cellco, j2)
                         kx = cls_of[x]
                         total = 1
@@ -268,5 +331,5 @@ def dijkstra(S, cells, final, final_list, V, inp, scan, fixed, prog):
                     if cand < V[x] or (cand == V[x] and u < inp[x]):
                         V[x] = cand
                         inp[x] = u
-                        hv, hx, n = heap_push(hv, hx, n, cand, x)
+                        n = _push(hv, hx, n, cand, x)
     return done
