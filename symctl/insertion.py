@@ -51,8 +51,15 @@ MODES = ("stopgap", "optimal")
 
 
 #: The optimal mode re-solves from scratch when more than this fraction of the
-#: grid is affected (a local repair pays a scan per pair to start its counters).
-FULL_RESOLVE_FRACTION = 0.3
+#: grid is affected and the grid has at least :data:`FULL_RESOLVE_PAIRS`
+#: pairs: a local repair (the generic kernel: it pays a scan per pair to
+#: start its counters, and enumerates predecessors cell by cell) costs about
+#: 17 times what the box solver spends per cell of a large grid (measured on
+#: the bench's point mass and on the reduced vehicle alike); on small grids
+#: the whole solve's fixed costs (its tables, the input rule) make the
+#: repair the faster one up to a larger share.
+FULL_RESOLVE_FRACTION = 0.08
+FULL_RESOLVE_PAIRS = 1 << 22
 
 #: Force one way of running Alg. 1 on grids: ``"numpy"`` (summed-area-table
 #: waves on numpy alone), ``"pred"`` (enumerate the predecessors of each wave),
@@ -681,7 +688,8 @@ def insert(art, new_mask, mode="stopgap", evaluate=False):
         else:
             forbidden = obstacle.astype(np.uint8)
             region = K.affected_region(S, H, V, inp, forbidden)
-        if art.optimal and region.size > FULL_RESOLVE_FRACTION * V.shape[0]:
+        if (art.optimal and region.size > FULL_RESOLVE_FRACTION * V.shape[0]
+                and V.shape[0] * int(S[1]) >= FULL_RESOLVE_PAIRS):
             # most of the grid is affected: a full solve is faster, same result
             new_ctrl = solve(system_arrays(art), target, obstacle)
             rep.full_resolve = True

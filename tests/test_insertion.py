@@ -438,3 +438,31 @@ def test_vehicle_h1_engines_agree(reduced_vehicle):
         assert np.array_equal(inp, ref), f"{engine}: {np.count_nonzero(inp != ref)} cells differ"
         assert (r.newly_forbidden, r.switched, r.lost_symbol) == (
             rep.newly_forbidden, rep.switched, rep.lost_symbol)
+
+
+@pytest.mark.property
+@prop_settings(80)
+@given(case=box_abstractions(max_dims=3, max_count=5), seed=st.integers(0, 2**32 - 1))
+def test_full_resolve_fallback_is_the_exact_repair(case, seed):
+    """The optimal mode's fallback (a whole re-solve when many cells are
+    affected on a large grid) and the local repair give the same controller,
+    and both the optimal one (value iteration); forced here on small grids."""
+    import symctl.insertion as ins
+
+    ab, target, obstacle = case
+    rng = np.random.default_rng(seed)
+    H = rng.random(ab.grid.size) < rng.choice([0.05, 0.2])
+    lists, cost = brute_successors(ab), brute_costs(ab)
+    local = box_artifact(ab, target, obstacle)
+    r_local = insert(local, H, "optimal")
+    saved = ins.FULL_RESOLVE_FRACTION, ins.FULL_RESOLVE_PAIRS
+    ins.FULL_RESOLVE_FRACTION, ins.FULL_RESOLVE_PAIRS = -1.0, 0
+    try:
+        full = box_artifact(ab, target, obstacle)
+        r_full = insert(full, H, "optimal")
+    finally:
+        ins.FULL_RESOLVE_FRACTION, ins.FULL_RESOLVE_PAIRS = saved
+    assert not r_local.full_resolve and r_full.full_resolve
+    np.testing.assert_array_equal(local.controller.value, full.controller.value)
+    np.testing.assert_array_equal(local.controller.input, full.controller.input)
+    check_optimal(full, lists, cost, target & ~H, obstacle | H)
