@@ -476,9 +476,9 @@ def _first_values(cells, vals, N):
     order of first appearance, with their value there); numpy for small
     inputs, the kernel for large ones."""
     if cells.size > 1 << 16:
-        from .kernels import insertion as K
+        from .kernels.compiled import get
 
-        return K.first_values(cells, vals, N)
+        return get("insertion").first_values(cells, vals, N)
     _, idx = np.unique(cells, return_index=True)
     idx.sort()
     return cells[idx], vals[idx]

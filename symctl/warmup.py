@@ -59,6 +59,11 @@ from .errors import InputError
 
 #: The kernel groups, in the order :func:`warm` runs them.
 GROUPS = ("solver", "insertion", "simulation", "safety", "verify", "blocks")
+#: The groups whose calls the ahead-of-time compiled kernels cover
+#: (:mod:`symctl.kernels.compiled`; the builder warms these to learn the
+#: argument types): :func:`prepare` loads nothing for them when those
+#: kernels are usable.
+COMPILED_GROUPS = ("solver", "insertion", "simulation", "safety", "verify")
 
 #: Modules that hold numba kernels.
 def _kernel_modules():
@@ -332,7 +337,9 @@ def prepare(artifacts, groups=("insertion",)):
     """Warm ``groups`` (:func:`warm`) and build the kernel arrays of each
     artifact (its predecessor index, cached on it), so that an insertion
     into them later pays neither: what an operating controller does before
-    it may need to react.
+    it may need to react.  Where the ahead-of-time compiled kernels are
+    usable and cover the groups (:data:`COMPILED_GROUPS`) nothing is warmed:
+    only their module is imported (numba is not).
 
     Parameters
     ----------
@@ -353,8 +360,13 @@ def prepare(artifacts, groups=("insertion",)):
     from .kernels import compiled
 
     t0 = time.perf_counter()
-    warm(groups)
-    compiled.status()  # imports the ahead-of-time compiled module, where there is one
+    if compiled.allowed() and set(groups) <= set(COMPILED_GROUPS):
+        # the ahead-of-time compiled kernels run these groups' calls (the same
+        # argument types as the warm-up's: that is what they were compiled
+        # for): nothing to load but their module, imported here
+        compiled.status()
+    else:
+        warm(groups)
     t1 = time.perf_counter()
     for art in artifacts:
         if getattr(art, "safety", False):

@@ -15,6 +15,8 @@ from pathlib import Path
 
 import pytest
 
+from conftest import require_aot
+
 ROOT = Path(__file__).resolve().parent.parent
 
 # Real work on problems the warm-up does not know: other grids, input counts,
@@ -110,14 +112,29 @@ SAFETY_SPECS = {
 }
 
 
-def _workload(groups):
-    # numba's kernels, whose loading the warm-up is about
+def _workload(groups, aot=False):
+    # numba's kernels, whose loading the warm-up is about (aot: the
+    # ahead-of-time compiled ones, which need no warm-up)
     r = subprocess.run([sys.executable, "-c", WORKLOAD, json.dumps(groups),
                         json.dumps(SAFETY_SPECS)], cwd=ROOT,
                        capture_output=True, text=True, timeout=600,
-                       env=dict(os.environ, SYMCTL_AOT="0"))
+                       env=dict(os.environ, SYMCTL_AOT="1" if aot else "0"))
     assert r.returncode == 0, r.stderr
     return json.loads(r.stdout.splitlines()[-1])
+
+
+@pytest.mark.slow
+def test_the_compiled_kernels_run_everything_without_a_warm_up():
+    """With the ahead-of-time compiled kernels, the same workload without any
+    warm-up loads no numba kernel at all (so warmup.prepare warms nothing
+    for the groups they cover): every call of it has a compiled version for
+    its argument types."""
+    require_aot()
+    from symctl import warmup as W
+
+    assert set(W.COMPILED_GROUPS) == set(W.GROUPS) - {"blocks"}
+    res = _workload([], aot=True)
+    assert res["new"] == {}, f"numba kernels loaded beside the compiled ones: {res['new']}"
 
 
 @pytest.mark.slow

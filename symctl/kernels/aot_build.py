@@ -96,6 +96,17 @@ def specializations():
     return out
 
 
+def _warm_large_only():
+    """The entry points that only large problems call (none of the warm-up's
+    tiny ones does), called once with the argument types of those calls."""
+    import numpy as np
+
+    from . import insertion as K
+
+    # insertion._first_values: a stopgap that rewrote more than 2**16 cells
+    K.first_values(np.zeros(2, np.int64), np.zeros(2, np.int32), 2)
+
+
 def cpu_tag():
     """What the compiled code is tied to: the machine and, on Linux, the CPU
     model and its flags (compared at load time by :mod:`compiled`)."""
@@ -119,7 +130,8 @@ def build(verbose=True):
     t0 = time.perf_counter()
     sources = compiled.source_hash()  # (what is compiled: the sources imported now)
     with compiled.disabled():
-        warmup.warm(("solver", "insertion", "simulation", "safety", "verify"))
+        warmup.warm(warmup.COMPILED_GROUPS)
+        _warm_large_only()
     specs = specializations()
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
