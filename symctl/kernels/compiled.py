@@ -1,4 +1,4 @@
-"""The kernels of a short in-process synthesis, compiled ahead of time.
+"""The kernels of synthesis, insertion and ``verify``, compiled ahead of time.
 
 A fresh process that calls a numba kernel pays for numba before its first
 instruction: importing numba (about 0.13 s: its typing, lowering and
@@ -23,8 +23,9 @@ kernel from there when it may, else numba's:
   and otherwise calls the numba dispatcher (importing numba then);
 * the compiled module is used only when its index records the hash of the
   kernel sources it was compiled from and that hash equals the hash of the
-  sources on disk now (any edit of ``symctl/kernels/*.py`` turns it off
-  until the next ``make install``), and the same numpy major version;
+  sources on disk now (any edit of ``symctl/kernels/*.py`` or
+  ``symctl/rowsets.py`` turns it off until the next ``make install``), the
+  same numpy major version and the same CPU (:func:`cpu_tag`);
 * :func:`allowed` is the policy: never with ``SYMCTL_AOT=0``, never in a
   task of a Dask worker (a compiled function holds the GIL: the worker's
   event loop must keep running beside it), and not for a
@@ -32,9 +33,10 @@ kernel from there when it may, else numba's:
   stop: numba's kernels release the GIL, the compiled ones cannot).
 
 Both versions are compiled from the same source by the same compiler, and
-the tests run the solvers' oracle comparisons with each
-(``tests/kernels/test_compiled.py``): the same values and inputs, bit for
-bit.
+the tests run the oracle comparisons of the solvers, the safety game,
+insertion and ``verify`` with each (``conftest.kernel_backend``;
+``tests/test_compiled.py`` for this module itself): the same values and
+inputs, bit for bit.
 """
 
 from __future__ import annotations
@@ -74,6 +76,7 @@ OUTSIDE = {"rowsets": "symctl.rowsets"}
 def module_path(module):
     """The importable name of a kernel module given by its short name."""
     return OUTSIDE.get(module, f"symctl.kernels.{module}")
+
 
 #: Above this many pairs (cells x inputs) a caller that shows progress gets
 #: numba's kernels (they release the GIL for the progress thread); below,
