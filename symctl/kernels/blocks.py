@@ -51,7 +51,8 @@ from __future__ import annotations
 import numpy as np
 from ._jit import njit
 
-from .boxsolve import MAXSEG, _expand, _grow, _heap_add, _pop, init_counters
+from .boxes import heap_room
+from .boxsolve import MAXSEG, _expand, _heap_add, _pop, init_counters
 
 from .codes import (EDGE, HALO, INNER, N_STATS, OBSTACLE, ST_HALO,  # noqa: F401
                     ST_HALO_LATE, ST_IMPROVE_LATE, ST_LATE, ST_POPS, ST_SCAN, ST_WORK, TARGET)
@@ -229,7 +230,7 @@ def _late(y, v, first, M, nu, T, nt, trans, tcount, tper, ts, tof, tex, inv_ptr,
                     cand = g + mx
                     if cand < vx:
                         V[x] = cand
-                        hv, hx = _grow(hv, hx, n, 1)
+                        hv, hx = heap_room(hv, hx, n, 1)
                         n = _heap_add(hv, hx, n, cand, x)
                         improved += 1
                         if active:
@@ -240,7 +241,7 @@ def _late(y, v, first, M, nu, T, nt, trans, tcount, tper, ts, tof, tex, inv_ptr,
                             if thr <= M:
                                 _clear(act, x)
                             else:
-                                tv, tx = _grow(tv, tx, tn, 1)
+                                tv, tx = heap_room(tv, tx, tn, 1)
                                 tn = _heap_add(tv, tx, tn, thr, x)
                 b = last - 1
                 while b >= 0:
@@ -299,8 +300,8 @@ def box_start(S, st, V, cnt, act, R, stats):
         if segs:
             while m < MAXSEG and y + m < N and st[y + m] == TARGET and (y + m) % nl != 0:
                 m += 1
-        hv, hx = _grow(hv, hx, n, m * room)
-        tv, tx = _grow(tv, tx, tn, m * room)
+        hv, hx = heap_room(hv, hx, n, m * room)
+        tv, tx = heap_room(tv, tx, tn, m * room)
         n, tn = _expand(y, m, 0.0, nu, T, nt, tcount, tper, ts, tof, tex, inv_ptr, inv_k, ccls,
                         cost, gminc, act, cnt, V, hv, hx, n, tv, tx, tn, sj, plo, pex, idx)
         stats[ST_WORK] += m * predw[y // T]
@@ -364,7 +365,7 @@ def box_round(S, st, V, cnt, act, R, hv, hx, n, tv, tx, tn, M, theta, budget, hi
         w = hval[i]
         if w < V[h]:
             V[h] = w
-            hv, hx = _grow(hv, hx, n, 1)
+            hv, hx = heap_room(hv, hx, n, 1)
             n = _heap_add(hv, hx, n, w, h)
     nl = tcount[nt - 1] if nt > 0 else 1
     segs = nt > 0 and not tper[nt - 1]
@@ -407,8 +408,8 @@ def box_round(S, st, V, cnt, act, R, hv, hx, n, tv, tx, tn, M, theta, budget, hi
                     src = sz - HALO
                     stats[ST_HALO] += 1
             stats[ST_POPS] += m
-            hv, hx = _grow(hv, hx, n, m * room)
-            tv, tx = _grow(tv, tx, tn, m * room)
+            hv, hx = heap_room(hv, hx, n, m * room)
+            tv, tx = heap_room(tv, tx, tn, m * room)
             n0 = n
             n, tn = _expand(y, m, v, nu, T, nt, tcount, tper, ts, tof, tex, inv_ptr, inv_k, ccls,
                             cost, gminc, act, cnt, V, hv, hx, n, tv, tx, tn, sj, plo, pex, idx)
@@ -478,7 +479,7 @@ def csr_start(nu, succ_ptr, succ, cost1d, pred_ptr, pred_x, st, V, cnt, R, stats
             cand = cost1d[p] + 0.0  # every successor is a target
             if cand < V[x]:
                 V[x] = cand
-                hv, hx = _grow(hv, hx, n, 1)
+                hv, hx = heap_room(hv, hx, n, 1)
                 n = _heap_add(hv, hx, n, cand, x)
     return hv, hx, n
 
@@ -511,7 +512,7 @@ def csr_round(nu, succ_ptr, succ, cost1d, pred_ptr, pred_x, st, V, cnt, R, hv, h
         w = hval[i]
         if w < V[h]:
             V[h] = w
-            hv, hx = _grow(hv, hx, n, 1)
+            hv, hx = heap_room(hv, hx, n, 1)
             n = _heap_add(hv, hx, n, w, h)
     nch = 0
     w0 = stats[ST_WORK]
@@ -562,7 +563,7 @@ def csr_round(nu, succ_ptr, succ, cost1d, pred_ptr, pred_x, st, V, cnt, R, hv, h
                     stats[ST_WORK] += succ_ptr[p + 1] - succ_ptr[p]
                 if cand < V[x]:
                     V[x] = cand
-                    hv, hx = _grow(hv, hx, n, 1)
+                    hv, hx = heap_room(hv, hx, n, 1)
                     n = _heap_add(hv, hx, n, cand, x)
                     imp += 1
         if not inorder:

@@ -105,12 +105,17 @@ def max_box_volume(ext):
 # ---------------------------------------------------------------- heap
 @njit(cache=True, nogil=True)
 def heap_push(hv, hx, n, v, x):
+    """Push ``(v, x)``, growing the heap arrays when they are full; returns
+    them and the new size."""
     if n == hv.shape[0]:
-        hv2 = np.empty(2 * n + 16, dtype=hv.dtype)
-        hx2 = np.empty(2 * n + 16, dtype=hx.dtype)
-        hv2[:n] = hv[:n]
-        hx2[:n] = hx[:n]
-        hv, hx = hv2, hx2
+        hv, hx = heap_room(hv, hx, n, 1)
+    return hv, hx, heap_add(hv, hx, n, v, x)
+
+
+@njit(cache=True, nogil=True, inline='always')
+def heap_add(hv, hx, n, v, x):
+    """Push ``(v, x)`` on a heap with room for it (no reallocation: a loop
+    that pushes need not rebind the arrays); returns the new size."""
     i = n
     hv[i] = v
     hx[i] = x
@@ -121,7 +126,22 @@ def heap_push(hv, hx, n, v, x):
         hv[p], hv[i] = hv[i], hv[p]
         hx[p], hx[i] = hx[i], hx[p]
         i = p
-    return hv, hx, n + 1
+    return n + 1
+
+
+@njit(cache=True, nogil=True)
+def heap_room(hv, hx, n, room):
+    """The heap arrays (of any heap whose first ``n`` entries are used),
+    reallocated (at least doubled) when fewer than ``room`` places are
+    free."""
+    if n + room <= hv.shape[0]:
+        return hv, hx
+    m = max(2 * hv.shape[0] + 16, n + room)
+    hv2 = np.empty(m, dtype=hv.dtype)
+    hx2 = np.empty(m, dtype=hx.dtype)
+    hv2[:n] = hv[:n]
+    hx2[:n] = hx[:n]
+    return hv2, hx2
 
 
 @njit(cache=True, nogil=True)

@@ -34,6 +34,7 @@ from __future__ import annotations
 
 import numpy as np
 from ._jit import njit
+from .boxes import heap_room
 
 INF = np.inf
 _ONE = np.uint64(1)
@@ -260,17 +261,6 @@ def _heap_add(hv, hx, n, v, x):
     return n + 1
 
 
-@njit(cache=True, nogil=True)
-def _grow(hv, hx, n, room):
-    """The heap arrays, reallocated when fewer than ``room`` places are free."""
-    if n + room <= hv.shape[0]:
-        return hv, hx
-    m = max(2 * hv.shape[0], n + room)
-    hv2 = np.empty(m, dtype=hv.dtype)
-    hx2 = np.empty(m, dtype=hx.dtype)
-    hv2[:n] = hv[:n]
-    hx2[:n] = hx[:n]
-    return hv2, hx2
 
 
 @njit(cache=True, nogil=True)
@@ -473,8 +463,8 @@ def dijkstra_box(counts, periodic, dep, trans, off_n, ext_n, vol, inv_ptr, inv_k
         if segs:
             while m < MAXSEG and y + m < N and state[y + m] == 2 and (y + m) % nl != 0:
                 m += 1
-        hv, hx = _grow(hv, hx, n, m * room)
-        tv, tx = _grow(tv, tx, tn, m * room)
+        hv, hx = heap_room(hv, hx, n, m * room)
+        tv, tx = heap_room(tv, tx, tn, m * room)
         n, tn = _expand(y, m, 0.0, nu, T, nt, tcount, tper, ts, tof, tex, inv_ptr, inv_k, ccls,
                         cost, gminc, act, cnt, V, hv, hx, n, tv, tx, tn, sj, plo, pex, idx)
         y += m
@@ -499,8 +489,8 @@ def dijkstra_box(counts, periodic, dep, trans, off_n, ext_n, vol, inv_ptr, inv_k
         done += m
         if (done & 1023) < m:
             prog[0] = done
-        hv, hx = _grow(hv, hx, n, m * room)
-        tv, tx = _grow(tv, tx, tn, m * room)
+        hv, hx = heap_room(hv, hx, n, m * room)
+        tv, tx = heap_room(tv, tx, tn, m * room)
         n, tn = _expand(y, m, v, nu, T, nt, tcount, tper, ts, tof, tex, inv_ptr, inv_k, ccls, cost,
                         gminc, act, cnt, V, hv, hx, n, tv, tx, tn, sj, plo, pex, idx)
     prog[0] = done

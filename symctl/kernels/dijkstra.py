@@ -11,8 +11,10 @@ from .boxes import (  # noqa: F401
     box_cells_s,
     box_fails,
     decode,
+    heap_add,
     heap_pop,
     heap_push,
+    heap_room,
     pair_cost,
     pred_box,
     pred_cells,
@@ -20,37 +22,6 @@ from .boxes import (  # noqa: F401
     succ_count,
     workspace,
 )
-
-
-# ---------------------------------------------------------------- heap
-@njit(cache=True, nogil=True, inline='always')
-def _push(hv, hx, n, v, x):
-    """:func:`heap_push` on a heap with room for one more entry (the same
-    order of entries, bit for bit); returns the new size."""
-    i = n
-    hv[i] = v
-    hx[i] = x
-    while i > 0:
-        p = (i - 1) // 2
-        if hv[p] <= hv[i]:
-            break
-        hv[p], hv[i] = hv[i], hv[p]
-        hx[p], hx[i] = hx[i], hx[p]
-        i = p
-    return n + 1
-
-
-@njit(cache=True, nogil=True)
-def _room(hv, hx, n, room):
-    """The heap arrays, reallocated when fewer than ``room`` places are free."""
-    if n + room <= hv.shape[0]:
-        return hv, hx
-    m = max(2 * hv.shape[0], n + room)
-    hv2 = np.empty(m, dtype=hv.dtype)
-    hx2 = np.empty(m, dtype=hx.dtype)
-    hv2[:n] = hv[:n]
-    hx2[:n] = hx[:n]
-    return hv2, hx2
 
 
 # ---------------------------------------------------------------- solver
@@ -249,7 +220,7 @@ def dijkstra(S, cells, final, final_list, V, inp, scan, fixed, prog):
             continue
         # (the heap grows here, between cells: an array rebound inside the
         # loops below would cost reference counting on every pass of them)
-        hv, hx = _room(hv, hx, n, room)
+        hv, hx = heap_room(hv, hx, n, room)
         final[y] = 1
         done += 1
         if (done & 1023) == 0:
@@ -331,5 +302,5 @@ def dijkstra(S, cells, final, final_list, V, inp, scan, fixed, prog):
                     if cand < V[x] or (cand == V[x] and u < inp[x]):
                         V[x] = cand
                         inp[x] = u
-                        n = _push(hv, hx, n, cand, x)
+                        n = heap_add(hv, hx, n, cand, x)
     return done
