@@ -69,6 +69,12 @@ AFFINE_ULPS = 64
 #: every pair; for tests, which compare the two).
 AFFINE = True
 
+#: Compute the affine maps' boxes with the kernel
+#: (:func:`symctl.kernels.affine.affine_boxes`: one pass, no temporaries;
+#: False: elementwise numpy in batches, the reference the tests compare it
+#: with bit for bit).
+AFFINE_KERNEL = True
+
 #: Relative inflation of the radius at the start and at the end (SCOTS: 1e-10).
 MARGIN = 1e-10
 
@@ -398,6 +404,18 @@ def class_boxes(spec, grid, U, radius, coords, progress=None, chunk=CHUNK):
         if not all(np.all(np.isfinite(a)) for a in affine[1:]):
             affine = None  # (undefined for some input: integrate each pair)
     eps = np.finfo(np.float64).eps
+    if affine is not None and not per_class and AFFINE_KERNEL and n_class:
+        from .kernels.compiled import get
+
+        mid, P1, c1, P2, c2, mag = (np.ascontiguousarray(a, dtype=np.float64) for a in affine)
+        get("affine").affine_boxes(
+            np.ascontiguousarray(centres), mid, P1, c1, P2, c2, mag, float(AFFINE_ULPS * eps),
+            np.ascontiguousarray(radius, dtype=np.float64), np.asarray(width, np.float64),
+            np.asarray(grid.counts, np.int64), np.asarray(grid.periodic, np.uint8), off_lo, ext)
+        valid[:] = True  # (finite maps: finite everywhere)
+        if progress:
+            progress(total, total)
+        return off_lo, ext, valid, radius
     step = max(1, chunk // nu)  # classes per chunk, every input
     with np.errstate(all="ignore"):
         for s in range(0, n_class, step):

@@ -26,7 +26,7 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from conftest import box_abstractions, brute_successors, prop_settings
+from conftest import BACKENDS, box_abstractions, brute_successors, kernel_backend, prop_settings
 from symctl.abstraction import MARGIN, build_abstraction
 from symctl.errors import SpecError, SynthesisError
 from symctl.spec import load_spec
@@ -370,3 +370,60 @@ def test_boxes_do_not_depend_on_the_batch_size(name):
         ab = build_abstraction(spec, chunk=chunk)
         for k in ("off_lo", "ext", "valid", "cost", "radius"):
             np.testing.assert_array_equal(getattr(ab, k), getattr(ref, k), err_msg=f"{k} {chunk}")
+
+
+@st.composite
+def affine_specs(draw):
+    """Specs whose vector field is affine in the state and reads every state
+    (row i always reads x_i: each cell its own class, at least 72 pairs, so
+    that the affine path runs): random coefficients, inputs, periodic
+    dimensions, disturbances and cell counts."""
+    d = draw(st.integers(2, 3))
+    coef = st.floats(-1, 1, allow_nan=False).map(lambda v: round(v, 3))
+    states, dyn, dist = [], [], []
+    for i in range(d):
+        n = draw(st.integers(6, 14))
+        lo = draw(st.floats(-3, 0).map(lambda v: round(v, 2)))
+        per = draw(st.booleans())
+        states.append(f"  - {{name: x{i}, lower: {lo}, upper: {lo + n * 0.25}, cells: {n}"
+                      + (", periodic: true}" if per else "}"))
+        terms = [f"{draw(coef)}*x{j}" for j in range(d) if j == i or draw(st.booleans())]
+        terms.append(f"{draw(coef)}*u")
+        terms.append(f"{draw(coef)}")
+        dyn.append(f"  x{i}: {' + '.join(terms)}")
+        if draw(st.booleans()):
+            dist.append(f"x{i}: {draw(st.sampled_from([0.001, 0.01, 0.05]))}")
+    nu = draw(st.integers(2, 4))
+    values = [round(-1 + 2 * k / (nu - 1), 2) for k in range(nu)]
+    text = "\n".join([
+        "symctl: 1", "name: affine", "states:", *states,
+        f"inputs: [{{name: u, values: [{', '.join(map(str, values))}]}}]",
+        f"sampling_time: {draw(st.sampled_from([0.1, 0.2, 0.25]))}",
+        f"integration: {{substeps: {draw(st.integers(1, 4))}}}",
+        "dynamics:", *dyn,
+        f"disturbance: {{{', '.join(dist)}}}", "growth_bound: auto",
+        "target: [{x0: [0, 0.5]}]"])
+    return text
+
+
+@pytest.mark.property
+@pytest.mark.parametrize("backend", BACKENDS)
+@prop_settings(120)
+@given(text=affine_specs())
+def test_affine_kernel_equals_the_numpy_path(backend, text):
+    """kernels/affine.py's boxes are the numpy path's, bit for bit (offsets,
+    extents, validity), with numba's and the compiled kernels."""
+    import symctl.abstraction as A
+
+    spec = load_spec(text)
+    old = A.AFFINE_KERNEL
+    try:
+        A.AFFINE_KERNEL = False
+        ref = build_abstraction(spec)
+        A.AFFINE_KERNEL = True
+        with kernel_backend(backend):
+            got = build_abstraction(spec)
+    finally:
+        A.AFFINE_KERNEL = old
+    for k in ("off_lo", "ext", "valid", "radius"):
+        np.testing.assert_array_equal(getattr(got, k), getattr(ref, k), err_msg=k)

@@ -54,10 +54,12 @@ HERE = os.path.dirname(os.path.abspath(__file__))
 INDEX = os.path.join(HERE, "_aot.json")
 
 #: The entry points compiled ahead of time, per kernel module: those of an
-#: in-process synthesis (box and explicit systems, reach-avoid and safety),
+#: in-process synthesis (the affine abstraction; box and explicit systems,
+#: reach-avoid and safety),
 #: of obstacle insertion (Alg. 1's waves, the repair's closure and
 #: re-solve) and of ``symctl verify``.
 EXPORTS = {
+    "affine": ("affine_boxes",),
     "boxsolve": ("box_tables", "dijkstra_box", "canonical_box", "canonical_csr"),
     "boxes": ("max_box_volume",),
     "dijkstra": ("dijkstra",),
