@@ -85,27 +85,27 @@ def _available(arr, safe_u8):
     """(N * nu,) uint8: the available pairs of the safe cells."""
     N = arr.n_cells
     if hasattr(arr, "cls_of"):
-        from .kernels import compiled
+        from .kernels.compiled import get
 
         nu = arr.off_lo.shape[1]
         allowed = np.empty(N * nu, dtype=np.uint8)
-        compiled.kernels("safety", compiled.allowed()).box_available(arr.counts, arr.periodic, arr.cellco, arr.cls_of, arr.off_lo, arr.ext,
-                      arr.valid, safe_u8, allowed)
+        get("safety").box_available(arr.counts, arr.periodic, arr.cellco, arr.cls_of,
+                                    arr.off_lo, arr.ext, arr.valid, safe_u8, allowed)
         return allowed
     lens = np.diff(arr.succ_ptr).reshape(N, arr.n_inputs)
     return ((lens > 0) & safe_u8.astype(bool)[:, None]).reshape(-1).astype(np.uint8)
 
 
-def _kernel(arr, allowed, aot=True):
+def _kernel(arr, allowed, progress=False):
     """The fixpoint kernel for ``arr``: ``run(allowed, seeds, win, prog)``.
     Explicit predecessor lists (built for the pairs ``allowed`` holds now, a
     superset of every later permissive set; cached on ``arr``) for finite
     systems and for box systems whose cells are their own classes; the
-    factored index otherwise.  ``aot``: whether the ahead-of-time compiled
-    kernels may run it (:func:`symctl.kernels.compiled.allowed`)."""
-    from .kernels import compiled
+    factored index otherwise.  ``progress``: whether the caller shows
+    progress (:func:`symctl.kernels.compiled.allowed`)."""
+    from .kernels.compiled import get
 
-    K = compiled.kernels("safety", aot and compiled.allowed())
+    K = get("safety", allowed.shape[0], progress)
 
     if hasattr(arr, "cls_of") and not _explicit(arr):
         S = arr.system()
@@ -185,10 +185,7 @@ def solve_safety(arr, safe, progress=None):
     win = allowed.reshape(N, nu).any(axis=1)
     seeds = np.flatnonzero(~win).astype(np.int64)
     win_u8 = win.astype(np.uint8)
-    from .kernels import compiled
-
-    aot = compiled.allowed(allowed.shape[0], progress is not None)
-    _run(_kernel(arr, allowed, aot), allowed, seeds, win_u8, progress, N)
+    _run(_kernel(arr, allowed, progress is not None), allowed, seeds, win_u8, progress, N)
     return SafetyPolicy(allowed.reshape(N, nu).view(bool))
 
 

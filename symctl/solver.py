@@ -180,10 +180,9 @@ class BoxArrays:
         """The box solver's tables, built once: ``(dep, trans, off_n, ext_n,
         vol, inv_ptr, inv_k)`` (see :mod:`symctl.kernels.boxsolve`)."""
         if self._layout is None:
-            from .kernels import compiled
+            from .kernels.compiled import get
 
-            KS = compiled.kernels("boxsolve", compiled.allowed())
-            KI = compiled.kernels("inverse", compiled.allowed())
+            KS, KI = get("boxsolve"), get("inverse")
 
             dep = np.flatnonzero(self.dep_mask).astype(np.int64)
             trans = np.flatnonzero(self.dep_mask == 0).astype(np.int64)
@@ -299,11 +298,9 @@ def solve(arr, target, obstacle, progress=None, engine="auto"):
     n_free = int(np.count_nonzero(free))  # (the progress total)
     prog = np.zeros(1, dtype=np.int64)
     if engine == "auto" and isinstance(arr, BoxArrays):
-        from .kernels import compiled
+        from .kernels.compiled import get
 
-        nu = arr.off_lo.shape[1]
-        dijkstra_box = compiled.kernels(
-            "boxsolve", compiled.allowed(N * nu, progress is not None)).dijkstra_box
+        dijkstra_box = get("boxsolve", N * arr.off_lo.shape[1], progress is not None).dijkstra_box
 
         dep, trans, off_n, ext_n, vol, inv_ptr, inv_k = arr.layout()
         state = np.zeros(N, dtype=np.uint8)
@@ -320,11 +317,10 @@ def solve(arr, target, obstacle, progress=None, engine="auto"):
         del cnt
         V = arr.from_internal(Vi)
     else:
-        from .kernels import compiled
+        from .kernels.compiled import get
 
         nu = arr.off_lo.shape[1] if isinstance(arr, BoxArrays) else arr.n_inputs
-        dijkstra = compiled.kernels(
-            "dijkstra", compiled.allowed(N * max(nu, 1), progress is not None)).dijkstra
+        dijkstra = get("dijkstra", N * nu, progress is not None).dijkstra
 
         V = np.full(N, np.inf)
         V[tgt] = 0.0
@@ -400,9 +396,9 @@ def canonical_inputs(arr, V, target, obstacle):
         When a cell with a finite value has no input that attains it (``V``
         is not the fixpoint: a bug).
     """
-    from .kernels import compiled
+    from .kernels.compiled import get
 
-    KS = compiled.kernels("boxsolve", compiled.allowed())
+    KS = get("boxsolve")
     obstacle = np.asarray(obstacle, bool)
     tgt = np.asarray(target, bool) & ~obstacle
     N = tgt.shape[0]

@@ -63,7 +63,7 @@ def _key(t):
 
 
 def specializations():
-    """``[(module, name, py_func, signature)]``: every specialization of the
+    """``[(module, name, py_func, signature, keys)]``: every specialization of the
     exported entry points that numba's dispatchers hold in this process, and
     the counter-type variants of ``dijkstra_box``."""
     import importlib
@@ -105,12 +105,6 @@ def _warm_large_only():
 
     # insertion._first_values: a stopgap that rewrote more than 2**16 cells
     K.first_values(np.zeros(2, np.int64), np.zeros(2, np.int32), 2)
-
-
-def cpu_tag():
-    """What the compiled code is tied to: the machine and, on Linux, the CPU
-    model and its flags (compared at load time by :mod:`compiled`)."""
-    return compiled.cpu_tag()
 
 
 def build(verbose=True):

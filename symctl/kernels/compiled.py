@@ -277,9 +277,11 @@ def kernels(module, allow=True):
     return _state[key]
 
 
-def get(module):
-    """``kernels(module, allowed())``: a caller without progress to show."""
-    return kernels(module, allowed())
+def get(module, pairs=0, progress=False):
+    """``kernels(module, allowed(pairs, progress))``: the kernels for a
+    caller's problem of ``pairs`` (cell, input) pairs, which shows progress
+    or not."""
+    return kernels(module, allowed(pairs, progress))
 
 
 if __name__ == "__main__":  # pragma: no cover - a diagnostic for users
