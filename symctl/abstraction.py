@@ -375,7 +375,6 @@ def class_boxes(spec, grid, U, radius, coords, progress=None, chunk=CHUNK):
     nu, d = U.shape[0], grid.ndim
     width = grid.width
     n_class = coords.shape[0]
-    centres = grid.lower[None, :] + (coords + 0.5) * width[None, :]  # (n_class, d)
     # growth_bound: auto-per-class: L per class of cells and input, over the
     # enclosure of the solutions from the class's cells (their extent in the
     # dimensions f reads, the whole domain in the others)
@@ -409,13 +408,15 @@ def class_boxes(spec, grid, U, radius, coords, progress=None, chunk=CHUNK):
 
         mid, P1, c1, P2, c2, mag = (np.ascontiguousarray(a, dtype=np.float64) for a in affine)
         get("affine").affine_boxes(
-            np.ascontiguousarray(centres), mid, P1, c1, P2, c2, mag, float(AFFINE_ULPS * eps),
+            np.ascontiguousarray(coords, dtype=np.int64), np.asarray(grid.lower, np.float64),
+            mid, P1, c1, P2, c2, mag, float(AFFINE_ULPS * eps),
             np.ascontiguousarray(radius, dtype=np.float64), np.asarray(width, np.float64),
             np.asarray(grid.counts, np.int64), np.asarray(grid.periodic, np.uint8), off_lo, ext)
         valid[:] = True  # (finite maps: finite everywhere)
         if progress:
             progress(total, total)
         return off_lo, ext, valid, radius
+    centres = grid.lower[None, :] + (coords + 0.5) * width[None, :]  # (n_class, d)
     step = max(1, chunk // nu)  # classes per chunk, every input
     with np.errstate(all="ignore"):
         for s in range(0, n_class, step):
@@ -535,6 +536,8 @@ def build_abstraction(spec, progress=None, chunk=CHUNK):
             f"{centres[0].tolist()} and input {U[0].tolist()}): check the dynamics expressions")
     cost_dims = np.array(sorted(spec.cost_deps), dtype=np.int64)
     cost = cost_table(spec, grid, U, subgrid_coords(grid.counts, cost_dims))
-    return BoxAbstraction(grid=grid, inputs=U, dep_dims=dep, off_lo=off_lo, ext=ext,
-                          valid=valid, cost_dims=cost_dims, cost=cost, radius=radius,
-                          measurement_error=_measurement_error(spec, grid.ndim))
+    ab = BoxAbstraction(grid=grid, inputs=U, dep_dims=dep, off_lo=off_lo, ext=ext,
+                        valid=valid, cost_dims=cost_dims, cost=cost, radius=radius,
+                        measurement_error=_measurement_error(spec, grid.ndim))
+    ab.__dict__["cls_coords"] = coords  # (the cached property's value: computed once)
+    return ab

@@ -144,6 +144,8 @@ def _json_default(o):
     raise TypeError(f"{type(o).__name__} is not JSON serializable")
 
 
+#: Bytes per chunk of the compressed datasets (whole rows).
+_GZIP_CHUNK = 1 << 16
 #: Chunk length of the uncompressed large datasets.
 _RAW_CHUNK = 1 << 18
 
@@ -168,9 +170,10 @@ class Deferred:
         return len(self.shape)
 
 
-def _ds(group, name, data, compress=True):
+def _ds(group, name, data, compress=True, shuffle=True):
     """A dataset, chunked with a fletcher32 checksum (so that a damaged chunk
-    fails loudly); large ones, unless ``compress`` is false, also gzip.  A
+    fails loudly); large ones, unless ``compress`` is false, also gzip (with
+    the byte shuffle where ``shuffle`` and an element has several bytes).  A
     :class:`Deferred` ``data`` creates the dataset empty, with the same
     layout, to be filled later (:func:`save_blockwise`)."""
     deferred = isinstance(data, Deferred)
@@ -181,13 +184,48 @@ def _ds(group, name, data, compress=True):
         group.create_dataset(name, shape=data.shape, dtype=data.dtype)
         return
     if data.size >= _COMPRESS_MIN and compress:
-        kw = dict(compression="gzip", compression_opts=1, shuffle=True, chunks=True)
+        # chunks of whole rows of about 64 KiB (a quarter of the guessed
+        # chunks' count for the transition tables, same ratio); the byte
+        # shuffle only where an element has several bytes
+        size = np.dtype(data.dtype).itemsize
+        row = int(np.prod(data.shape[1:], dtype=np.int64)) * size
+        chunks = (int(min(data.shape[0], max(1, _GZIP_CHUNK // max(row, 1)))),) + tuple(
+            data.shape[1:])
+        kw = dict(compression="gzip", compression_opts=1, shuffle=shuffle and size > 1,
+                  chunks=chunks)
     else:
         kw = dict(chunks=(min(data.shape[0], _RAW_CHUNK),) + tuple(data.shape[1:]))
     if deferred:
         group.create_dataset(name, shape=data.shape, dtype=data.dtype, fletcher32=True, **kw)
     else:
         group.create_dataset(name, data=data, fletcher32=True, **kw)
+
+
+def _u8(a):
+    """A 0/1 array as uint8: a view of a contiguous bool array (no copy); a
+    :class:`Deferred` one as a deferred uint8 dataset."""
+    if isinstance(a, Deferred):
+        return a.astype(np.uint8)
+    a = np.asarray(a)
+    if a.dtype == np.bool_ and a.flags.c_contiguous:
+        return a.view(np.uint8)
+    return a.astype(np.uint8)
+
+
+def _smallest_int(a, signed=True):
+    """``a`` in the smallest of int8/int16/int32 (uint8/uint16/uint32 when
+    not ``signed``) that holds its values: what the transition tables are
+    stored as (a reader converts them back to int32).  A :class:`Deferred`
+    table (written block by block) keeps its type."""
+    if isinstance(a, Deferred):
+        return a
+    a = np.asarray(a)
+    lo, hi = (int(a.min()), int(a.max())) if a.size else (0, 0)
+    for t in ((np.int8, np.int16, np.int32) if signed else (np.uint8, np.uint16, np.uint32)):
+        info = np.iinfo(t)
+        if info.min <= lo and hi <= info.max:
+            return a.astype(t, copy=False)
+    return a
 
 
 def _input_dtype(n_inputs):
@@ -211,7 +249,15 @@ def pack_allowed(allowed):
     -------
     ndarray (N, ceil(nu / 8)), uint8
     """
-    return np.packbits(np.asarray(allowed, dtype=bool), axis=1, bitorder="little")
+    allowed = np.asarray(allowed, dtype=bool)
+    if 1 <= allowed.shape[1] <= 8:
+        # (one byte per row: shifted columns or'ed together, 5x numpy's
+        # packbits along rows)
+        out = np.zeros((allowed.shape[0], 1), dtype=np.uint8)
+        for u in range(allowed.shape[1]):
+            out[:, 0] |= allowed[:, u].view(np.uint8) << np.uint8(u)
+        return out
+    return np.packbits(allowed, axis=1, bitorder="little")
 
 
 def unpack_allowed(packed, nu):
@@ -247,9 +293,9 @@ def _write(f, a: Artifact):
         t = f.create_group("transitions")
         t.attrs["representation"] = "factored-boxes"
         _ds(t, "dep_dims", ab.dep_dims)
-        _ds(t, "off_lo", ab.off_lo)
-        _ds(t, "ext", ab.ext)
-        _ds(t, "valid", ab.valid.astype(np.uint8))
+        _ds(t, "off_lo", _smallest_int(ab.off_lo))
+        _ds(t, "ext", _smallest_int(ab.ext, signed=False))
+        _ds(t, "valid", _u8(ab.valid))
         _ds(t, "cost_dims", ab.cost_dims)
         _ds(t, "cost", ab.cost)
         _ds(t, "radius", ab.radius)
@@ -265,17 +311,18 @@ def _write(f, a: Artifact):
         _ds(t, "succ", s.succ.astype(np.int32))
         _ds(t, "cost", s.cost)
     sets = f.create_group("sets")
-    _ds(sets, "target", a.target.astype(np.uint8))
-    _ds(sets, "obstacle", a.obstacle.astype(np.uint8))
+    _ds(sets, "target", _u8(a.target))
+    _ds(sets, "obstacle", _u8(a.obstacle))
     if a.safety:
-        _ds(sets, "safe", a.safe.astype(np.uint8))
+        _ds(sets, "safe", _u8(a.safe))
     c = f.create_group("controller")
     c.attrs["optimal"] = bool(a.optimal)
     c.attrs["value_semantics"] = a.value_semantics
-    # the value function is written raw: its finite entries barely compress
-    # (x2.5 overall, from the inf cells) and gzip would dominate the time of
-    # patching a large controller in place
-    _ds(c, "value", a.controller.value, compress=False)
+    # a reach-avoid value function is written raw: its finite entries barely
+    # compress (x2.5 overall, from the inf cells) and gzip would dominate the
+    # time of patching a large controller in place; a safety controller's
+    # (0 or inf) shrinks 150-fold, in less time than the raw write takes
+    _ds(c, "value", a.controller.value, compress=a.safety, shuffle=False)
     _ds(c, "input", a.controller.input.astype(_input_dtype(a.n_inputs)))
     if a.safety:
         # (a Deferred ``allowed`` is in the packed layout, filled later)

@@ -26,6 +26,10 @@ from functools import cached_property
 import numpy as np
 
 
+#: The lowest set bit of each byte value, -1 for 0: (256,) int32.
+_FIRST_BIT = np.array([-1] + [(b & -b).bit_length() - 1 for b in range(1, 256)], dtype=np.int32)
+
+
 @dataclass(eq=False)
 class SafetyPolicy:
     """A permissive controller with its winning set: the safety game's
@@ -44,9 +48,25 @@ class SafetyPolicy:
     allowed: np.ndarray
 
     @cached_property
+    def _row_bits(self):
+        """(N,) uint8 with bit ``u`` set where input ``u`` is allowed (up to 8
+        inputs; None beyond): the rows in one byte, from which the winning
+        set and the first inputs are read without numpy's slow reductions
+        along a short axis."""
+        A = self.allowed
+        if not 1 <= A.shape[1] <= 8:
+            return None
+        A = np.ascontiguousarray(A, dtype=bool)
+        bits = np.zeros(A.shape[0], dtype=np.uint8)
+        for u in range(A.shape[1]):
+            bits |= A[:, u].view(np.uint8) << np.uint8(u)
+        return bits
+
+    @cached_property
     def winning(self):
         """(N,) bool: the maximal controlled-invariant set."""
-        return self.allowed.any(axis=1)
+        bits = self._row_bits
+        return self.allowed.any(axis=1) if bits is None else bits != 0
 
     @cached_property
     def value(self):
@@ -58,6 +78,9 @@ class SafetyPolicy:
     def input(self):
         """(N,) int32: the first allowed input per cell, -1 outside the
         winning set (the input ``symctl simulate`` starts with)."""
+        bits = self._row_bits
+        if bits is not None:
+            return _FIRST_BIT[bits]
         first = np.argmax(self.allowed, axis=1).astype(np.int32)
         first[~self.winning] = -1
         return first
@@ -66,18 +89,25 @@ class SafetyPolicy:
         return SafetyPolicy(self.allowed.copy())
 
 
-#: Force the predecessor enumeration of box systems: ``"explicit"`` (lists
+#: Force the predecessor enumeration of box systems: ``"corners"`` (the
+#: allowed pairs bucketed by their box's lower corner), ``"explicit"`` (lists
 #: built for the allowed pairs) or ``"factored"`` (the factored index); None
-#: chooses (:func:`_explicit`).  For tests: both give the same controller.
+#: chooses (:func:`_own_classes`, :data:`CORNER_WINDOW`).  For tests: every
+#: engine gives the same controller.
 ENGINE = None
 
+#: The corner buckets are kept while their window (the product of the
+#: largest box extents) holds at most this many times the mean box volume
+#: of the allowed pairs; past it the explicit lists are built (a cell's
+#: predecessors are then cheaper to read from a list than to search for).
+CORNER_WINDOW = 4.0
 
-def _explicit(arr):
-    """Whether a box system gets explicit predecessor lists: when every cell
-    is its own class (the vector field reads every state), the factored
-    index holds one entry per transition anyway, with more tables."""
-    if ENGINE is not None:
-        return ENGINE == "explicit"
+
+def _own_classes(arr):
+    """Whether every cell of a box system is its own class (the vector field
+    reads every state): the factored index would hold one entry per
+    transition anyway, with more tables, so the predecessors are enumerated
+    from the corner buckets or explicit lists instead."""
     return hasattr(arr, "cls_of") and arr.off_lo.shape[0] == arr.n_cells
 
 
@@ -96,35 +126,59 @@ def _available(arr, safe_u8):
     return ((lens > 0) & safe_u8.astype(bool)[:, None]).reshape(-1).astype(np.uint8)
 
 
+def _build_index(K, arr, allowed):
+    """The predecessor enumeration of a box system whose cells are their own
+    classes, for the pairs ``allowed`` holds: ``("corners", (ptr, x, emax))``
+    or ``("explicit", (ptr, x))``."""
+    if ENGINE != "explicit":
+        ptr = np.zeros(arr.n_cells + 1, dtype=np.int64)
+        cx = np.empty(np.count_nonzero(allowed), dtype=np.int64)
+        emax, volume = K.box_corners(arr.counts, arr.periodic, arr.strides, arr.cellco,
+                                     arr.cls_of, arr.off_lo, arr.ext, allowed, ptr, cx)
+        window = float(np.prod(emax))
+        if ENGINE == "corners" or window <= CORNER_WINDOW * max(1.0, volume / max(cx.size, 1)):
+            return "corners", (ptr, cx, emax)
+    return "explicit", K.box_predecessors(arr.counts, arr.periodic, arr.strides, arr.cellco,
+                                          arr.cls_of, arr.off_lo, arr.ext, allowed)
+
+
 def _kernel(arr, allowed, progress=False):
     """The fixpoint kernel for ``arr``: ``run(allowed, seeds, win, prog)``.
-    Explicit predecessor lists (built for the pairs ``allowed`` holds now, a
-    superset of every later permissive set; cached on ``arr``) for finite
-    systems and for box systems whose cells are their own classes; the
-    factored index otherwise.  ``progress``: whether the caller shows
-    progress (:func:`symctl.kernels.compiled.allowed`)."""
+    For finite systems their own predecessor lists; for box systems whose
+    cells are their own classes the corner buckets or explicit lists (built
+    for the pairs ``allowed`` holds now, a superset of every later
+    permissive set; cached on ``arr``); the factored index otherwise.
+    ``progress``: whether the caller shows progress
+    (:func:`symctl.kernels.compiled.allowed`)."""
     from .kernels.compiled import get
 
     K = get("safety", allowed.shape[0], progress)
 
-    if hasattr(arr, "cls_of") and not _explicit(arr):
+    box = hasattr(arr, "cls_of")
+    if box and (ENGINE == "factored" or (ENGINE is None and not _own_classes(arr))):
         S = arr.system()
         return lambda a, seeds, win, prog: K.invariance(S, a, seeds, win, prog)
     cached = getattr(arr, "_safety_preds", None)
-    if cached is not None and cached[1] is not None and (allowed > cached[1]).any():
-        cached = None  # pairs the cached lists do not hold
+    if cached is not None and cached[2] is not None and (allowed > cached[2]).any():
+        cached = None  # pairs the cached index does not hold
+    if cached is not None and ENGINE is not None and cached[0] != ENGINE:
+        cached = None  # built for another engine (tests)
     if cached is None:
-        if hasattr(arr, "cls_of"):
-            preds = K.box_predecessors(arr.counts, arr.periodic, arr.strides, arr.cellco,
-                                       arr.cls_of, arr.off_lo, arr.ext, allowed)
-            cached = (preds, allowed.copy())
+        if box:
+            how, index = _build_index(K, arr, allowed)
+            cached = (how, index, allowed.copy())
         else:
             S = arr.system()
-            cached = ((S[22], S[23].astype(np.int32)), None)
+            cached = ("explicit", (S[22], S[23].astype(np.int32)), None)
         arr._safety_preds = cached
-    preds = cached[0]
-    nu = arr.off_lo.shape[1] if hasattr(arr, "cls_of") else arr.n_inputs
-    ptr, px = preds
+    how, index = cached[0], cached[1]
+    if how == "corners":
+        ptr, cx, emax = index
+        return lambda a, seeds, win, prog: K.invariance_corners(
+            ptr, cx, emax, arr.counts, arr.periodic, arr.strides, arr.cellco, arr.cls_of, arr.ext,
+            a, seeds, win, prog)
+    nu = arr.off_lo.shape[1] if box else arr.n_inputs
+    ptr, px = index
     return lambda a, seeds, win, prog: K.invariance_csr(ptr, px, nu, a, seeds, win, prog)
 
 

@@ -49,34 +49,18 @@ class SynthesisReport:
 
 
 def count_transitions(ab):
-    """Number of (cell, input, successor) triples of non-failing pairs: int.
+    """Number of (cell, input, successor) triples of non-failing pairs: int
+    (:func:`symctl.kernels.boxes.count_transitions`, closed form per class
+    and input; no successor is enumerated)."""
+    from .kernels.compiled import get
 
-    Per class, input and dimension: how many of the class's positions keep
-    the box inside the domain (all of them in a periodic dimension; the
-    class's own position in a dimension ``f`` reads); the product over the
-    dimensions, times the box volume, summed over the pairs that do not
-    fail (one weight array and one mask over the (class, input) pairs)."""
     g = ab.grid
-    n = g.counts
-    dep = np.zeros(g.ndim, dtype=bool)
-    dep[ab.dep_dims] = True
-    ok = ab.valid.astype(bool)  # (n_class, nu): the pair's box stays in the domain
-    w = np.ones(ab.ext.shape[:2], dtype=np.int64)  # volume x positions that keep it there
-    for i in range(g.ndim):
-        lo = ab.off_lo[:, :, i]
-        ex = ab.ext[:, :, i]
-        w *= ex
-        if g.periodic[i]:
-            if not dep[i]:
-                w *= int(n[i])
-        elif dep[i]:
-            first = lo + ab.cls_coords[:, i, None].astype(lo.dtype)
-            ok &= (first >= 0) & (first <= n[i] - ex)
-        else:
-            lo64 = lo.astype(np.int64)
-            w *= np.clip(np.minimum(n[i] - 1, n[i] - lo64 - ex) - np.maximum(0, -lo64) + 1,
-                         0, None)
-    return int(w.reshape(-1) @ ok.reshape(-1))
+    dep = np.zeros(g.ndim, dtype=np.uint8)
+    dep[ab.dep_dims] = 1
+    return int(get("boxes").count_transitions(
+        np.ascontiguousarray(g.counts, dtype=np.int64), g.periodic.astype(np.uint8), dep,
+        np.ascontiguousarray(ab.cls_coords, dtype=np.int64), ab.off_lo, ab.ext,
+        np.ascontiguousarray(ab.valid, dtype=bool)))
 
 
 def synthesize(spec, progress=None):

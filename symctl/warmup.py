@@ -237,7 +237,7 @@ def _safety():
     spec = load_spec(_SAFETY_SPEC, source="symctl.warmup")
     old = SF.ENGINE
     try:
-        for engine in ("explicit", "factored"):
+        for engine in ("corners", "explicit", "factored"):
             SF.ENGINE = engine
             art, _ = synthesize(spec)
             I.insert(art, I.obstacle_cells(art, [Box(((0.4, 0.6), (0.4, 0.6)))]), "stopgap")

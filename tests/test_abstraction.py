@@ -344,15 +344,18 @@ def test_positive_cost_required():
 
 
 @pytest.mark.property
+@pytest.mark.parametrize("backend", BACKENDS)
 @prop_settings(200)
-@given(box_abstractions())
-def test_count_transitions_equals_brute_force(case):
+@given(case=box_abstractions())
+def test_count_transitions_equals_brute_force(backend, case):
     """The closed-form count of symctl.synthesis.count_transitions equals the
     number of (cell, input, successor) triples of the non-failing pairs."""
     from symctl.synthesis import count_transitions
 
     ab = case[0]
-    assert count_transitions(ab) == sum(len(s) for s in brute_successors(ab))
+    with kernel_backend(backend):
+        n = count_transitions(ab)
+    assert n == sum(len(s) for s in brute_successors(ab))
 
 
 @pytest.mark.parametrize("name", ["tiny/vehicle-small.yaml", "tiny/dcdc-small.yaml",

@@ -385,9 +385,15 @@ def test_load_truncated_file(tmp_path, ode_artifact, keep):
 # ---------------------------------------------------------------- validation on open
 def _set_entry(path, key, value, index=0):
     """Set one entry of a dataset through h5py (its checksum stays right: a
-    crafted file, not a damaged one)."""
+    crafted file, not a damaged one).  An integer dataset stored in a type
+    too small for ``value`` (symctl writes the transition tables in the
+    smallest that holds them) is rewritten as int64."""
     with h5py.File(path, "r+") as f:
         a = f[key][()]
+        if a.dtype.kind in "iu" and not np.can_cast(np.min_scalar_type(value), a.dtype):
+            a = a.astype(np.int64)
+            del f[key]
+            f.create_dataset(key, data=a, chunks=True, fletcher32=True)
         a.reshape(-1)[index] = value
         f[key][...] = a
 
@@ -716,3 +722,43 @@ def test_files_of_format_1_1_open_as_reach_avoid(tmp_path, ode_artifact):
     back = artifact.load(path)
     assert back.objective == "reach-avoid" and not back.safety and back.safe is None
     assert_same(ode_artifact, back)
+
+
+@pytest.mark.parametrize("extreme", [-100, 127, 128, -32769, 40000, 2**29])
+def test_transition_tables_are_stored_small_and_read_exactly(tmp_path, ode_artifact, extreme):
+    """off_lo and ext are written in the smallest integer type that holds
+    them (int8/int16/int32, unsigned for ext) and read back as the same
+    int32 values."""
+    import dataclasses
+
+    ab = ode_artifact.abstraction
+    off = ab.off_lo.copy()
+    off.reshape(-1)[1] = extreme
+    a = dataclasses.replace(ode_artifact,
+                            abstraction=dataclasses.replace(ab, off_lo=off, ext=ab.ext.copy()))
+    path = tmp_path / "c.h5"
+    artifact.save(path, a)
+    with h5py.File(path) as f:
+        stored_off, stored_ext = f["transitions/off_lo"].dtype, f["transitions/ext"].dtype
+    lo, hi = min(int(off.min()), extreme), max(int(off.max()), extreme)
+    want = next(t for t in (np.int8, np.int16, np.int32)
+                if np.iinfo(t).min <= lo and hi <= np.iinfo(t).max)
+    assert stored_off == want
+    assert stored_ext == np.uint8 and int(ab.ext.max()) <= 255
+    b = artifact.load(path)
+    assert b.abstraction.off_lo.dtype == np.int32 and b.abstraction.ext.dtype == np.int32
+    assert np.array_equal(b.abstraction.off_lo, off)
+    assert np.array_equal(b.abstraction.ext, ab.ext)
+
+
+@pytest.mark.parametrize("nu", [1, 2, 3, 7, 8, 9, 16, 17])
+def test_packed_inputs_are_numpys_packbits_and_unpack(nu):
+    """The permissive sets' packing (a byte-wise fast path up to 8 inputs)
+    equals numpy's little-order packbits along rows and unpacks exactly."""
+    rng = np.random.default_rng(nu)
+    for p in (0.0, 0.3, 1.0):
+        a = rng.random((257, nu)) < p
+        packed = artifact.pack_allowed(a)
+        assert packed.dtype == np.uint8
+        assert np.array_equal(packed, np.packbits(a, axis=1, bitorder="little"))
+        assert np.array_equal(artifact.unpack_allowed(packed, nu), a)

@@ -129,7 +129,7 @@ def test_random_ode_safety_specs_equal_inprocess(case):
 
 @pytest.mark.property
 @prop_settings(40)
-@given(ode_safety_specs(), st.sampled_from(["explicit", "factored"]))
+@given(ode_safety_specs(), st.sampled_from(["corners", "explicit", "factored"]))
 def test_both_predecessor_enumerations(case, engine):
     # the blocks enumerate predecessors as the in-process solver chooses
     # (explicit lists where every cell is its own class, the factored index

@@ -109,7 +109,7 @@ def test_finite_safety_equals_greatest_fixpoint(backend, game):
     assert not (ctrl.winning & ~safe).any()
 
 
-@pytest.fixture(params=["explicit", "factored"])
+@pytest.fixture(params=["corners", "explicit", "factored"])
 def engine(request):
     old = SF.ENGINE
     SF.ENGINE = request.param
@@ -129,7 +129,7 @@ def test_box_safety_equals_greatest_fixpoint(backend, case):
     want = gfp_oracle(n, nu, lists, safe)
     old = SF.ENGINE
     try:
-        for eng in ("explicit", "factored"):
+        for eng in ("corners", "explicit", "factored"):
             SF.ENGINE = eng
             with kernel_backend(backend):
                 ctrl = solve_safety(BoxArrays.from_abstraction(ab), safe)
@@ -174,7 +174,7 @@ def test_box_shrink_equals_resynthesis(case):
     lists = brute_successors(ab)
     old = SF.ENGINE
     try:
-        for eng in ("explicit", "factored"):
+        for eng in ("corners", "explicit", "factored"):
             SF.ENGINE = eng
             arr = BoxArrays.from_abstraction(ab)
             ctrl = solve_safety(arr, safe)
@@ -196,6 +196,21 @@ def test_controller_views():
     assert ctrl.value.tolist() == [0.0, 0.0, np.inf]
 
 
+@pytest.mark.parametrize("nu", [1, 2, 5, 8, 9, 13])
+def test_controller_views_equal_numpys_reductions(nu):
+    """winning and input (read from one byte per row up to 8 inputs) are
+    numpy's any / first argmax along the rows, -1 where no input is left."""
+    rng = np.random.default_rng(nu)
+    for p in (0.0, 0.1, 0.6, 1.0):
+        A = rng.random((300, nu)) < p
+        c = SafetyPolicy(A)
+        win = A.any(axis=1)
+        first = np.where(win, np.argmax(A, axis=1), -1)
+        assert np.array_equal(c.winning, win)
+        assert c.input.dtype == np.int32 and np.array_equal(c.input, first)
+        assert np.array_equal(c.value, np.where(win, 0.0, np.inf))
+
+
 def _pairs_abstraction():
     """1-D, 4 cells, 1 input: 0 -> 1, 1 -> 0, 2 -> 3, 3 -> 2."""
     from symctl.abstraction import BoxAbstraction
@@ -211,8 +226,9 @@ def _pairs_abstraction():
 
 
 def test_cached_predecessors_follow_the_safe_set(engine):
-    """The explicit lists are built for the pairs allowed at first use; a
-    later synthesis with a larger safe set on the same arrays rebuilds them."""
+    """The predecessor index (corner buckets, explicit lists) is built for
+    the pairs allowed at first use; a later synthesis with a larger safe set
+    on the same arrays rebuilds it."""
     arr = BoxArrays.from_abstraction(_pairs_abstraction())
     small = solve_safety(arr, np.array([True, True, True, False]))
     big = solve_safety(arr, np.ones(4, bool))

@@ -23,11 +23,13 @@ _BIG = np.iinfo(np.int32).max // 4
 
 
 @njit(cache=True, nogil=True)
-def affine_boxes(centres, mid, P1, c1, P2, c2, mag, ulps_eps, radius, width, counts, periodic,
-                 off_lo, ext):
+def affine_boxes(coords, lower, mid, P1, c1, P2, c2, mag, ulps_eps, radius, width, counts,
+                 periodic, off_lo, ext):
     """Offsets and extents of the successor boxes of every class and input.
 
-    For class ``k``, input ``u`` and dimension ``i`` (``dx = centres[k] - mid``):
+    For class ``k``, input ``u`` and dimension ``i``, with the centre
+    ``centres[k, i] = lower_i + (coords[k, i] + 0.5) width_i`` (the grid's
+    cell centre, the same doubles as numpy's) and ``dx = centres[k] - mid``:
 
         x1    = sum_j P1[u, i, j] dx_j + c1[u, i]
         trunc = 2 |sum_j P2[u, i, j] dx_j + c2[u, i] - x1|
@@ -41,7 +43,10 @@ def affine_boxes(centres, mid, P1, c1, P2, c2, mag, ulps_eps, radius, width, cou
 
     Parameters
     ----------
-    centres : (n, d) float64
+    coords : (n, d) int64
+        Cell indices of one cell per class.
+    lower : (d,) float64
+        The grid's lower corner.
     mid : (d,) float64
     P1, P2 : (nu, d, d) float64
     c1, c2, mag, radius : (nu, d) float64
@@ -52,13 +57,15 @@ def affine_boxes(centres, mid, P1, c1, P2, c2, mag, ulps_eps, radius, width, cou
     periodic : (d,) bool or uint8
     off_lo, ext : (n, nu, d) int32, out
     """
-    n, d = centres.shape
+    n, d = coords.shape
     nu = P1.shape[0]
     big = float(_BIG)
     dx = np.empty(d, dtype=np.float64)
+    c = np.empty(d, dtype=np.float64)
     for k in range(n):
         for j in range(d):
-            dx[j] = centres[k, j] - mid[j]
+            c[j] = lower[j] + (float(coords[k, j]) + 0.5) * width[j]
+            dx[j] = c[j] - mid[j]
         for u in range(nu):
             for i in range(d):
                 x1 = P1[u, i, 0] * dx[0]
@@ -69,8 +76,8 @@ def affine_boxes(centres, mid, P1, c1, P2, c2, mag, ulps_eps, radius, width, cou
                 x1 = x1 + c1[u, i]
                 t2 = t2 + c2[u, i]
                 trunc = abs(t2 - x1) * 2.0
-                trunc = trunc + ulps_eps * (mag[u, i] + abs(centres[k, i]))
-                disp = x1 - centres[k, i]
+                trunc = trunc + ulps_eps * (mag[u, i] + abs(c[i]))
+                disp = x1 - c[i]
                 trunc = trunc + radius[u, i]
                 lo = (disp - trunc) / width[i] + 0.5
                 lo = np.ceil(lo) - 1.0

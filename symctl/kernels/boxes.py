@@ -102,6 +102,59 @@ def max_box_volume(ext):
     return best
 
 
+@njit(cache=True, nogil=True)
+def count_transitions(counts, periodic, dep_mask, cls_coords, off_lo, ext, valid):
+    """Number of (cell, input, successor) triples of the pairs that do not
+    fail: the pair's flag is set and its box stays inside every
+    non-periodic dimension.
+
+    Per class ``k`` and input ``u`` the box volume times the number of the
+    class's cells whose box stays in the domain: per dimension all of them
+    where it is periodic and not read (``counts[i]``), the class's own
+    position where it is read (0 or 1), and where it is neither, the
+    positions ``c`` with ``0 <= c + off_lo <= counts - ext``.
+
+    Parameters
+    ----------
+    counts : (d,) int64
+    periodic, dep_mask : (d,) uint8
+    cls_coords : (n_class, d) int64
+        The cell coordinates of each class in the dimensions it reads.
+    off_lo, ext : (n_class, nu, d) int32
+    valid : (n_class, nu) bool
+
+    Returns
+    -------
+    int64
+    """
+    n_class, nu, d = ext.shape
+    total = 0
+    for k in range(n_class):
+        for u in range(nu):
+            if not valid[k, u]:
+                continue
+            w = 1
+            for i in range(d):
+                lo = np.int64(off_lo[k, u, i])
+                ex = np.int64(ext[k, u, i])
+                n = counts[i]
+                w *= ex
+                if periodic[i]:
+                    if not dep_mask[i]:
+                        w *= n
+                elif dep_mask[i]:
+                    first = lo + cls_coords[k, i]
+                    if first < 0 or first > n - ex:
+                        w = 0
+                else:
+                    m = min(n - 1, n - lo - ex) - max(0, -lo) + 1
+                    w *= m if m > 0 else 0
+                if w == 0:
+                    break
+            total += w
+    return total
+
+
 # ---------------------------------------------------------------- heap
 @njit(cache=True, nogil=True)
 def heap_push(hv, hx, n, v, x):

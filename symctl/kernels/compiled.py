@@ -61,12 +61,13 @@ INDEX = os.path.join(HERE, "_aot.json")
 EXPORTS = {
     "affine": ("affine_boxes",),
     "boxsolve": ("box_tables", "dijkstra_box", "canonical_box", "canonical_csr"),
-    "boxes": ("max_box_volume",),
+    "boxes": ("count_transitions", "max_box_volume"),
     "dijkstra": ("dijkstra",),
     "inverse": ("build_inverse", "build_inverse_deltas"),
     "insertion": ("affected_region", "backward_closure", "first_values", "stopgap_wave",
                   "stopgap_wave_sat"),
-    "safety": ("box_available", "box_predecessors", "invariance", "invariance_csr"),
+    "safety": ("box_available", "box_corners", "box_predecessors", "invariance",
+               "invariance_corners", "invariance_csr"),
     "verify": ("box_pairs", "csr_pairs"),
     "rowsets": ("stopgap_rows",),
 }

@@ -1,13 +1,17 @@
 """The safety (invariance) game: the greatest fixpoint of the controllable
 predecessor inside a safe set, with every input that keeps the loop in it.
 
-Two ways to enumerate predecessors: through the system tuple (the factored
-index of a box system, or a finite system's lists; :func:`invariance`), or
+Three ways to enumerate predecessors: through the system tuple (the factored
+index of a box system, or a finite system's lists; :func:`invariance`);
 explicit lists built for the allowed pairs of a box system
 (:func:`box_available`, :func:`box_predecessors`, :func:`invariance_csr`),
 which cost less where the vector field reads every state (each cell its own
 class: the factored index would be as long as the transitions, with extra
-tables per entry)."""
+tables per entry); or the allowed pairs bucketed by the lower corner of
+their box (:func:`box_corners`, :func:`invariance_corners`): one entry per
+pair instead of one per transition, the predecessors of a cell ``y`` being
+the pairs whose corner lies in the ``emax`` window below ``y`` and whose
+extent reaches ``y`` (cheaper still where the boxes are small)."""
 
 from __future__ import annotations
 
@@ -131,16 +135,91 @@ def box_predecessors(counts, periodic, strides, cellco, cls_of, off_lo, ext, all
     return ptr, pred_x
 
 
+@njit(cache=True, nogil=True, inline='always')
+def _corner(x, k, u, counts, periodic, strides, cellco, off_lo):
+    """Flat index of the lower corner of the box of pair ``(x, u)`` (class
+    ``k``), wrapped into ``[0, count)`` in periodic dimensions."""
+    q = 0
+    for i in range(counts.shape[0]):
+        c = cellco[x, i] + off_lo[k, u, i]
+        if periodic[i]:
+            c = c % counts[i]
+        q += c * strides[i]
+    return q
+
+
 @njit(cache=True, nogil=True)
-def invariance_csr(pred_ptr, pred_x, nu, allowed, seeds, win, prog):
-    """:func:`invariance` over explicit predecessor lists (those of
-    :func:`box_predecessors`, or a finite system's): the same fixpoint, the
-    same contract for ``allowed``, ``seeds``, ``win`` and ``prog``.
+def box_corners(counts, periodic, strides, cellco, cls_of, off_lo, ext, allowed, corner_ptr,
+                corner_p):
+    """The allowed pairs of a box system bucketed by the lower corner of
+    their box (wrapped into ``[0, count)`` in periodic dimensions).
+
+    Parameters
+    ----------
+    counts, periodic, strides : (d,) int64, uint8, int64
+    cellco : (N, d) int32
+    cls_of : (N,) int32
+    off_lo, ext : (n_class, nu, d) int32
+    allowed : (N * nu,) uint8
+        Only these pairs are bucketed (their boxes stay in the domain).
+    corner_ptr : (N + 1,) int64, zeros on entry, out
+    corner_p : (M,) int64, out
+        ``M`` is the number of allowed pairs.  The allowed pairs
+        ``p = x * nu + u`` whose box has its lower corner at cell ``c`` are
+        ``corner_p[corner_ptr[c]:corner_ptr[c + 1]]``, in increasing order.
+        (The caller allocates both: numpy's large arrays come in huge pages,
+        a tenth of the page faults on first touch.)
 
     Returns
     -------
-    int : number of cells removed from ``win`` (seeds included).
+    emax : (d,) int64
+        The largest extent of an allowed pair's box per dimension (0 when no
+        pair is allowed).
+    volume : int
+        The number of transitions of the allowed pairs (sum of their box
+        volumes).
     """
+    N = cellco.shape[0]
+    nu = off_lo.shape[1]
+    d = counts.shape[0]
+    emax = np.zeros(d, dtype=np.int64)
+    volume = 0
+    for x in range(N):
+        k = cls_of[x]
+        for u in range(nu):
+            if allowed[x * nu + u] == 0:
+                continue
+            v = 1
+            for i in range(d):
+                e = ext[k, u, i]
+                v *= e
+                if e > emax[i]:
+                    emax[i] = e
+            volume += v
+            corner_ptr[_corner(x, k, u, counts, periodic, strides, cellco, off_lo) + 1] += 1
+    for t in range(1, corner_ptr.shape[0]):
+        corner_ptr[t] += corner_ptr[t - 1]
+    # fill with corner_ptr[c] as the cursor of bucket c (it ends at the start
+    # of bucket c + 1), then shift the starts back into place
+    for x in range(N):
+        k = cls_of[x]
+        for u in range(nu):
+            p = x * nu + u
+            if allowed[p]:
+                q = _corner(x, k, u, counts, periodic, strides, cellco, off_lo)
+                corner_p[corner_ptr[q]] = p
+                corner_ptr[q] += 1
+    for t in range(corner_ptr.shape[0] - 1, 0, -1):
+        corner_ptr[t] = corner_ptr[t - 1]
+    corner_ptr[0] = 0
+    return emax, volume
+
+
+@njit(cache=True, nogil=True, inline='always')
+def _queue(nu, allowed, seeds, win):
+    """The worklist's start: per cell the number of allowed inputs, the
+    queue holding the seeds (once each), and the mark of cells queued or
+    already losing (final: never queued again)."""
     N = win.shape[0]
     cnt = np.zeros(N, dtype=np.int32)
     for x in range(N):
@@ -160,6 +239,110 @@ def invariance_csr(pred_ptr, pred_x, nu, allowed, seeds, win, prog):
     for x in range(N):
         if not win[x]:
             added[x] = 1
+    return cnt, queue, added, tail
+
+
+@njit(cache=True, nogil=True)
+def invariance_corners(corner_ptr, corner_p, emax, counts, periodic, strides, cellco, cls_of,
+                       ext, allowed, seeds, win, prog):
+    """:func:`invariance` over the corner buckets of :func:`box_corners`
+    (built for a superset of ``allowed``): the same fixpoint, the same
+    contract for ``allowed``, ``seeds``, ``win`` and ``prog``.  The pairs
+    ``(x, u)`` whose box holds ``y`` are those in the buckets of the corners
+    ``y - a`` (wrapped in periodic dimensions, inside the grid in the
+    others) for ``0 <= a < emax`` with ``a < ext(x, u)`` in every dimension.
+
+    Parameters
+    ----------
+    corner_ptr, corner_p, emax : as filled and returned by :func:`box_corners`
+    counts, periodic, strides : (d,) int64, uint8, int64
+    cellco : (N, d) int32
+    cls_of : (N,) int32
+    ext : (n_class, nu, d) int32
+
+    Returns
+    -------
+    int : number of cells removed from ``win`` (seeds included).
+    """
+    nu = ext.shape[1]
+    d = counts.shape[0]
+    span = np.empty(d, dtype=np.int64)  # the window's extent per dimension
+    empty = False
+    for i in range(d):
+        span[i] = min(emax[i], counts[i])
+        if span[i] == 0:
+            empty = True
+    a = np.zeros(d, dtype=np.int64)
+    cnt, queue, added, tail = _queue(nu, allowed, seeds, win)
+    head = 0
+    while head < tail:
+        y = queue[head]
+        head += 1
+        win[y] = 0
+        for u in range(nu):
+            allowed[y * nu + u] = 0
+        if (head & 1023) == 0:
+            prog[0] = head
+        if empty:
+            continue
+        for i in range(d):
+            a[i] = 0
+        while True:
+            q = 0
+            inside = True
+            for i in range(d):
+                c = cellco[y, i] - a[i]
+                if c < 0:
+                    if periodic[i]:
+                        c += counts[i]
+                    else:
+                        inside = False
+                        break
+                q += c * strides[i]
+            if inside:
+                for t in range(corner_ptr[q], corner_ptr[q + 1]):
+                    p = corner_p[t]
+                    if allowed[p] == 0:
+                        continue
+                    x = p // nu
+                    u = p - x * nu
+                    k = cls_of[x]
+                    holds = True
+                    for i in range(d):
+                        if a[i] >= ext[k, u, i]:
+                            holds = False
+                            break
+                    if holds:
+                        allowed[p] = 0
+                        cnt[x] -= 1
+                        if cnt[x] == 0 and not added[x]:
+                            added[x] = 1
+                            queue[tail] = x
+                            tail += 1
+            i = d - 1
+            while i >= 0:
+                a[i] += 1
+                if a[i] < span[i]:
+                    break
+                a[i] = 0
+                i -= 1
+            if i < 0:
+                break
+    prog[0] = head
+    return tail
+
+
+@njit(cache=True, nogil=True)
+def invariance_csr(pred_ptr, pred_x, nu, allowed, seeds, win, prog):
+    """:func:`invariance` over explicit predecessor lists (those of
+    :func:`box_predecessors`, or a finite system's): the same fixpoint, the
+    same contract for ``allowed``, ``seeds``, ``win`` and ``prog``.
+
+    Returns
+    -------
+    int : number of cells removed from ``win`` (seeds included).
+    """
+    cnt, queue, added, tail = _queue(nu, allowed, seeds, win)
     head = 0
     while head < tail:
         y = queue[head]
@@ -220,26 +403,8 @@ def invariance(S, allowed, seeds, win, prog):
      valid, inv_ptr, inv_k, dptr, delta, ylo, yhi, ccls_of, cost2d, succ_ptr, succ, pred_ptr,
      pred_x, cost1d, maxsucc, maxpred, cellco) = S
     buf, j, lo, ex, sc = workspace(S)
-    cnt = np.zeros(N, dtype=np.int32)
-    for x in range(N):
-        c = 0
-        for u in range(nu):
-            c += allowed[x * nu + u]
-        cnt[x] = c
-    queue = np.empty(N, dtype=np.int64)
-    added = np.zeros(N, dtype=np.uint8)
+    cnt, queue, added, tail = _queue(nu, allowed, seeds, win)
     head = 0
-    tail = 0
-    for i in range(seeds.shape[0]):
-        y = seeds[i]
-        if not added[y]:
-            added[y] = 1
-            queue[tail] = y
-            tail += 1
-    # cells already losing are final: never queued again
-    for x in range(N):
-        if not win[x]:
-            added[x] = 1
     while head < tail:
         y = queue[head]
         head += 1
