@@ -126,6 +126,36 @@ def _available(arr, safe_u8):
     return ((lens > 0) & safe_u8.astype(bool)[:, None]).reshape(-1).astype(np.uint8)
 
 
+def _corners_pay(emax, volume, pairs):
+    """Whether the corner buckets are kept (:data:`CORNER_WINDOW`)."""
+    return float(np.prod(emax)) <= CORNER_WINDOW * max(1.0, volume / max(pairs, 1))
+
+
+def _available_indexed(arr, safe_u8, progress):
+    """:func:`_available` for a box system whose cells are their own
+    classes, with its predecessor index built in the same pass (the corner
+    buckets of the available pairs, or the explicit lists where those do
+    not pay) and cached on ``arr`` as :func:`_kernel` caches it."""
+    from .kernels.compiled import get
+
+    N, nu = arr.n_cells, arr.off_lo.shape[1]
+    K = get("safety", N * nu, progress)
+    allowed = np.empty(N * nu, dtype=np.uint8)
+    ptr = np.zeros(N + 1, dtype=np.int64)
+    cx = np.empty(N * nu, dtype=np.int64)  # (only the first M pages are touched)
+    emax, volume, M = K.box_available_corners(arr.counts, arr.periodic, arr.strides, arr.cellco,
+                                              arr.cls_of, arr.off_lo, arr.ext, arr.valid,
+                                              safe_u8, allowed, ptr, cx)
+    if ENGINE == "corners" or _corners_pay(emax, volume, M):
+        index = ("corners", (ptr, cx[:M], emax))
+    else:
+        index = ("explicit", K.box_predecessors(arr.counts, arr.periodic, arr.strides,
+                                                arr.cellco, arr.cls_of, arr.off_lo, arr.ext,
+                                                allowed))
+    arr._safety_preds = index + (allowed.copy(),)
+    return allowed
+
+
 def _build_index(K, arr, allowed):
     """The predecessor enumeration of a box system whose cells are their own
     classes, for the pairs ``allowed`` holds: ``("corners", (ptr, x, emax))``
@@ -135,8 +165,7 @@ def _build_index(K, arr, allowed):
         cx = np.empty(np.count_nonzero(allowed), dtype=np.int64)
         emax, volume = K.box_corners(arr.counts, arr.periodic, arr.strides, arr.cellco,
                                      arr.cls_of, arr.off_lo, arr.ext, allowed, ptr, cx)
-        window = float(np.prod(emax))
-        if ENGINE == "corners" or window <= CORNER_WINDOW * max(1.0, volume / max(cx.size, 1)):
+        if ENGINE == "corners" or _corners_pay(emax, volume, cx.size):
             return "corners", (ptr, cx, emax)
     return "explicit", K.box_predecessors(arr.counts, arr.periodic, arr.strides, arr.cellco,
                                           arr.cls_of, arr.off_lo, arr.ext, allowed)
@@ -234,7 +263,11 @@ def solve_safety(arr, safe, progress=None):
     """
     N = arr.n_cells
     safe_u8 = np.ascontiguousarray(safe, dtype=np.uint8)
-    allowed = _available(arr, safe_u8)
+    if (ENGINE in (None, "corners") and _own_classes(arr)
+            and getattr(arr, "_safety_preds", None) is None):
+        allowed = _available_indexed(arr, safe_u8, progress is not None)
+    else:
+        allowed = _available(arr, safe_u8)
     nu = allowed.shape[0] // max(N, 1)
     win = allowed.reshape(N, nu).any(axis=1)
     seeds = np.flatnonzero(~win).astype(np.int64)

@@ -66,8 +66,8 @@ EXPORTS = {
     "inverse": ("build_inverse", "build_inverse_deltas"),
     "insertion": ("affected_region", "backward_closure", "first_values", "stopgap_wave",
                   "stopgap_wave_sat"),
-    "safety": ("box_available", "box_corners", "box_predecessors", "invariance",
-               "invariance_corners", "invariance_csr"),
+    "safety": ("box_available", "box_available_corners", "box_corners", "box_predecessors",
+               "invariance", "invariance_corners", "invariance_csr"),
     "verify": ("box_pairs", "csr_pairs"),
     "rowsets": ("stopgap_rows",),
 }

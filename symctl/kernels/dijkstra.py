@@ -143,18 +143,33 @@ def dijkstra(S, cells, final, final_list, V, inp, scan, fixed, prog):
                     continue
                 c = 0
                 mf = -INF
-                for _ in range(total):
-                    yy = 0
-                    for i in range(d):
+                # rows of the box along the last dimension (stride 1): the
+                # outer dimensions' offset once per row, then a run of cells
+                last = d - 1
+                e_last = ext[k, u, last]
+                a_last = j[last] + off_lo[k, u, last]
+                n_last = counts[last]
+                wrap = periodic[last] != 0
+                if wrap:
+                    a_last = a_last % n_last
+                for _ in range(total // e_last):
+                    base = 0
+                    for i in range(last):
                         a0 = j[i] + off_lo[k, u, i] + sc[i]
                         if periodic[i]:
                             a0 = a0 % counts[i]
-                        yy += a0 * strides[i]
-                    if not final[yy]:
-                        c += 1
-                    elif V[yy] > mf:
-                        mf = V[yy]
-                    for i in range(d - 1, -1, -1):
+                        base += a0 * strides[i]
+                    a0 = a_last
+                    for _a in range(e_last):
+                        yy = base + a0
+                        if not final[yy]:
+                            c += 1
+                        elif V[yy] > mf:
+                            mf = V[yy]
+                        a0 += 1
+                        if wrap and a0 == n_last:
+                            a0 = 0
+                    for i in range(last - 1, -1, -1):
                         sc[i] += 1
                         if sc[i] < ext[k, u, i]:
                             break

@@ -197,10 +197,22 @@ def box_corners(counts, periodic, strides, cellco, cls_of, off_lo, ext, allowed,
                     emax[i] = e
             volume += v
             corner_ptr[_corner(x, k, u, counts, periodic, strides, cellco, off_lo) + 1] += 1
+    _fill_corners(counts, periodic, strides, cellco, cls_of, off_lo, allowed, corner_ptr,
+                  corner_p)
+    return emax, volume
+
+
+@njit(cache=True, nogil=True, inline='always')
+def _fill_corners(counts, periodic, strides, cellco, cls_of, off_lo, allowed, corner_ptr,
+                  corner_p):
+    """The second half of :func:`box_corners`: ``corner_ptr`` holds the
+    bucket sizes shifted by one; prefix sums, then the fill with
+    ``corner_ptr[c]`` as the cursor of bucket ``c`` (it ends at the start of
+    bucket ``c + 1``), then the starts shifted back into place."""
+    N = cellco.shape[0]
+    nu = off_lo.shape[1]
     for t in range(1, corner_ptr.shape[0]):
         corner_ptr[t] += corner_ptr[t - 1]
-    # fill with corner_ptr[c] as the cursor of bucket c (it ends at the start
-    # of bucket c + 1), then shift the starts back into place
     for x in range(N):
         k = cls_of[x]
         for u in range(nu):
@@ -212,7 +224,61 @@ def box_corners(counts, periodic, strides, cellco, cls_of, off_lo, ext, allowed,
     for t in range(corner_ptr.shape[0] - 1, 0, -1):
         corner_ptr[t] = corner_ptr[t - 1]
     corner_ptr[0] = 0
-    return emax, volume
+
+
+@njit(cache=True, nogil=True)
+def box_available_corners(counts, periodic, strides, cellco, cls_of, off_lo, ext, valid, safe,
+                          allowed, corner_ptr, corner_p):
+    """:func:`box_available` and :func:`box_corners` in one pass over the
+    pairs (a synthesis: the available pairs are the ones bucketed).
+
+    Parameters
+    ----------
+    counts, periodic, strides, cellco, cls_of, off_lo, ext : as :func:`box_corners`
+    valid : (n_class, nu) uint8
+    safe : (N,) uint8
+    allowed : (N * nu,) uint8, out
+        As :func:`box_available` computes it.
+    corner_ptr : (N + 1,) int64, zeros on entry, out
+    corner_p : (N * nu,) int64, out
+        Its first ``M`` entries as :func:`box_corners` fills them.
+
+    Returns
+    -------
+    emax, volume : as :func:`box_corners`
+    M : int
+        The number of allowed pairs.
+    """
+    N = cellco.shape[0]
+    nu = off_lo.shape[1]
+    d = counts.shape[0]
+    emax = np.zeros(d, dtype=np.int64)
+    j = np.empty(d, dtype=np.int64)
+    volume = 0
+    M = 0
+    for x in range(N):
+        k = cls_of[x]
+        for i in range(d):
+            j[i] = cellco[x, i]
+        for u in range(nu):
+            p = x * nu + u
+            if not (safe[x] and valid[k, u]) or box_fails(j, off_lo[k, u], ext[k, u], counts,
+                                                          periodic):
+                allowed[p] = 0
+                continue
+            allowed[p] = 1
+            M += 1
+            v = 1
+            for i in range(d):
+                e = ext[k, u, i]
+                v *= e
+                if e > emax[i]:
+                    emax[i] = e
+            volume += v
+            corner_ptr[_corner(x, k, u, counts, periodic, strides, cellco, off_lo) + 1] += 1
+    _fill_corners(counts, periodic, strides, cellco, cls_of, off_lo, allowed, corner_ptr,
+                  corner_p)
+    return emax, volume, M
 
 
 @njit(cache=True, nogil=True, inline='always')
