@@ -26,6 +26,11 @@ For every input ``u`` of the grid:
    which is the matrix SCOTS's growth bound needs (its helper computes the
    same over the same kind of enclosure).
 
+Where no derivative reads a state (a vector field affine in the state, as
+the DC-DC converter's), the Jacobian is the same over every box, so step 1
+is skipped and the derivatives are evaluated over ``X0`` (the enclosure is
+still computed when asked for, :meth:`AutoGrowthBound.enclosure`).
+
 Both steps are vectorized over the inputs.  A box on which ``f`` or a
 derivative is not defined, or is not finite, is a spec error naming the
 entry, the input and the box.
@@ -36,7 +41,7 @@ from __future__ import annotations
 import numpy as np
 
 from . import intervals as I
-from .derivative import NotDifferentiable, diff
+from .derivative import NotDifferentiable, depends, diff
 from .errors import SpecError
 
 #: Growth steps of the a-priori enclosure before giving up.
@@ -100,6 +105,11 @@ class AutoGrowthBound:
         self.x0_hi = I._up(upper + pad, 2)
         self.source = source
         self.derivs = derivatives(self.trees, self.state_names, source=source)
+        #: Whether the Jacobian reads no state (a vector field affine in the
+        #: state): then ``L`` is the same over every enclosure, and calling
+        #: the object skips the a-priori enclosure (:meth:`_constant`).
+        self.state_free = not any(depends(t, x) for t in self.derivs.values()
+                                  for x in self.state_names)
         self._cache = {}
 
     # -- evaluation ---------------------------------------------------------
@@ -123,7 +133,31 @@ class AutoGrowthBound:
         return self._compute(u)[1]
 
     def __call__(self, u):
+        if self.state_free:
+            return self._constant(u)
         return self._compute(u)[0]
+
+    def _constant(self, u):
+        """``L(u)`` of a Jacobian that reads no state: its interval over any
+        box is its value, so it is evaluated over the (inflated) domain
+        without the a-priori enclosure's iteration (whose only other product,
+        the check that the vector field is defined, is made here over the
+        domain: an affine field is defined everywhere or nowhere in x)."""
+        u = np.asarray(u, dtype=np.float64)
+        m = u.shape[0]
+        shape = u.shape[1:]
+        uf = u.reshape(m, -1)
+        M, d = uf.shape[1], len(self.state_names)
+        lo, hi = np.broadcast_to(self.x0_lo, (M, d)), np.broadcast_to(self.x0_hi, (M, d))
+        env = self._env(lo, hi, uf)
+        for i, t in enumerate(self.trees):
+            F = I.evaluate(t, env)
+            bad = ~np.broadcast_to(F.defined, (M,))
+            if bad.any():
+                k = int(np.argmax(bad))
+                self._fail(f"dynamics.{self.state_names[i]} is not defined everywhere "
+                           f"{self._at(uf, k, lo, hi)}")
+        return self._jacobian_bound(env, uf, lo, hi).reshape(shape + (d, d))
 
     def _compute(self, u):
         u = np.asarray(u, dtype=np.float64)
@@ -187,7 +221,13 @@ class AutoGrowthBound:
             self._fail("cannot enclose the solutions from the domain over one sampling period "
                        f"{self._at(uf, k, lo, hi)}: the vector field grows too fast there; "
                        "shorten sampling_time or give growth_bound explicitly")
-        env = self._env(lo, hi, uf)
+        return self._jacobian_bound(self._env(lo, hi, uf), uf, lo, hi), lo, hi
+
+    def _jacobian_bound(self, env, uf, lo, hi):
+        """``L`` (M, d, d) from the derivative trees over the boxes of
+        ``env``: the upper bound of the diagonal entries, the magnitude of
+        the others."""
+        M, d = lo.shape
         L = np.zeros((M, d, d))
         for (i, j), t in self.derivs.items():
             D = I.evaluate(t, env)
@@ -202,4 +242,4 @@ class AutoGrowthBound:
                 self._fail(f"d({self.state_names[i]}')/d{self.state_names[j]} = {t!r} is {what} "
                            f"{self._at(uf, k, lo, hi)}; give growth_bound explicitly")
             L[:, i, j] = val
-        return L, lo, hi
+        return L

@@ -129,6 +129,47 @@ def test_blow_up_is_reported():
     assert "expected 'auto'" in str(ei.value)
 
 
+AFFINE = """\
+symctl: 1
+name: affine
+states:
+  - {name: a, lower: -1, upper: 2, cells: 6}
+  - {name: b, lower: 0, upper: 1, cells: 5}
+inputs:
+  - {name: u, values: [-1, 0, 0.5, 2]}
+sampling_time: 0.2
+dynamics:
+  a: -0.5*a + 0.3*u*b + 1/(3 + u)
+  b: 0.2*(u - 1)*a - 0.4*b*u**2
+disturbance: {a: 0.01, b: 0}
+growth_bound: auto
+target:
+  - {a: [0, 1], b: [0, 1]}
+"""
+
+
+@pytest.mark.parametrize("text", [AFFINE, (ROOT / "specs" / "scots" / "dcdc.yaml").read_text()])
+def test_affine_jacobian_skips_the_enclosure_with_the_same_bound(text):
+    """A Jacobian that reads no state: L over the domain (the shortcut) is
+    the same doubles as L over the a-priori enclosure; a field that is not
+    affine takes the enclosure."""
+    spec = load_spec(text)
+    gb = spec.growth_bound
+    assert gb.state_free
+    U = input_grid(spec.inputs).T
+    L_short = gb(U)
+    L_encl = gb._compute(U)[0]
+    np.testing.assert_array_equal(L_short, L_encl)
+    assert not spec_of("maze").growth_bound.state_free
+
+
+def test_affine_field_undefined_at_an_input_is_reported():
+    with pytest.raises(SpecError) as ei:
+        load_spec(AFFINE.replace("1/(3 + u)", "1/(2 + u)").replace("[-1, 0, 0.5, 2]",
+                                                                   "[-2, 0, 0.5, 2]"))
+    assert ei.value.key == "growth_bound" and "not defined everywhere" in str(ei.value)
+
+
 # -- the maze -----------------------------------------------------------------
 
 def test_maze_equals_scots_hand_formula():

@@ -5,7 +5,6 @@ was expected."""
 
 from __future__ import annotations
 
-import difflib
 import keyword
 import math
 import os
@@ -75,6 +74,8 @@ class Ctx:
         for k in mapping:
             if k not in allowed:
                 hint = ";"
+                import difflib  # (only for the message: not at start-up)
+
                 close = difflib.get_close_matches(str(k), [str(a) for a in allowed], n=1, cutoff=0.6)
                 if close:
                     hint = f"; did you mean '{close[0]}'?"

@@ -12,7 +12,6 @@ targets and safe sets, outer for obstacles, by interval arithmetic) is
 
 from __future__ import annotations
 
-import difflib
 import math
 from dataclasses import dataclass
 from typing import Optional
@@ -110,6 +109,8 @@ def parse_sets(ctx, raw, key, state_names, required, model=None):
                 where = _where(ctx, v, kp, model)
                 continue
             if k not in state_names:
+                import difflib  # (only for the message: not at start-up)
+
                 close = difflib.get_close_matches(str(k), state_names, n=1)
                 hint = f"; did you mean '{close[0]}'?" if close else ";"
                 extra = ", or 'where: CONDITION'" if model is not None else ""
