@@ -426,15 +426,21 @@ def _inprocess_insert(art_path, boxes, mode, repeat=5):
     return min(times), rep, min(prep)
 
 
-def _resynth_seconds(spec_path):
+def _resynth_seconds(spec_path, repeat=3):
+    """Fastest of ``repeat`` in-process syntheses after a warm-up (the same
+    statistic as :func:`_inprocess_insert`'s, so that their ratio compares
+    like with like)."""
     from symctl.spec import load_spec
     from symctl.synthesis import synthesize
 
     spec = load_spec(spec_path)
     synthesize(spec)  # warm
-    t0 = time.perf_counter()
-    synthesize(spec)
-    return time.perf_counter() - t0
+    times = []
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        synthesize(spec)
+        times.append(time.perf_counter() - t0)
+    return min(times)
 
 
 def _cli_insert(ctx, art_path, box_args, mode):
@@ -455,7 +461,7 @@ def _cli_insert(ctx, art_path, box_args, mode):
 def bench_insertion(ctx: Context) -> Section:
     """obstacle insertion: latency, repair vs re-synthesis, time vs grid size"""
     sec = Section("insertion", "symctl insert-obstacle (insert ms: in-process, fastest of 5, "
-                  "kernel arrays built; resynth ms: a full synthesis; command s: the command "
+                  "kernel arrays built; resynth ms: a full synthesis, fastest of 3; command s: the command "
                   "from opening the file to the renamed patched file; process s: the whole "
                   "process, Python start-up and JIT cache loading included)", INSERT_COLUMNS, [])
     work = tempfile.mkdtemp(prefix="symctl-bench-")

@@ -179,7 +179,9 @@ def bench_scots(ctx) -> R.Section:
         except RuntimeError as e:
             sec.errors.append(str(e))
             continue
-        n = 1 if heavy else max(1, ctx.repeat)
+        # (a light example's pair takes a few seconds at most: at least 5
+        # pairs, whose median moves less with this machine's noise)
+        n = 1 if heavy else max(5, ctx.repeat)
         # a heavy example has no warm-up pair: the warm-up fills numba's cache
         # (the light examples and `make install` have filled it), and a
         # second aircraft pair would cost minutes of SCOTS for nothing

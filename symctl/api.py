@@ -718,13 +718,16 @@ def _summarize(a, path):
         "insertions": _copy.deepcopy(a.history),
     }
     if a.safety:
+        from .safety import row_count
+
         allowed = ctrl.allowed
+        per_cell = row_count(allowed)
         n_win = int(win.sum())
         d["safe_cells"] = int((a.safe & ~a.obstacle).sum())
         d["allowed_pairs"] = int(allowed.sum())
         d["allowed_inputs_per_winning_cell"] = (
-            {"mean": d["allowed_pairs"] / n_win, "min": int(allowed[win].sum(axis=1).min()),
-             "max": int(allowed[win].sum(axis=1).max())} if n_win else None)
+            {"mean": d["allowed_pairs"] / n_win, "min": int(per_cell[win].min()),
+             "max": int(per_cell[win].max())} if n_win else None)
         del d["max_value"]
     if a.kind == "ode":
         g = a.grid

@@ -30,7 +30,7 @@ from . import __version__
 from .abstraction import BoxAbstraction
 from .errors import ArtifactError, ArtifactWriteError
 from .grid import Grid
-from .safety import SafetyPolicy
+from .safety import SafetyPolicy, row_any
 from .solver import CsrArrays, Policy
 
 FORMAT_NAME = "symctl-controller"
@@ -726,7 +726,7 @@ def _validate_safety(arrays, N, nu, semantics):
         raise _Damaged(f"dataset /controller/allowed: row {row} sets a bit beyond input "
                        f"{nu - 1}")
     allowed = unpack_allowed(packed, nu)
-    win = allowed.any(axis=1)
+    win = row_any(allowed)
     value, inp = arrays["controller/value"], arrays["controller/input"]
     bad = np.where(win, value != 0, value != np.inf)
     if bad.any():

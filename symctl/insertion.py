@@ -748,7 +748,7 @@ def _insert_safety(art, new_mask, mode, evaluate):
     the winning cells whose first allowed input (``input``) changed,
     ``affected`` the cells whose allowed inputs changed, ``pairs_removed``
     the (cell, input) pairs no longer allowed."""
-    from .safety import shrink
+    from .safety import row_any, shrink
 
     if evaluate:
         raise InputError("--evaluate applies to reach-avoid controllers; a safety controller has "
@@ -766,7 +766,7 @@ def _insert_safety(art, new_mask, mode, evaluate):
     new, lost = shrink(arr, old, forbidden)
     rep.seconds["algorithm1"] = time.perf_counter() - t1
     t2 = time.perf_counter()
-    changed = np.flatnonzero((old.allowed != new.allowed).any(axis=1))
+    changed = np.flatnonzero(row_any(old.allowed != new.allowed))
     rep.affected = int(changed.size)
     rep.pairs_removed = int(old.allowed[changed].sum() - new.allowed[changed].sum())
     rep.lost_symbol = int(lost.size)

@@ -26,6 +26,37 @@ from functools import cached_property
 import numpy as np
 
 
+#: Up to this many inputs the row reductions below go column by column.
+_COLUMNS = 16
+
+
+def row_any(A):
+    """(N,) bool: whether a row of ``A`` (N, nu) bool has a True entry.
+
+    Column by column for up to :data:`_COLUMNS` inputs: numpy's reduction
+    along a short last axis costs about 20 times more (13 ms against 0.7 ms
+    for the DC-DC converter's 639,200 x 2)."""
+    A = np.asarray(A, dtype=bool)
+    if A.ndim != 2 or not 1 <= A.shape[1] <= _COLUMNS:
+        return A.any(axis=-1)
+    out = A[:, 0].copy()
+    for u in range(1, A.shape[1]):
+        out |= A[:, u]
+    return out
+
+
+def row_count(A):
+    """(N,) int64: the number of True entries per row of ``A`` (N, nu) bool
+    (column by column for few inputs, as :func:`row_any`)."""
+    A = np.asarray(A, dtype=bool)
+    if A.ndim != 2 or not 1 <= A.shape[1] <= _COLUMNS:
+        return A.sum(axis=-1)
+    out = A[:, 0].astype(np.int64)
+    for u in range(1, A.shape[1]):
+        out += A[:, u]
+    return out
+
+
 #: The lowest set bit of each byte value, -1 for 0: (256,) int32.
 _FIRST_BIT = np.array([-1] + [(b & -b).bit_length() - 1 for b in range(1, 256)], dtype=np.int32)
 
@@ -66,7 +97,7 @@ class SafetyPolicy:
     def winning(self):
         """(N,) bool: the maximal controlled-invariant set."""
         bits = self._row_bits
-        return self.allowed.any(axis=1) if bits is None else bits != 0
+        return row_any(self.allowed) if bits is None else bits != 0
 
     @cached_property
     def value(self):
@@ -269,7 +300,7 @@ def solve_safety(arr, safe, progress=None):
     else:
         allowed = _available(arr, safe_u8)
     nu = allowed.shape[0] // max(N, 1)
-    win = allowed.reshape(N, nu).any(axis=1)
+    win = row_any(allowed.reshape(N, nu).view(bool))
     seeds = np.flatnonzero(~win).astype(np.int64)
     win_u8 = win.astype(np.uint8)
     _run(_kernel(arr, allowed, progress is not None), allowed, seeds, win_u8, progress, N)

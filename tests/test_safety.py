@@ -211,6 +211,18 @@ def test_controller_views_equal_numpys_reductions(nu):
         assert np.array_equal(c.value, np.where(win, 0.0, np.inf))
 
 
+@pytest.mark.parametrize("nu", [1, 2, 7, 16, 17, 40])
+def test_row_reductions_equal_numpys(nu):
+    from symctl.safety import row_any, row_count
+
+    rng = np.random.default_rng(nu)
+    for p in (0.0, 0.05, 0.5, 1.0):
+        A = rng.random((211, nu)) < p
+        assert np.array_equal(row_any(A), A.any(axis=1))
+        assert np.array_equal(row_count(A), A.sum(axis=1))
+    assert row_any(np.zeros((0, nu), bool)).shape == (0,)
+
+
 def _pairs_abstraction():
     """1-D, 4 cells, 1 input: 0 -> 1, 1 -> 0, 2 -> 3, 3 -> 2."""
     from symctl.abstraction import BoxAbstraction
