@@ -327,7 +327,13 @@ def _write(f, a: Artifact):
     if a.safety:
         # (a Deferred ``allowed`` is in the packed layout, filled later)
         allowed = a.controller.allowed
-        _ds(c, "allowed", allowed if isinstance(allowed, Deferred) else pack_allowed(allowed))
+        if isinstance(allowed, Deferred):
+            packed = allowed
+        else:
+            # (up to 8 inputs the controller's own row bytes are the packing)
+            bits = getattr(a.controller, "_row_bits", None)
+            packed = bits[:, None] if bits is not None else pack_allowed(allowed)
+        _ds(c, "allowed", packed)
     h = f.create_group("history")
     h.attrs["insertions"] = json.dumps(a.history, default=_json_default)
     # the attributes' own checksum (variable-length strings live in HDF5's

@@ -166,7 +166,8 @@ def _available_indexed(arr, safe_u8, progress):
     """:func:`_available` for a box system whose cells are their own
     classes, with its predecessor index built in the same pass (the corner
     buckets of the available pairs, or the explicit lists where those do
-    not pay) and cached on ``arr`` as :func:`_kernel` caches it."""
+    not pay) and cached on ``arr`` as :func:`_kernel` caches it; the
+    number of transitions of the system comes with it (``arr.transitions``)."""
     from .kernels.compiled import get
 
     N, nu = arr.n_cells, arr.off_lo.shape[1]
@@ -174,9 +175,10 @@ def _available_indexed(arr, safe_u8, progress):
     allowed = np.empty(N * nu, dtype=np.uint8)
     ptr = np.zeros(N + 1, dtype=np.int64)
     cx = np.empty(N * nu, dtype=np.int64)  # (only the first M pages are touched)
-    emax, volume, M = K.box_available_corners(arr.counts, arr.periodic, arr.strides, arr.cellco,
-                                              arr.cls_of, arr.off_lo, arr.ext, arr.valid,
-                                              safe_u8, allowed, ptr, cx)
+    emax, volume, M, transitions = K.box_available_corners(
+        arr.counts, arr.periodic, arr.strides, arr.cellco, arr.cls_of, arr.off_lo, arr.ext,
+        arr.valid, safe_u8, allowed, ptr, cx)
+    arr.transitions = int(transitions)  # (what synthesis.count_transitions would count)
     if ENGINE == "corners" or _corners_pay(emax, volume, M):
         index = ("corners", (ptr, cx[:M], emax))
     else:

@@ -110,6 +110,9 @@ class BoxArrays:
     _cellco: np.ndarray = None
     _system: tuple = None
     _layout: tuple = None
+    #: The number of transitions, where a kernel counted them on its way
+    #: (:func:`symctl.safety.solve_safety`); None otherwise.
+    transitions: int = None
 
     @classmethod
     def from_abstraction(cls, ab):

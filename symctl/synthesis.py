@@ -119,7 +119,11 @@ def synthesize(spec, progress=None):
         t["solve"] = time.perf_counter() - t1
         system = None
         n_inputs = ab.n_inputs
-        transitions = count_transitions(ab)
+        # (a safety game on cells that are their own classes counted them
+        # while it decided the available pairs)
+        transitions = getattr(arr, "transitions", None)
+        if transitions is None:
+            transitions = count_transitions(ab)
     art = Artifact(kind=spec.kind, name=spec.name, spec_text=spec.text, abstraction=ab,
                    system=system, state_names=tuple(spec.state_names),
                    input_names=tuple(spec.input_names), target=target, obstacle=obstacle,

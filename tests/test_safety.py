@@ -131,10 +131,13 @@ def test_box_safety_equals_greatest_fixpoint(backend, case):
     try:
         for eng in ("corners", "explicit", "factored"):
             SF.ENGINE = eng
+            arr = BoxArrays.from_abstraction(ab)
             with kernel_backend(backend):
-                ctrl = solve_safety(BoxArrays.from_abstraction(ab), safe)
+                ctrl = solve_safety(arr, safe)
             assert np.array_equal(ctrl.allowed, want), eng
             check_invariant(ctrl, nu, lists)
+            if arr.transitions is not None:  # (counted by the availability pass)
+                assert arr.transitions == sum(len(s) for s in lists), eng
     finally:
         SF.ENGINE = old
 

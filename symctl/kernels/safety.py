@@ -248,6 +248,10 @@ def box_available_corners(counts, periodic, strides, cellco, cls_of, off_lo, ext
     emax, volume : as :func:`box_corners`
     M : int
         The number of allowed pairs.
+    transitions : int
+        The number of transitions of every pair that does not fail (safe
+        cell or not): where every cell is its own class, what
+        :func:`symctl.kernels.boxes.count_transitions` counts.
     """
     N = cellco.shape[0]
     nu = off_lo.shape[1]
@@ -255,6 +259,7 @@ def box_available_corners(counts, periodic, strides, cellco, cls_of, off_lo, ext
     emax = np.zeros(d, dtype=np.int64)
     j = np.empty(d, dtype=np.int64)
     volume = 0
+    transitions = 0
     M = 0
     for x in range(N):
         k = cls_of[x]
@@ -262,23 +267,27 @@ def box_available_corners(counts, periodic, strides, cellco, cls_of, off_lo, ext
             j[i] = cellco[x, i]
         for u in range(nu):
             p = x * nu + u
-            if not (safe[x] and valid[k, u]) or box_fails(j, off_lo[k, u], ext[k, u], counts,
-                                                          periodic):
+            if not valid[k, u] or box_fails(j, off_lo[k, u], ext[k, u], counts, periodic):
+                allowed[p] = 0
+                continue
+            v = 1
+            for i in range(d):
+                v *= ext[k, u, i]
+            transitions += v
+            if not safe[x]:
                 allowed[p] = 0
                 continue
             allowed[p] = 1
             M += 1
-            v = 1
             for i in range(d):
                 e = ext[k, u, i]
-                v *= e
                 if e > emax[i]:
                     emax[i] = e
             volume += v
             corner_ptr[_corner(x, k, u, counts, periodic, strides, cellco, off_lo) + 1] += 1
     _fill_corners(counts, periodic, strides, cellco, cls_of, off_lo, allowed, corner_ptr,
                   corner_p)
-    return emax, volume, M
+    return emax, volume, M, transitions
 
 
 @njit(cache=True, nogil=True, inline='always')
