@@ -88,6 +88,21 @@ def box_cells_s(lo, ext, counts, periodic, strides, out, idx):
     return n
 
 
+@njit(cache=True, nogil=True, inline='always')
+def advance(idx, ext, top):
+    """One odometer step of ``idx[0..top]`` (the last index fastest) within
+    ``0 <= idx[i] < ext[i]``: False once it has wrapped past the last one
+    (``idx`` is then all zeros again)."""
+    i = top
+    while i >= 0:
+        idx[i] += 1
+        if idx[i] < ext[i]:
+            return True
+        idx[i] = 0
+        i -= 1
+    return False
+
+
 @njit(cache=True, nogil=True)
 def max_box_volume(ext):
     n_class, nu, d = ext.shape

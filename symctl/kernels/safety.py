@@ -18,7 +18,7 @@ from __future__ import annotations
 import numpy as np
 from ._jit import njit
 
-from .boxes import box_fails, pred_cells, workspace
+from .boxes import advance, box_fails, pred_cells, workspace
 
 
 @njit(cache=True, nogil=True)
@@ -123,14 +123,7 @@ def box_predecessors(counts, periodic, strides, cellco, cls_of, off_lo, ext, all
                         else:
                             pred_x[fill[y]] = x
                             fill[y] += 1
-                    i = last - 1
-                    while i >= 0:
-                        idx[i] += 1
-                        if idx[i] < ex[i]:
-                            break
-                        idx[i] = 0
-                        i -= 1
-                    if i < 0:
+                    if not advance(idx, ex, last - 1):
                         break
     return ptr, pred_x
 
@@ -317,6 +310,34 @@ def _queue(nu, allowed, seeds, win):
     return cnt, queue, added, tail
 
 
+@njit(cache=True, nogil=True, inline='always')
+def _remove(queue, head, win, allowed, nu, prog):
+    """Take the next queued cell out of the winning set with all its pairs;
+    returns it and the new head."""
+    y = queue[head]
+    head += 1
+    win[y] = 0
+    for u in range(nu):
+        allowed[y * nu + u] = 0
+    if (head & 1023) == 0:
+        prog[0] = head
+    return y, head
+
+
+@njit(cache=True, nogil=True, inline='always')
+def _drop(p, x, allowed, cnt, added, queue, tail):
+    """Disallow the allowed pair ``p`` of cell ``x`` (a successor left the
+    winning set); queue ``x`` when it was its last pair.  Returns the new
+    tail."""
+    allowed[p] = 0
+    cnt[x] -= 1
+    if cnt[x] == 0 and not added[x]:
+        added[x] = 1
+        queue[tail] = x
+        tail += 1
+    return tail
+
+
 @njit(cache=True, nogil=True)
 def invariance_corners(corner_ptr, corner_p, emax, counts, periodic, strides, cellco, cls_of,
                        ext, allowed, seeds, win, prog):
@@ -351,13 +372,7 @@ def invariance_corners(corner_ptr, corner_p, emax, counts, periodic, strides, ce
     cnt, queue, added, tail = _queue(nu, allowed, seeds, win)
     head = 0
     while head < tail:
-        y = queue[head]
-        head += 1
-        win[y] = 0
-        for u in range(nu):
-            allowed[y * nu + u] = 0
-        if (head & 1023) == 0:
-            prog[0] = head
+        y, head = _remove(queue, head, win, allowed, nu, prog)
         if empty:
             continue
         for i in range(d):
@@ -388,20 +403,8 @@ def invariance_corners(corner_ptr, corner_p, emax, counts, periodic, strides, ce
                             holds = False
                             break
                     if holds:
-                        allowed[p] = 0
-                        cnt[x] -= 1
-                        if cnt[x] == 0 and not added[x]:
-                            added[x] = 1
-                            queue[tail] = x
-                            tail += 1
-            i = d - 1
-            while i >= 0:
-                a[i] += 1
-                if a[i] < span[i]:
-                    break
-                a[i] = 0
-                i -= 1
-            if i < 0:
+                        tail = _drop(p, x, allowed, cnt, added, queue, tail)
+            if not advance(a, span, d - 1):
                 break
     prog[0] = head
     return tail
@@ -420,25 +423,14 @@ def invariance_csr(pred_ptr, pred_x, nu, allowed, seeds, win, prog):
     cnt, queue, added, tail = _queue(nu, allowed, seeds, win)
     head = 0
     while head < tail:
-        y = queue[head]
-        head += 1
-        win[y] = 0
-        for u in range(nu):
-            allowed[y * nu + u] = 0
-        if (head & 1023) == 0:
-            prog[0] = head
+        y, head = _remove(queue, head, win, allowed, nu, prog)
         for u in range(nu):
             q = y * nu + u
             for t in range(pred_ptr[q], pred_ptr[q + 1]):
                 x = pred_x[t]
                 p = x * nu + u
                 if allowed[p]:
-                    allowed[p] = 0
-                    cnt[x] -= 1
-                    if cnt[x] == 0 and not added[x]:
-                        added[x] = 1
-                        queue[tail] = x
-                        tail += 1
+                    tail = _drop(p, x, allowed, cnt, added, queue, tail)
     prog[0] = head
     return tail
 
@@ -481,13 +473,7 @@ def invariance(S, allowed, seeds, win, prog):
     cnt, queue, added, tail = _queue(nu, allowed, seeds, win)
     head = 0
     while head < tail:
-        y = queue[head]
-        head += 1
-        win[y] = 0
-        for u in range(nu):
-            allowed[y * nu + u] = 0
-        if (head & 1023) == 0:
-            prog[0] = head
+        y, head = _remove(queue, head, win, allowed, nu, prog)
         for u in range(nu):
             m = pred_cells(kind, nu, counts, periodic, strides, cls_of, cls_coords, dep_mask,
                            off_lo, ext, inv_ptr, inv_k, dptr, delta, ylo, yhi, pred_ptr, pred_x,
@@ -496,11 +482,6 @@ def invariance(S, allowed, seeds, win, prog):
                 x = buf[t]
                 p = x * nu + u
                 if allowed[p]:
-                    allowed[p] = 0
-                    cnt[x] -= 1
-                    if cnt[x] == 0 and not added[x]:
-                        added[x] = 1
-                        queue[tail] = x
-                        tail += 1
+                    tail = _drop(p, x, allowed, cnt, added, queue, tail)
     prog[0] = head
     return tail
