@@ -28,6 +28,7 @@ import numpy as np
 
 from . import __version__
 from .abstraction import BoxAbstraction
+from .chunkwrite import write_chunks
 from .errors import ArtifactError, ArtifactWriteError
 from .grid import Grid
 from .safety import SafetyPolicy, row_any
@@ -170,12 +171,15 @@ class Deferred:
         return len(self.shape)
 
 
-def _ds(group, name, data, compress=True, shuffle=True):
+def _ds(group, name, data, compress=True, shuffle=True, pending=None):
     """A dataset, chunked with a fletcher32 checksum (so that a damaged chunk
     fails loudly); large ones, unless ``compress`` is false, also gzip (with
     the byte shuffle where ``shuffle`` and an element has several bytes).  A
     :class:`Deferred` ``data`` creates the dataset empty, with the same
-    layout, to be filled later (:func:`save_blockwise`)."""
+    layout, to be filled later (:func:`save_blockwise`).  With a list
+    ``pending``, a compressed dataset is created empty and its chunks are
+    left to :func:`symctl.chunkwrite.write_chunks` (encoded on several
+    threads): ``(dataset, data, shuffle)`` is appended."""
     deferred = isinstance(data, Deferred)
     if not deferred:
         data = np.asarray(data)
@@ -197,6 +201,9 @@ def _ds(group, name, data, compress=True, shuffle=True):
         kw = dict(chunks=(min(data.shape[0], _RAW_CHUNK),) + tuple(data.shape[1:]))
     if deferred:
         group.create_dataset(name, shape=data.shape, dtype=data.dtype, fletcher32=True, **kw)
+    elif pending is not None and "compression" in kw:
+        ds = group.create_dataset(name, shape=data.shape, dtype=data.dtype, fletcher32=True, **kw)
+        pending.append((ds, data, kw["shuffle"]))
     else:
         group.create_dataset(name, data=data, fletcher32=True, **kw)
 
@@ -266,6 +273,13 @@ def unpack_allowed(packed, nu):
 
 
 def _write(f, a: Artifact):
+    # the compressed datasets' chunks are encoded on several threads at the
+    # end (symctl.chunkwrite), the others written as they come
+    pending = []
+
+    def ds(*args, **kw):
+        _ds(*args, pending=pending, **kw)
+
     f.attrs["format"] = FORMAT_NAME
     f.attrs["format_major"] = FORMAT_MAJOR
     f.attrs["format_minor"] = FORMAT_MINOR
@@ -285,36 +299,36 @@ def _write(f, a: Artifact):
     if a.kind == "ode":
         ab = a.abstraction
         g = f.create_group("grid")
-        _ds(g, "lower", ab.grid.lower)
-        _ds(g, "upper", ab.grid.upper)
-        _ds(g, "counts", ab.grid.counts)
-        _ds(g, "periodic", ab.grid.periodic.astype(np.uint8))
-        _ds(f, "inputs", ab.inputs)
+        ds(g, "lower", ab.grid.lower)
+        ds(g, "upper", ab.grid.upper)
+        ds(g, "counts", ab.grid.counts)
+        ds(g, "periodic", ab.grid.periodic.astype(np.uint8))
+        ds(f, "inputs", ab.inputs)
         t = f.create_group("transitions")
         t.attrs["representation"] = "factored-boxes"
-        _ds(t, "dep_dims", ab.dep_dims)
-        _ds(t, "off_lo", _smallest_int(ab.off_lo))
-        _ds(t, "ext", _smallest_int(ab.ext, signed=False))
-        _ds(t, "valid", _u8(ab.valid))
-        _ds(t, "cost_dims", ab.cost_dims)
-        _ds(t, "cost", ab.cost)
-        _ds(t, "radius", ab.radius)
+        ds(t, "dep_dims", ab.dep_dims)
+        ds(t, "off_lo", _smallest_int(ab.off_lo))
+        ds(t, "ext", _smallest_int(ab.ext, signed=False))
+        ds(t, "valid", _u8(ab.valid))
+        ds(t, "cost_dims", ab.cost_dims)
+        ds(t, "cost", ab.cost)
+        ds(t, "radius", ab.radius)
         if np.any(ab.measurement_error):  # optional: absent means z = 0
-            _ds(t, "measurement_error", ab.measurement_error)
+            ds(t, "measurement_error", ab.measurement_error)
     else:
         s = a.system
         t = f.create_group("transitions")
         t.attrs["representation"] = "explicit"
         t.attrs["n_states"] = s.n_states
         t.attrs["n_inputs"] = s.n_inputs
-        _ds(t, "succ_ptr", s.succ_ptr)
-        _ds(t, "succ", s.succ.astype(np.int32))
-        _ds(t, "cost", s.cost)
+        ds(t, "succ_ptr", s.succ_ptr)
+        ds(t, "succ", s.succ.astype(np.int32))
+        ds(t, "cost", s.cost)
     sets = f.create_group("sets")
-    _ds(sets, "target", _u8(a.target))
-    _ds(sets, "obstacle", _u8(a.obstacle))
+    ds(sets, "target", _u8(a.target))
+    ds(sets, "obstacle", _u8(a.obstacle))
     if a.safety:
-        _ds(sets, "safe", _u8(a.safe))
+        ds(sets, "safe", _u8(a.safe))
     c = f.create_group("controller")
     c.attrs["optimal"] = bool(a.optimal)
     c.attrs["value_semantics"] = a.value_semantics
@@ -322,8 +336,8 @@ def _write(f, a: Artifact):
     # compress (x2.5 overall, from the inf cells) and gzip would dominate the
     # time of patching a large controller in place; a safety controller's
     # (0 or inf) shrinks 150-fold, in less time than the raw write takes
-    _ds(c, "value", a.controller.value, compress=a.safety, shuffle=False)
-    _ds(c, "input", a.controller.input.astype(_input_dtype(a.n_inputs)))
+    ds(c, "value", a.controller.value, compress=a.safety, shuffle=False)
+    ds(c, "input", a.controller.input.astype(_input_dtype(a.n_inputs)))
     if a.safety:
         # (a Deferred ``allowed`` is in the packed layout, filled later)
         allowed = a.controller.allowed
@@ -333,7 +347,8 @@ def _write(f, a: Artifact):
             # (up to 8 inputs the controller's own row bytes are the packing)
             bits = getattr(a.controller, "_row_bits", None)
             packed = bits[:, None] if bits is not None else pack_allowed(allowed)
-        _ds(c, "allowed", packed)
+        ds(c, "allowed", packed)
+    write_chunks(pending)
     h = f.create_group("history")
     h.attrs["insertions"] = json.dumps(a.history, default=_json_default)
     # the attributes' own checksum (variable-length strings live in HDF5's
