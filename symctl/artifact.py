@@ -31,7 +31,7 @@ from .abstraction import BoxAbstraction
 from .chunkwrite import write_chunks
 from .errors import ArtifactError, ArtifactWriteError
 from .grid import Grid
-from .safety import SafetyPolicy, row_any
+from .safety import SafetyPolicy, row_any, row_bits
 from .solver import CsrArrays, Policy
 
 FORMAT_NAME = "symctl-controller"
@@ -257,14 +257,9 @@ def pack_allowed(allowed):
     ndarray (N, ceil(nu / 8)), uint8
     """
     allowed = np.asarray(allowed, dtype=bool)
-    if 1 <= allowed.shape[1] <= 8:
-        # (one byte per row: shifted columns or'ed together, 5x numpy's
-        # packbits along rows)
-        out = np.zeros((allowed.shape[0], 1), dtype=np.uint8)
-        for u in range(allowed.shape[1]):
-            out[:, 0] |= allowed[:, u].view(np.uint8) << np.uint8(u)
-        return out
-    return np.packbits(allowed, axis=1, bitorder="little")
+    bits = row_bits(allowed)  # (one byte per row: 5x numpy's packbits along rows)
+    return bits[:, None] if bits is not None else np.packbits(allowed, axis=1,
+                                                              bitorder="little")
 
 
 def unpack_allowed(packed, nu):
@@ -345,7 +340,7 @@ def _write(f, a: Artifact):
             packed = allowed
         else:
             # (up to 8 inputs the controller's own row bytes are the packing)
-            bits = getattr(a.controller, "_row_bits", None)
+            bits = getattr(a.controller, "row_bits", None)
             packed = bits[:, None] if bits is not None else pack_allowed(allowed)
         ds(c, "allowed", packed)
     write_chunks(pending)

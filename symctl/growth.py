@@ -151,13 +151,17 @@ class AutoGrowthBound:
         lo, hi = np.broadcast_to(self.x0_lo, (M, d)), np.broadcast_to(self.x0_hi, (M, d))
         env = self._env(lo, hi, uf)
         for i, t in enumerate(self.trees):
-            F = I.evaluate(t, env)
-            bad = ~np.broadcast_to(F.defined, (M,))
-            if bad.any():
-                k = int(np.argmax(bad))
-                self._fail(f"dynamics.{self.state_names[i]} is not defined everywhere "
-                           f"{self._at(uf, k, lo, hi)}")
+            self._defined(i, I.evaluate(t, env), np.ones(M, dtype=bool), uf, lo, hi)
         return self._jacobian_bound(env, uf, lo, hi).reshape(shape + (d, d))
+
+    def _defined(self, i, F, where, uf, lo, hi):
+        """Fail unless ``f_i``'s interval ``F`` is defined on every box
+        ``where`` (M,) bool selects."""
+        bad = ~np.broadcast_to(F.defined, where.shape) & where
+        if bad.any():
+            k = int(np.argmax(bad))
+            self._fail(f"dynamics.{self.state_names[i]} is not defined everywhere "
+                       f"{self._at(uf, k, lo, hi)}")
 
     def _compute(self, u):
         u = np.asarray(u, dtype=np.float64)
@@ -196,11 +200,7 @@ class AutoGrowthBound:
             clo, chi = np.empty((M, d)), np.empty((M, d))
             for i, t in enumerate(self.trees):
                 F = I.evaluate(t, env)
-                bad = ~np.broadcast_to(F.defined, (M,)) & ~done
-                if bad.any():
-                    k = int(np.argmax(bad))
-                    self._fail(f"dynamics.{self.state_names[i]} is not defined everywhere "
-                               f"{self._at(uf, k, lo, hi)}")
+                self._defined(i, F, ~done, uf, lo, hi)
                 Fw = I._add(F, I.box(-self.w[i], self.w[i]))
                 C = I._add(I.box(x0l[:, i], x0h[:, i]), I._mul(step, Fw))
                 clo[:, i] = np.broadcast_to(C.lo, (M,))

@@ -57,6 +57,20 @@ def row_count(A):
     return out
 
 
+def row_bits(A):
+    """(N,) uint8 with bit ``u`` set where ``A[x, u]`` (N, nu) bool holds,
+    for up to 8 inputs (None beyond): the rows in one byte, as the file
+    stores them (``artifact.pack_allowed``), read without numpy's slow
+    reductions along a short axis."""
+    if not 1 <= A.shape[1] <= 8:
+        return None
+    A = np.ascontiguousarray(A, dtype=bool)
+    bits = np.zeros(A.shape[0], dtype=np.uint8)
+    for u in range(A.shape[1]):
+        bits |= A[:, u].view(np.uint8) << np.uint8(u)
+    return bits
+
+
 #: The lowest set bit of each byte value, -1 for 0: (256,) int32.
 _FIRST_BIT = np.array([-1] + [(b & -b).bit_length() - 1 for b in range(1, 256)], dtype=np.int32)
 
@@ -79,24 +93,16 @@ class SafetyPolicy:
     allowed: np.ndarray
 
     @cached_property
-    def _row_bits(self):
-        """(N,) uint8 with bit ``u`` set where input ``u`` is allowed (up to 8
-        inputs; None beyond): the rows in one byte, from which the winning
-        set and the first inputs are read without numpy's slow reductions
-        along a short axis."""
-        A = self.allowed
-        if not 1 <= A.shape[1] <= 8:
-            return None
-        A = np.ascontiguousarray(A, dtype=bool)
-        bits = np.zeros(A.shape[0], dtype=np.uint8)
-        for u in range(A.shape[1]):
-            bits |= A[:, u].view(np.uint8) << np.uint8(u)
-        return bits
+    def row_bits(self):
+        """(N,) uint8: :func:`row_bits` of ``allowed`` (None beyond 8
+        inputs), from which the winning set, the first inputs and the
+        file's packed rows are read."""
+        return row_bits(self.allowed)
 
     @cached_property
     def winning(self):
         """(N,) bool: the maximal controlled-invariant set."""
-        bits = self._row_bits
+        bits = self.row_bits
         return row_any(self.allowed) if bits is None else bits != 0
 
     @cached_property
@@ -109,7 +115,7 @@ class SafetyPolicy:
     def input(self):
         """(N,) int32: the first allowed input per cell, -1 outside the
         winning set (the input ``symctl simulate`` starts with)."""
-        bits = self._row_bits
+        bits = self.row_bits
         if bits is not None:
             return _FIRST_BIT[bits]
         first = np.argmax(self.allowed, axis=1).astype(np.int32)
@@ -157,9 +163,15 @@ def _available(arr, safe_u8):
     return ((lens > 0) & safe_u8.astype(bool)[:, None]).reshape(-1).astype(np.uint8)
 
 
-def _corners_pay(emax, volume, pairs):
-    """Whether the corner buckets are kept (:data:`CORNER_WINDOW`)."""
-    return float(np.prod(emax)) <= CORNER_WINDOW * max(1.0, volume / max(pairs, 1))
+def _pick_index(K, arr, allowed, ptr, cx, emax, volume):
+    """The corner buckets ``(ptr, cx, emax)`` of the pairs ``allowed`` holds,
+    kept while they pay (:data:`CORNER_WINDOW`; always with ``ENGINE =
+    "corners"``), else the explicit lists: ``(how, index)``."""
+    window = float(np.prod(emax))
+    if ENGINE == "corners" or window <= CORNER_WINDOW * max(1.0, volume / max(cx.size, 1)):
+        return "corners", (ptr, cx, emax)
+    return "explicit", K.box_predecessors(arr.counts, arr.periodic, arr.strides, arr.cellco,
+                                          arr.cls_of, arr.off_lo, arr.ext, allowed)
 
 
 def _available_indexed(arr, safe_u8, progress):
@@ -179,13 +191,8 @@ def _available_indexed(arr, safe_u8, progress):
         arr.counts, arr.periodic, arr.strides, arr.cellco, arr.cls_of, arr.off_lo, arr.ext,
         arr.valid, safe_u8, allowed, ptr, cx)
     arr.transitions = int(transitions)  # (what synthesis.count_transitions would count)
-    if ENGINE == "corners" or _corners_pay(emax, volume, M):
-        index = ("corners", (ptr, cx[:M], emax))
-    else:
-        index = ("explicit", K.box_predecessors(arr.counts, arr.periodic, arr.strides,
-                                                arr.cellco, arr.cls_of, arr.off_lo, arr.ext,
-                                                allowed))
-    arr._safety_preds = index + (allowed.copy(),)
+    arr._safety_preds = _pick_index(K, arr, allowed, ptr, cx[:M], emax, volume) + (
+        allowed.copy(),)
     return allowed
 
 
@@ -193,15 +200,15 @@ def _build_index(K, arr, allowed):
     """The predecessor enumeration of a box system whose cells are their own
     classes, for the pairs ``allowed`` holds: ``("corners", (ptr, x, emax))``
     or ``("explicit", (ptr, x))``."""
-    if ENGINE != "explicit":
-        ptr = np.zeros(arr.n_cells + 1, dtype=np.int64)
-        cx = np.empty(np.count_nonzero(allowed), dtype=np.int64)
-        emax, volume = K.box_corners(arr.counts, arr.periodic, arr.strides, arr.cellco,
-                                     arr.cls_of, arr.off_lo, arr.ext, allowed, ptr, cx)
-        if ENGINE == "corners" or _corners_pay(emax, volume, cx.size):
-            return "corners", (ptr, cx, emax)
-    return "explicit", K.box_predecessors(arr.counts, arr.periodic, arr.strides, arr.cellco,
-                                          arr.cls_of, arr.off_lo, arr.ext, allowed)
+    if ENGINE == "explicit":
+        return "explicit", K.box_predecessors(arr.counts, arr.periodic, arr.strides,
+                                              arr.cellco, arr.cls_of, arr.off_lo, arr.ext,
+                                              allowed)
+    ptr = np.zeros(arr.n_cells + 1, dtype=np.int64)
+    cx = np.empty(np.count_nonzero(allowed), dtype=np.int64)
+    emax, volume = K.box_corners(arr.counts, arr.periodic, arr.strides, arr.cellco,
+                                 arr.cls_of, arr.off_lo, arr.ext, allowed, ptr, cx)
+    return _pick_index(K, arr, allowed, ptr, cx, emax, volume)
 
 
 def _kernel(arr, allowed, progress=False):

@@ -141,6 +141,21 @@ def _corner(x, k, u, counts, periodic, strides, cellco, off_lo):
     return q
 
 
+@njit(cache=True, nogil=True, inline='always')
+def _bucket(x, k, u, counts, periodic, strides, cellco, off_lo, ext, emax, corner_ptr):
+    """Count the pair ``(x, u)`` (class ``k``) into its corner's bucket
+    (``corner_ptr`` shifted by one) and its extents into ``emax``; returns
+    its box volume."""
+    v = 1
+    for i in range(counts.shape[0]):
+        e = ext[k, u, i]
+        v *= e
+        if e > emax[i]:
+            emax[i] = e
+    corner_ptr[_corner(x, k, u, counts, periodic, strides, cellco, off_lo) + 1] += 1
+    return v
+
+
 @njit(cache=True, nogil=True)
 def box_corners(counts, periodic, strides, cellco, cls_of, off_lo, ext, allowed, corner_ptr,
                 corner_p):
@@ -180,16 +195,9 @@ def box_corners(counts, periodic, strides, cellco, cls_of, off_lo, ext, allowed,
     for x in range(N):
         k = cls_of[x]
         for u in range(nu):
-            if allowed[x * nu + u] == 0:
-                continue
-            v = 1
-            for i in range(d):
-                e = ext[k, u, i]
-                v *= e
-                if e > emax[i]:
-                    emax[i] = e
-            volume += v
-            corner_ptr[_corner(x, k, u, counts, periodic, strides, cellco, off_lo) + 1] += 1
+            if allowed[x * nu + u]:
+                volume += _bucket(x, k, u, counts, periodic, strides, cellco, off_lo, ext, emax,
+                                  corner_ptr)
     _fill_corners(counts, periodic, strides, cellco, cls_of, off_lo, allowed, corner_ptr,
                   corner_p)
     return emax, volume
@@ -263,21 +271,18 @@ def box_available_corners(counts, periodic, strides, cellco, cls_of, off_lo, ext
             if not valid[k, u] or box_fails(j, off_lo[k, u], ext[k, u], counts, periodic):
                 allowed[p] = 0
                 continue
-            v = 1
-            for i in range(d):
-                v *= ext[k, u, i]
-            transitions += v
             if not safe[x]:
                 allowed[p] = 0
+                v = 1
+                for i in range(d):
+                    v *= ext[k, u, i]
+                transitions += v
                 continue
             allowed[p] = 1
             M += 1
-            for i in range(d):
-                e = ext[k, u, i]
-                if e > emax[i]:
-                    emax[i] = e
+            v = _bucket(x, k, u, counts, periodic, strides, cellco, off_lo, ext, emax, corner_ptr)
             volume += v
-            corner_ptr[_corner(x, k, u, counts, periodic, strides, cellco, off_lo) + 1] += 1
+            transitions += v
     _fill_corners(counts, periodic, strides, cellco, cls_of, off_lo, allowed, corner_ptr,
                   corner_p)
     return emax, volume, M, transitions
