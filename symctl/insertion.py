@@ -46,6 +46,7 @@ from .solver import NO_INPUT, TARGET, BoxArrays, Policy, solve
 
 _I32 = np.zeros(0, dtype=np.int32)
 _I64 = np.zeros(0, dtype=np.int64)
+_NO_REACH = (_I64, _I64, np.zeros((0, 0), dtype=np.uint64))
 
 MODES = ("stopgap", "optimal")
 
@@ -676,18 +677,21 @@ def insert(art, new_mask, mode="stopgap", evaluate=False):
         else:
             semantics = "lower-bound" if prev in ("optimal", "lower-bound") else "stale"
     else:
+        from .kernels.codes import BOX
         from .kernels.compiled import get
 
         KD, K = get("dijkstra"), get("insertion")
 
         t1 = time.perf_counter()
+        touched = None  # (the cells whose input may differ, where known)
         if not art.optimal:
             new_ctrl = solve(system_arrays(art), target, obstacle)
             rep.full_resolve = True
             rep.affected = int(V.shape[0])
         else:
             forbidden = obstacle.astype(np.uint8)
-            region = K.affected_region(S, H, V, inp, forbidden)
+            reach = system_arrays(art).reach() if S[0] == BOX else _NO_REACH
+            region = K.affected_region(S, H, V, inp, forbidden, *reach)
         if (art.optimal and region.size > FULL_RESOLVE_FRACTION * V.shape[0]
                 and V.shape[0] * int(S[1]) >= FULL_RESOLVE_PAIRS):
             # most of the grid is affected: a full solve is faster, same result
@@ -695,16 +699,31 @@ def insert(art, new_mask, mode="stopgap", evaluate=False):
             rep.full_resolve = True
             rep.affected = int(region.size)
         elif art.optimal:
+            # the cells outside the region that took another attaining input
+            kept = np.flatnonzero(inp != old.input)
             V[H] = np.inf
             inp[H] = NO_INPUT
             V[region] = np.inf
-            inp[region] = NO_INPUT
-            final = np.ones(V.shape[0], dtype=np.uint8)
-            final[region] = 0
-            KD.dijkstra(S, region, final, _I64, V, inp, True, _I32, np.zeros(1, np.int64))
-            inp[region[~np.isfinite(V[region])]] = NO_INPUT
+            prog = np.zeros(1, np.int64)
+            if S[0] == BOX:
+                # (the counters' summed-area table: at most 8 entries per pair)
+                get("repair").repair_box(S, region, V, *reach, 8 * region.size * int(S[1]),
+                                         prog)
+            else:
+                inp[region] = NO_INPUT
+                final = np.ones(V.shape[0], dtype=np.uint8)
+                final[region] = 0
+                KD.dijkstra(S, region, final, _I64, V, inp, True, _I32, prog)
+            # the inputs by the synthesis's rule (the smallest input that
+            # attains the value): a re-synthesis's controller, cell by cell
+            # (elsewhere the old input still attains and no smaller one does:
+            # values only grow)
+            recanon = np.concatenate([region, kept])
+            if get("repair").canonical_cells(S, recanon, V, inp):
+                raise RuntimeError("the repaired values are not the fixpoint")  # a bug
             rep.affected = int(region.size)
             new_ctrl = Policy(V, inp)
+            touched = np.concatenate([H, recanon])
         rep.seconds["repair"] = time.perf_counter() - t1
         optimal = True
         semantics = "optimal"
@@ -713,7 +732,8 @@ def insert(art, new_mask, mode="stopgap", evaluate=False):
     if mode == "stopgap":
         touched, o_in = changed, orig
     else:
-        touched = np.flatnonzero(new_ctrl.input != old.input)
+        if touched is None:
+            touched = np.flatnonzero(new_ctrl.input != old.input)
         o_in = old.input[touched]
     n_in = new_ctrl.input[touched]
     had = o_in != NO_INPUT

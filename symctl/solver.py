@@ -110,6 +110,7 @@ class BoxArrays:
     _cellco: np.ndarray = None
     _system: tuple = None
     _layout: tuple = None
+    _reach: tuple = None
     #: The number of transitions, where a kernel counted them on its way
     #: (:func:`symctl.safety.solve_safety`); None otherwise.
     transitions: int = None
@@ -177,6 +178,52 @@ class BoxArrays:
                             self.cost, _I64, _I64, _I64, _I64, _F64, maxsucc, maxpred,
                             self.cellco)
         return self._system
+
+    #: Most classes for which :meth:`reach` builds its table.
+    REACH_CLASSES = 4096
+
+    def reach(self):
+        """The window of every successor box, and which inputs reach where in it.
+
+        Returns ``(lo, hi, tab)``, built once: every available successor box
+        of a cell ``j`` lies in ``j + lo .. j + hi`` ((d,) int64 each), and
+        bit ``u`` of ``tab[k, w]`` ((C, W) uint64, ``W`` the window's volume,
+        ``w`` row-major in it) is set when the box of class ``k`` under ``u``
+        holds the offset ``lo + w``.  Empty arrays where the table does not
+        pay or does not apply (more than :data:`REACH_CLASSES` classes, more
+        than 64 inputs, a window larger than the boxes of all inputs
+        together, or one that wraps around a periodic dimension): the local
+        repair's kernels then walk the predecessors input by input
+        (:func:`symctl.kernels.insertion.affected_region`,
+        :func:`symctl.kernels.repair.repair_box`)."""
+        if self._reach is None:
+            self._reach = (_I64, _I64, np.zeros((0, 0), np.uint64))
+            C, nu, d = self.off_lo.shape
+            ok = self.valid.astype(bool)
+            if C > self.REACH_CLASSES or nu > 64 or not ok.any():
+                return self._reach
+            # offsets in periodic dimensions as the representative nearest 0
+            # (a box written several periods away is the same box)
+            n = self.counts.astype(np.int64)
+            per = self.periodic.astype(bool)
+            off = self.off_lo.astype(np.int64)
+            off = np.where(per, (off + n // 2) % n - n // 2, off)
+            end = (off + self.ext - 1)[ok]
+            off = off[ok]
+            lo, hi = off.min(axis=0), end.max(axis=0)
+            shape = hi - lo + 1
+            per_input = float(np.prod(self.ext[ok].astype(np.float64), axis=1).mean()) * nu
+            if (np.any(per & (shape >= n))
+                    or float(np.prod(shape.astype(np.float64))) > per_input):
+                return self._reach
+            off_all = np.where(per, (self.off_lo + n // 2) % n - n // 2, self.off_lo)
+            tab = np.zeros((C, *shape), dtype=np.uint64)
+            for k, u in zip(*np.nonzero(ok)):
+                a = off_all[k, u].astype(np.int64) - lo
+                sl = tuple(slice(int(a[i]), int(a[i] + self.ext[k, u, i])) for i in range(d))
+                tab[k][sl] |= np.uint64(1) << np.uint64(u)
+            self._reach = (lo, hi, tab.reshape(C, -1))
+        return self._reach
 
     # -- the box solver's internal layout (symctl.kernels.boxsolve)
     def layout(self):

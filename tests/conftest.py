@@ -261,6 +261,28 @@ def check_controller(ctrl, nu, lists, cost, target, obstacle, rel=1e-12):
                 f"losing cell {x} has input {v} into the winning set"
 
 
+def rule_inputs(nu, lists, cost, V, target, obstacle):
+    """The documented input rule, brute force from its definition: on a
+    winning non-target cell, the smallest input ``u`` with a non-empty
+    successor set and ``cost + max V(successors) == V(x)`` (the same float
+    operations as the solver); -2 on targets, -1 elsewhere."""
+    tgt = np.asarray(target, bool) & ~np.asarray(obstacle, bool)
+    out = np.full(len(V), -1, dtype=np.int64)
+    for x in range(len(V)):
+        if tgt[x]:
+            out[x] = -2
+            continue
+        if not np.isfinite(V[x]):
+            continue
+        for u in range(nu):
+            s = lists[x * nu + u]
+            if s and cost[x * nu + u] + max(V[y] for y in s) == V[x]:
+                out[x] = u
+                break
+    return out
+
+
+
 # ---------------------------------------------------------------- specs
 def tiny_spec_path(name):
     return TINY / f"{name}.yaml"

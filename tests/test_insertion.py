@@ -10,7 +10,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 from conftest import (BACKENDS, box_abstractions, brute_costs, brute_successors, kernel_backend,
-                      make_grid, prop_settings, to_csr)
+                      make_grid, prop_settings, rule_inputs, to_csr)
 from hypothesis import given
 from hypothesis import strategies as st
 
@@ -124,6 +124,10 @@ def check_optimal(art, lists, cost, target, obstacle):
     assert np.array_equal(win, np.isfinite(Vn)), "winning sets differ from a re-synthesis"
     assert np.allclose(V[win], Vn[win], rtol=0, atol=1e-9)
     assert art.optimal
+    # the inputs follow the synthesis's rule (the smallest input that attains
+    # the value), so the controller is a re-synthesis's, cell by cell
+    np.testing.assert_array_equal(art.controller.input,
+                                  rule_inputs(nu, lists, cost, Vn, target, obstacle))
 
 
 def closed_loop_cost(n, nu, lists, cost, inp, target):
@@ -470,14 +474,16 @@ def test_full_resolve_fallback_is_the_exact_repair(case, seed):
 
 @pytest.mark.property
 @pytest.mark.parametrize("backend", BACKENDS)
+@pytest.mark.parametrize("reach", ["table", "per-input"])
 @prop_settings(60)
 @given(case=box_abstractions(max_dims=3, max_count=12), seed=st.integers(0, 2**32 - 1))
-def test_small_repair_on_larger_grids_is_optimal(backend, case, seed):
-    """A repair of at most N / 8 affected cells (the solver's sparse path,
-    taken in about 95 % of these cases:
-    per-pair counters indexed by the region, the max over the successors
-    final on entry taken while counting, box rows walked as runs along the
-    last dimension, periodic or not) equals the optimum (value iteration)."""
+def test_small_repair_on_larger_grids_is_optimal(backend, reach, case, seed):
+    """A small repair on grids of up to 12^3 cells (the local re-solve of
+    :mod:`symctl.kernels.repair`: bitmaps of the region, counters from a
+    summed-area table or from runs, periodic or not; the affected region
+    and the re-solve either through the window table of the boxes, where
+    it applies, or one predecessor box per input) equals the optimum
+    (value iteration), inputs by the synthesis's rule."""
     ab, target, obstacle = case
     N = ab.grid.size
     rng = np.random.default_rng(seed)
@@ -485,7 +491,10 @@ def test_small_repair_on_larger_grids_is_optimal(backend, case, seed):
     H[rng.choice(N, size=min(N, int(rng.integers(1, 4))), replace=False)] = True
     lists, cost = brute_successors(ab), brute_costs(ab)
     art = box_artifact(ab, target, obstacle)
-    with kernel_backend(backend):
+    with kernel_backend(backend), pytest.MonkeyPatch.context() as mp:
+        if reach == "per-input":
+            mp.setattr(BoxArrays, "REACH_CLASSES", -1)
         rep = insert(art, H, "optimal")
+        assert (art._arrays.reach()[0].size > 0) <= (reach == "table")
     assert not rep.full_resolve
     check_optimal(art, lists, cost, target & ~H, obstacle | H)

@@ -30,7 +30,8 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from conftest import (BACKENDS, attractor, box_abstractions, brute_costs, brute_successors,
-                      check_controller, kernel_backend, make_grid, prop_settings, to_csr)
+                      check_controller, kernel_backend, make_grid, prop_settings, rule_inputs,
+                      to_csr)
 from symctl import reference
 from symctl.abstraction import BoxAbstraction
 from symctl.solver import (NO_INPUT, TARGET, BoxArrays, CsrArrays, canonical_inputs, solve,
@@ -261,27 +262,6 @@ def test_solve_boxes_on_tiny_specs(tiny_abstractions):
 
 
 # ---------------------------------------------------------------- engines and the input rule
-def rule_inputs(nu, lists, cost, V, target, obstacle):
-    """The documented input rule, brute force from its definition: on a
-    winning non-target cell, the smallest input ``u`` with a non-empty
-    successor set and ``cost + max V(successors) == V(x)`` (the same float
-    operations as the solver); -2 on targets, -1 elsewhere."""
-    tgt = np.asarray(target, bool) & ~np.asarray(obstacle, bool)
-    out = np.full(len(V), -1, dtype=np.int64)
-    for x in range(len(V)):
-        if tgt[x]:
-            out[x] = -2
-            continue
-        if not np.isfinite(V[x]):
-            continue
-        for u in range(nu):
-            s = lists[x * nu + u]
-            if s and cost[x * nu + u] + max(V[y] for y in s) == V[x]:
-                out[x] = u
-                break
-    return out
-
-
 def _engines_agree(arr, n, nu, lists, cost, target, obstacle):
     new = solve(arr, target, obstacle)
     old = solve(arr, target, obstacle, engine="legacy")

@@ -66,6 +66,7 @@ EXPORTS = {
     "inverse": ("build_inverse", "build_inverse_deltas"),
     "insertion": ("affected_region", "backward_closure", "first_values", "stopgap_wave",
                   "stopgap_wave_sat"),
+    "repair": ("canonical_cells", "repair_box"),
     "safety": ("box_available", "box_available_corners", "box_corners", "box_predecessors",
                "invariance", "invariance_corners", "invariance_csr"),
     "verify": ("box_pairs", "csr_pairs"),

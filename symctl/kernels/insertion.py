@@ -122,7 +122,7 @@ def backward_closure(S, seeds, inp, mark):
 
 
 @njit(cache=True)
-def affected_region(S, new, V, inp, forbidden):
+def affected_region(S, new, V, inp, forbidden, reach_lo, reach_hi, reach_tab):
     """Cells whose optimal value must increase when ``new`` becomes forbidden.
 
     With ``V`` the optimal values before, a cell keeps its value exactly when
@@ -132,10 +132,18 @@ def affected_region(S, new, V, inp, forbidden):
     have smaller values (``g > 0``), so examining, in increasing order of
     ``V``, the cells whose own input (which attains ``V``) reaches an
     affected cell decides every cell after its successors; a cell whose own
-    input reaches none keeps its value and input.  Unaffected cells whose input lost its optimality take an
-    attaining one (written to ``inp``).
+    input reaches none keeps its value and input.  Unaffected cells whose
+    input lost its optimality take the first attaining one after it (written
+    to ``inp``; the inputs before it did not attain the value: the inputs
+    are canonical).
 
     ``forbidden`` (N,) uint8: obstacles, with ``new`` already marked.
+    ``reach_lo``, ``reach_hi``, ``reach_tab``: box systems, the window of
+    the successor boxes and which inputs reach where in it
+    (:meth:`symctl.solver.BoxArrays.reach`).  When given, the cells that may
+    reach an affected cell ``z`` are found in one walk of ``z - reach_hi ..
+    z - reach_lo``, each cell's own input looked up in the table, instead of
+    one predecessor walk per input.  Empty: the predecessor walks.
     Returns the affected cells other than ``new`` (int64); re-solving them
     with the other values fixed gives the new optimum.
     """
@@ -145,6 +153,11 @@ def affected_region(S, new, V, inp, forbidden):
     buf, j, lo, ex, sc = workspace(S)
     out2, j2, lo2, ex2, sc2 = workspace(S)
     d = counts.shape[0]
+    union = kind == BOX and reach_lo.shape[0] == d
+    ws = np.ones(d, dtype=np.int64)  # the table's strides over the window
+    if union:
+        for i in range(d - 2, -1, -1):
+            ws[i] = ws[i + 1] * (reach_hi[i + 1] - reach_lo[i + 1] + 1)
     state = np.zeros(N, dtype=np.uint8)  # 1 queued, 2 affected, 3 kept
     hv = np.empty(1024, dtype=np.float64)
     hx = np.empty(1024, dtype=np.int64)
@@ -164,6 +177,64 @@ def affected_region(S, new, V, inp, forbidden):
             if kind == BOX:
                 decode(z, cellco, j)
                 qz = cls_of[z]
+            if union:
+                # the cells whose reach holds z, row by row along the last
+                # dimension, each looked up in the table with its own input
+                # (inlined by hand, as below).  x = z - reach_hi + s (wrapped
+                # in periodic dimensions; clipped in the others) has the
+                # offset z - x = reach_hi - s: table index w0 - s . ws
+                total = 1
+                w0 = 0
+                for i in range(d):
+                    a0 = j[i] - reach_hi[i]
+                    e0 = reach_hi[i] - reach_lo[i] + 1
+                    if not periodic[i]:
+                        a1 = a0 + e0 - 1
+                        if a0 < 0:
+                            a0 = 0
+                        if a1 > counts[i] - 1:
+                            a1 = counts[i] - 1
+                        e0 = a1 - a0 + 1
+                    lo[i] = a0
+                    ex[i] = e0
+                    total *= e0 if e0 > 0 else 0
+                    sc[i] = 0
+                    w0 += (j[i] - a0 - reach_lo[i]) * ws[i]
+                if total == 0:
+                    continue
+                last = d - 1
+                e_last = ex[last]
+                n_last = counts[last]
+                a_last = lo[last]
+                if periodic[last]:
+                    a_last = a_last % n_last
+                for _ in range(total // e_last):
+                    base = 0
+                    wb = w0
+                    for i in range(last):
+                        c = lo[i] + sc[i]
+                        if periodic[i]:
+                            c = c % counts[i]
+                        base += c * strides[i]
+                        wb -= sc[i] * ws[i]
+                    c = a_last
+                    for t in range(e_last):
+                        x = base + c
+                        c += 1
+                        if c == n_last:
+                            c = 0
+                        u = inp[x]
+                        if u < 0 or state[x] != 0 or forbidden[x]:
+                            continue
+                        if (reach_tab[cls_of[x], wb - t] >> np.uint64(u)) & np.uint64(1):
+                            state[x] = 1
+                            hv, hx, n = heap_push(hv, hx, n, V[x], x)
+                    for i in range(last - 1, -1, -1):
+                        sc[i] += 1
+                        if sc[i] < ex[i]:
+                            break
+                        sc[i] = 0
+                continue
             for u in range(nu):
                 if kind == BOX:
                     # pred_cells, inlined by hand (a call with this many
@@ -203,9 +274,12 @@ def affected_region(S, new, V, inp, forbidden):
             decode(x, cellco, j2)
             kx = cls_of[x]
         cx = ccls_of[x] if kind == BOX else 0
-        for u in range(nu):
-            if u == inp[x]:
-                continue  # it reaches an affected cell
+        # the inputs after its own (which reaches an affected cell): the
+        # inputs are the canonical ones, the smallest that attains the value,
+        # so those before it did not attain V(x) and cannot now (values only
+        # grow).  (Were they not canonical, a cell might be counted affected
+        # needlessly; the re-solve is exact on any superset of the region.)
+        for u in range(inp[x] + 1, nu):
             g = cost2d[cx, u] if kind == BOX else cost1d[x * nu + u]
             mx = -INF
             ok = True
