@@ -42,8 +42,19 @@ from .abstraction import (class_boxes, cost_table, growth_radii, input_grid, sub
                           subgrid_strides)
 from .errors import InputError, SynthesisError
 from .grid import Grid
+from .kernels import codes as KC
 from .kernels.codes import N_STATS as KB_N_STATS
 from .sets import region_mask
+
+
+def _kernels(module):
+    """The kernels of ``symctl.kernels.<module>``: the ahead-of-time compiled
+    ones where they apply (:mod:`symctl.kernels.compiled`; they release the
+    GIL, so a Dask worker's event loop runs beside them), numba's otherwise."""
+    from .kernels.compiled import get
+
+    return get(module)
+
 
 _I64 = np.zeros(0, dtype=np.int64)
 _I32 = np.zeros(0, dtype=np.int32)
@@ -470,7 +481,7 @@ def _box_geometry(spec, plan, b):
     ``types.SimpleNamespace`` of these (names as in :func:`_box_block`)."""
     import types
 
-    from .kernels import blocks as KBk
+    KBk = _kernels("blocks")
 
     grid = Grid.from_states(spec.states)
     d = grid.ndim
@@ -572,17 +583,17 @@ def _box_geometry(spec, plan, b):
         pstride[i] = pstride[i + 1] * plan.pieces[i + 1]
     piece = [np.searchsorted(np.asarray(plan.bounds[i][1:]), wg[i], side="right") for i in perm]
     owner = _outer_sum([piece[a] * pstride[perm[a]] for a in range(d)], np.int32)
-    st = np.full(Nw, KBk.INNER, dtype=np.uint8)
+    st = np.full(Nw, KC.INNER, dtype=np.uint8)
     senders = sorted(int(v) for v in np.unique(owner[~inblock]))
     slot = np.zeros(plan.n_blocks, dtype=np.int64)
     slot[senders] = np.arange(len(senders))
     halo = ~inblock
-    st[halo] = (KBk.HALO + slot[owner[halo]]).astype(np.uint8)
+    st[halo] = (KC.HALO + slot[owner[halo]]).astype(np.uint8)
     del owner, halo
-    st[obs] = KBk.OBSTACLE
-    st[tgt] = KBk.TARGET
-    if len(senders) > 255 - KBk.HALO:
-        raise InputError(f"block {b} has {len(senders)} neighbours; at most {255 - KBk.HALO}: "
+    st[obs] = KC.OBSTACLE
+    st[tgt] = KC.TARGET
+    if len(senders) > 255 - KC.HALO:
+        raise InputError(f"block {b} has {len(senders)} neighbours; at most {255 - KC.HALO}: "
                          "cut into fewer blocks")
     return types.SimpleNamespace(**{k: v for k, v in locals().items()
                                     if k not in ("spec", "plan", "b", "types", "KBk")})
@@ -612,9 +623,9 @@ def _box_block(spec, plan, b):
     """Set up block ``b`` of a grid: local abstraction, window (internal
     layout of the box solver), codes, counters, and the window's targets
     finalized (:func:`symctl.kernels.blocks.box_start`)."""
-    from .kernels import blocks as KBk
-    from .kernels import boxsolve as KS
-    from .kernels import inverse as KI
+    KBk = _kernels("blocks")
+    KS = _kernels("boxsolve")
+    KI = _kernels("inverse")
 
     g = _box_geometry(spec, plan, b)
     (grid, d, counts, per, U, nu, radius, lo, hi, dep, trans, perm, dep_mask, gcoords, off, ext,
@@ -659,7 +670,7 @@ def _box_block(spec, plan, b):
                "target_bits": target_bits, "radius": radius}
     st_ = BlockState(b=b, plan=plan, window=win, kind="ode", S=S, st=st, V=V, cnt=cnt, act=act,
                      R=R, classes=classes, senders=tuple(senders),
-                     n_cells=int(np.prod(hi - lo)), n_solve=int((st == KBk.INNER).sum()),
+                     n_cells=int(np.prod(hi - lo)), n_solve=int((st == KC.INNER).sum()),
                      M=0.0)
     t0 = time.perf_counter()
     st_.hv, st_.hx, st_.n, st_.tv, st_.tx, st_.tn = KBk.box_start(S, st, V, cnt, act, R,
@@ -681,7 +692,6 @@ def _csr_window(spec, plan, b):
     states ``lo <= x < hi``, ``Mb`` of them, first in ``gids``; local
     successor lists; predecessors of each window state per input, block
     states only; the blocks that own the halo)."""
-    from .kernels import blocks as KBk
 
     nu = spec.n_inputs
     lo, hi = (int(v[0]) for v in plan.block_range(b))
@@ -707,15 +717,15 @@ def _csr_window(spec, plan, b):
     senders = sorted(int(v) for v in np.unique(owner[Mb:]))
     slot = np.zeros(plan.n_blocks, dtype=np.int64)
     slot[senders] = np.arange(len(senders))
-    if len(senders) > 255 - KBk.HALO:
-        raise InputError(f"block {b} has {len(senders)} neighbours; at most {255 - KBk.HALO}: "
+    if len(senders) > 255 - KC.HALO:
+        raise InputError(f"block {b} has {len(senders)} neighbours; at most {255 - KC.HALO}: "
                          "cut into fewer blocks")
     return lo, hi, Mb, gids, lptr, lsucc, pred_ptr, pred_x, senders, slot, owner
 
 
 def _csr_block(spec, plan, b):
     """Set up block ``b`` of a finite system: local successor lists."""
-    from .kernels import blocks as KBk
+    KBk = _kernels("blocks")
 
     lo, hi, Mb, gids, lptr, lsucc, pred_ptr, pred_x, senders, slot, owner = _csr_window(
         spec, plan, b)
@@ -727,10 +737,10 @@ def _csr_block(spec, plan, b):
     ob = np.asarray(spec.obstacles, bool)[gids]
     raw_tgt = np.packbits(tg)
     tg &= ~ob
-    st = np.full(Nw, KBk.INNER, dtype=np.uint8)
-    st[Mb:] = (KBk.HALO + slot[owner[Mb:]]).astype(np.uint8)
-    st[ob] = KBk.OBSTACLE
-    st[tg] = KBk.TARGET
+    st = np.full(Nw, KC.INNER, dtype=np.uint8)
+    st[Mb:] = (KC.HALO + slot[owner[Mb:]]).astype(np.uint8)
+    st[ob] = KC.OBSTACLE
+    st[tg] = KC.TARGET
     maxsucc = int(lens.max()) if lens.size else 1
     cnt = np.zeros(Mb * nu, dtype=_counter_type(maxsucc))
     V = np.empty(Nw)
@@ -740,7 +750,7 @@ def _csr_block(spec, plan, b):
                      C=(nu, lptr, lsucc, cost, pred_ptr, pred_x), st=st, V=V, cnt=cnt, R=R,
                      classes={"target_bits": raw_tgt, "transitions": int(lptr[-1])},
                      senders=tuple(senders), n_cells=Mb,
-                     n_solve=int(((st == KBk.INNER)).sum()), M=0.0, tv=None, tx=None, tn=0)
+                     n_solve=int(((st == KC.INNER)).sum()), M=0.0, tv=None, tx=None, tn=0)
     st_.hv, st_.hx, st_.n = KBk.csr_start(nu, lptr, lsucc, cost, pred_ptr, pred_x, st, V, cnt, R,
                                          st_.stats)
     return st_
@@ -750,14 +760,13 @@ def _connect(st, windows):
     """The cells of block ``st`` that lie in other blocks' windows (code
     EDGE), and for each such block their indices in its window
     (``st.sendto[n] = (own window indices sorted, theirs)``)."""
-    from .kernels import blocks as KBk
 
     for n, own, theirs in send_pairs(st.plan, st.window, st.b, windows,
                                      [int(i) for i in st.S[21]] if st.kind == "ode" else None):
-        solve = (st.st[own] == KBk.INNER) | (st.st[own] == KBk.EDGE)
+        solve = (st.st[own] == KC.INNER) | (st.st[own] == KC.EDGE)
         own, theirs = own[solve], theirs[solve]
         if own.shape[0]:
-            st.st[own] = KBk.EDGE
+            st.st[own] = KC.EDGE
             st.sendto[n] = (own, theirs)
 
 
@@ -804,7 +813,7 @@ def send_pairs(plan, w, b, windows, perm=None):
 
 def _round(st, r, ctrl, msgs):
     """Run round ``r`` of block ``st`` (in place)."""
-    from .kernels import blocks as KBk
+    KBk = _kernels("blocks")
 
     t0 = time.perf_counter()
     c0 = time.thread_time()
@@ -829,7 +838,7 @@ def _round(st, r, ctrl, msgs):
     hidx = np.concatenate(parts_i).astype(np.int64) if parts_i else _I64
     hval = np.concatenate(parts_v) if parts_v else _F64
     budget = int(ctrl.get("budget", -1))
-    work0 = int(st.stats[KBk.ST_WORK])
+    work0 = int(st.stats[KC.ST_WORK])
     if st.kind == "ode":
         (st.hv, st.hx, st.n, st.tv, st.tx, st.tn, st.M, st.chg, nch) = KBk.box_round(
             st.S, st.st, st.V, st.cnt, st.act, st.R, st.hv, st.hx, st.n, st.tv, st.tx, st.tn,
@@ -857,7 +866,7 @@ def _round(st, r, ctrl, msgs):
     st.cpu_seconds = getattr(st, "cpu_seconds", 0.0) + time.thread_time() - c0
     st.rinfo[r] = {"b": st.b, "round": r, "theta": theta, "reached": st.heap_top, "budget": budget,
                    "M": float(st.M), "idle": st.n == 0, "sent": int(nch),
-                   "work": int(st.stats[KBk.ST_WORK]) - work0, "seconds": dt,
+                   "work": int(st.stats[KC.ST_WORK]) - work0, "seconds": dt,
                    "dep": {int(st.senders[s]): int(v) for s, v in enumerate(st.dep_imp) if v},
                    "stats": st.stats.tolist(), "received": len(hidx),
                    "rx_bytes": st.received_bytes, "rx_cells": st.received_cells,
@@ -915,15 +924,14 @@ def finish_block(st):
     (from its final values and its halo's), computed once."""
     if st.inp is not None:
         return st
-    from .kernels import blocks as KBk
-    from .kernels import boxsolve as KS
+    KS = _kernels("boxsolve")
 
     # the round state is no longer needed (a finished block is never stepped again)
     st.cnt = st.act = None
     st.hv = st.hx = st.tv = st.tx = None
     state = np.zeros(st.st.shape[0], dtype=np.uint8)
-    state[(st.st == KBk.INNER) | (st.st == KBk.EDGE)] = 1
-    state[st.st == KBk.TARGET] = 2
+    state[(st.st == KC.INNER) | (st.st == KC.EDGE)] = 1
+    state[st.st == KC.TARGET] = 2
     inp = np.empty(st.st.shape[0], dtype=np.int32)
     if st.kind == "ode":
         S = st.S
@@ -977,7 +985,6 @@ def block_piece(st, a, z):
     """The block's results on the global cells ``a <= id < z``: (positions
     relative to ``a`` (int32), value, input, target, obstacle); work and
     data in proportion to the block's cells in the range."""
-    from .kernels import blocks as KBk
 
     finish_block(st)
     gid, loc = own_cells(st)
@@ -985,7 +992,7 @@ def block_piece(st, a, z):
     cells = loc[i0:i1]
     code = st.st[cells]
     return ((gid[i0:i1] - a).astype(np.int32), st.V[cells], st.inp[cells], st.raw_target[cells],
-            code == KBk.OBSTACLE)
+            code == KC.OBSTACLE)
 
 
 def class_piece(st, which, a, z):

@@ -193,7 +193,9 @@ def step_block(st, r, windows, *msgs):
     block's window, in round 1.  Returns ``st`` (updated in place)."""
     if r in st.outs:  # (a task that runs again after a lost result finds it done)
         return st
-    from .kernels import safety as K
+    from .kernels.compiled import get
+
+    K = get("safety")
 
     t0 = time.perf_counter()
     if r == 1:

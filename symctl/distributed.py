@@ -15,11 +15,14 @@ Imported only when a distributed option is used (``--workers``,
 * :func:`simulate_batches` runs Monte Carlo batches.
 
 Task functions are plain functions of symctl modules (never numba
-dispatchers), so every worker loads the compiled kernels from numba's
-on-disk cache.  Before the first block task every worker checks that the
-block kernels are in its cache (:func:`worker_kernels`) and compiles them
-only when some are missing, so the client itself never imports numba (it
-only plans, schedules and writes: 0.2 s and ~120 MB saved).
+dispatchers).  A worker runs the ahead-of-time compiled kernels of ``make
+install`` where they are usable there (they release the GIL, so its event
+loop keeps answering the scheduler; the worker then never imports numba:
+about 70 MB and the kernels' load time saved per worker), else numba's
+from its on-disk cache: before the first block task every worker checks
+(:func:`worker_kernels`) and compiles numba's block kernels only when some
+are missing.  The client itself never imports numba (it only plans,
+schedules and writes: 0.2 s and ~120 MB saved).
 """
 
 from __future__ import annotations
@@ -158,12 +161,17 @@ def kernels_cached(modules=BLOCK_KERNEL_MODULES):
 
 
 def worker_kernels():
-    """On a worker (``client.run``): compile the block kernels there unless
-    they are cached, so that the rounds never wait on a compile; returns
-    whether it compiled.  The workers run it at the same time; with a cold
-    cache each compiles on its own (numba writes its cache files
-    atomically)."""
-    if kernels_cached():
+    """On a worker (``client.run``): make sure the rounds never wait on a
+    compile; returns whether it compiled.  Where the ahead-of-time compiled
+    kernels are usable there (:mod:`symctl.kernels.compiled`: built on this
+    machine's CPU from these sources, releasing the GIL) the block solves
+    run them and nothing is loaded: the worker never imports numba.  Else it
+    compiles numba's block kernels unless they are cached.  The workers run
+    it at the same time; with a cold cache each compiles on its own (numba
+    writes its cache files atomically)."""
+    from .kernels import compiled
+
+    if compiled.allowed() or kernels_cached():
         return False
     warm_kernels()
     return True

@@ -34,7 +34,8 @@ Groups (:data:`GROUPS`):
 ``blocks``
     the block kernels of a decomposed synthesis (``--workers``,
     :mod:`symctl.blocks`) on the same two problems cut into two blocks,
-    with every counter type.
+    with every counter type, and the safety games in two blocks
+    (:mod:`symctl.blocks_safety`).
 
 ``python -m symctl.warmup [GROUP ...] [--skip GROUP ...]`` warms the named
 groups (default: all but the skipped ones) and prints one line per group to
@@ -63,7 +64,7 @@ GROUPS = ("solver", "insertion", "simulation", "safety", "verify", "blocks")
 #: (:mod:`symctl.kernels.compiled`; the builder warms these to learn the
 #: argument types): :func:`prepare` loads nothing for them when those
 #: kernels are usable.
-COMPILED_GROUPS = ("solver", "insertion", "simulation", "safety", "verify")
+COMPILED_GROUPS = ("solver", "insertion", "simulation", "safety", "verify", "blocks")
 
 #: Modules that hold numba kernels.
 def _kernel_modules():
@@ -260,12 +261,15 @@ def _verify():
 
 def _blocks():
     """The block kernels of a decomposed synthesis (:mod:`symctl.blocks`):
-    the box and finite systems in two blocks each, every counter type."""
+    the box and finite systems in two blocks each, every counter type, and
+    the safety games in two blocks (:mod:`symctl.blocks_safety`)."""
     import numpy as np
 
     from . import blocks as BL
     from .kernels import blocks as KBk
     from .spec import load_spec
+
+    from . import blocks_safety as BS
 
     for text in (_BOX_SPEC, _FINITE_SPEC):
         spec = load_spec(text, source="symctl.warmup")
@@ -273,6 +277,13 @@ def _blocks():
         ex = BL.LocalExecutor()
         sts, infos, _ = BL.run_rounds(spec.text, plan, ex, schedule={"budget": 50})
         BL.gather_controller(plan, sts, ex)
+    # the safety games in blocks (their windows' availability and fixpoint)
+    for text in (_SAFETY_SPEC, _FINITE_SAFETY):
+        spec = load_spec(text, source="symctl.warmup")
+        plan = BL.plan_blocks(spec, 2)
+        ex = BL.LocalExecutor()
+        sts, _, _ = BS.run_rounds(spec.text, plan, ex)
+        BS.gather_controller(plan, sts, ex)
     # the other counter types (a box's largest volume decides: 1, 2 or 4 bytes)
     st = BL.start_block(_BOX_SPEC, BL.plan_blocks(load_spec(_BOX_SPEC), 2), 0)
     fst = BL.start_block(_FINITE_SPEC, BL.plan_blocks(load_spec(_FINITE_SPEC), 2), 0)

@@ -78,26 +78,74 @@ def test_stale_or_foreign_builds_are_not_used(monkeypatch):
 
 def test_policy(monkeypatch):
     require_aot()
-    assert compiled.allowed(10**9, progress=False)
-    assert compiled.allowed(compiled.PROGRESS_PAIRS, progress=True)
-    assert not compiled.allowed(compiled.PROGRESS_PAIRS + 1, progress=True)
-    with compiled.disabled():
-        assert not compiled.allowed()
-    monkeypatch.setenv("SYMCTL_AOT", "0")
-    assert not compiled.allowed()
-    monkeypatch.delenv("SYMCTL_AOT")
-    # inside a Dask worker's task (get_worker() answers): numba's kernels
+    assert compiled.releases_gil(), "make install builds kernels that release the GIL"
     import types
 
     fake = types.SimpleNamespace(get_worker=lambda: object())
-    monkeypatch.setitem(sys.modules, "distributed", fake)
-    assert not compiled.allowed()
 
     def no_worker():
         raise ValueError("No worker found")
 
-    fake.get_worker = no_worker  # a client, or no task: allowed
-    assert compiled.allowed()
+    for nogil in (True, False):
+        monkeypatch.setitem(compiled._state, "nogil", nogil)
+        assert compiled.releases_gil() == nogil
+        assert compiled.allowed(10**9, progress=False)
+        assert compiled.allowed(compiled.PROGRESS_PAIRS, progress=True)
+        # a large problem with a progress bar, a task of a Dask worker: the
+        # compiled kernels only when they release the GIL
+        assert compiled.allowed(compiled.PROGRESS_PAIRS + 1, progress=True) == nogil
+        with compiled.disabled():
+            assert not compiled.allowed()
+        monkeypatch.setenv("SYMCTL_AOT", "0")
+        assert not compiled.allowed()
+        monkeypatch.delenv("SYMCTL_AOT")
+        with monkeypatch.context() as m:
+            m.setitem(sys.modules, "distributed", fake)  # inside a worker's task
+            fake.get_worker = lambda: object()
+            assert compiled.allowed() == nogil
+            fake.get_worker = no_worker  # a client, or no task: allowed
+            assert compiled.allowed()
+
+
+def test_compiled_kernels_release_the_gil():
+    """A compiled solve runs while another thread keeps running Python code
+    (what a progress bar and a Dask worker's event loop need): the thread
+    counts on during the kernel, as it does beside numba's ``nogil``
+    kernels."""
+    import threading
+    import time
+
+    from symctl.solver import BoxArrays, solve
+    from symctl.spec import load_spec
+    from symctl.synthesis import synthesize
+
+    require_aot()
+    art, _ = synthesize(load_spec(str(ROOT / "specs" / "tiny" / "vehicle-reduced.yaml")))
+    arr = BoxArrays.from_abstraction(art.abstraction)
+    target, obstacle = art.target, art.obstacle
+    ticks, running = [], [True]
+
+    def count():
+        while running[0]:
+            ticks.append(time.perf_counter())
+            time.sleep(0.001)
+
+    before = compiled.CALLS["aot"]
+    th = threading.Thread(target=count)
+    th.start()
+    t0 = time.perf_counter()
+    try:
+        solve(arr, target, obstacle)
+    finally:
+        t1 = time.perf_counter()
+        running[0] = False
+        th.join()
+    assert compiled.CALLS["aot"] > before, "the solve did not run the compiled kernels"
+    during = [t for t in ticks if t0 < t < t1]
+    # the solve takes over a second here; a kernel that held the GIL would
+    # leave the thread at most a few ticks (one per switch interval)
+    assert t1 - t0 > 0.3
+    assert len(during) > 0.3 * (t1 - t0) / 0.0011, (len(during), t1 - t0)
 
 
 def test_a_kernel_falls_back_for_other_argument_types():
@@ -105,14 +153,11 @@ def test_a_kernel_falls_back_for_other_argument_types():
     numba's kernel, with the same result."""
     with kernel_backend("aot"):
         KS = compiled.kernels("boxsolve")
-        cost = np.array([[1.0, 2.0], [0.5, 3.0]])
-        n = compiled.CALLS["jit"]
-        g = KS.gmin_per_class(cost)  # not exported: numba's
-        assert compiled.CALLS["jit"] == n  # (a plain attribute, not counted)
         from symctl.kernels import boxsolve
 
-        assert KS.gmin_per_class is boxsolve.gmin_per_class
-        np.testing.assert_array_equal(g, [1.0, 0.5])
+        # a function that is not exported is numba's own (a plain attribute)
+        assert "init_counters" not in compiled.EXPORTS["boxsolve"]
+        assert KS.init_counters is boxsolve.init_counters
         # box_tables on a strided argument: numba's dispatcher
         args = [np.array([3, 3]), np.zeros(2, np.uint8), np.ones(2, np.uint8),
                 np.zeros((1, 2), np.int64), np.zeros((1, 1, 2), np.int32),

@@ -414,3 +414,37 @@ def test_cli_safety_game_in_blocks(tmp_path):
         assert d[k] == ref[k], k
     _same_datasets(a, b)
     assert _run("verify", a, "-q").returncode == 0
+
+
+def test_workers_run_the_compiled_kernels_without_numba(tmp_path):
+    """Where the ahead-of-time compiled kernels are usable (they release the
+    GIL), a worker runs them and never imports numba: a reach-avoid grid,
+    a finite system and a safety game solved in blocks on two fresh worker
+    processes, with the same controllers as in-process."""
+    import dask
+
+    from symctl.kernels import compiled
+
+    if not compiled.releases_gil():
+        if os.environ.get("SYMCTL_REQUIRE_AOT") == "1":
+            pytest.fail("the ahead-of-time kernels are required here")
+        pytest.skip("no ahead-of-time kernels that release the GIL")
+    with dask.config.set(SD.LOCAL_CONFIG), \
+            distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
+                                     dashboard_address=":0", silence_logs=logging.ERROR,
+                                     memory_limit=0) as cl, \
+            distributed.Client(cl) as c:
+        c.wait_for_workers(2, timeout=120)
+        for name, nb in (("specs/tiny/demo.yaml", 2), ("specs/fig3.yaml", 3),
+                         ("specs/tiny/dcdc-small.yaml", 3)):
+            spec = load_spec(os.path.join(ROOT, name))
+            art, _ = synthesize(spec)
+            out = str(tmp_path / (os.path.basename(name) + ".h5"))
+            SD.synthesize_blocks(spec, c, out, n_blocks=nb)
+            got = artifact.load(out)
+            np.testing.assert_array_equal(got.controller.value, art.controller.value)
+            if art.controller.input is not None and not getattr(art, "safety", False):
+                np.testing.assert_array_equal(got.controller.input, art.controller.input)
+        loaded = c.run(lambda: sorted(m for m in sys.modules if m.split(".")[0] in
+                                      ("numba", "llvmlite")))
+        assert all(not mods for mods in loaded.values()), loaded

@@ -73,6 +73,14 @@ WORKLOAD = textwrap.dedent("""
     from symctl.verification import verify
     for art in (uav, veh, fig3, dc, vsafe, fsafe):
         assert verify(art, engine="kernel").ok
+    # block-wise syntheses in this process (what a worker runs): reach-avoid
+    # on a grid and a finite system, safety games on a grid and a finite one
+    import os, tempfile
+    from symctl import distributed as SD
+    tmp = tempfile.mkdtemp()
+    for path in ("specs/tiny/uav-small.yaml", "specs/fig3.yaml", "specs/tiny/dcdc-small.yaml",
+                 extra["finite"]):
+        SD.synthesize_blocks(load_spec(path), None, os.path.join(tmp, "b.h5"), n_blocks=2)
     after = W.signatures()
     print(json.dumps({"new": {k: [str(s) for s in v if s not in before[k]]
                               for k, v in after.items() if v != before[k]},
@@ -132,7 +140,7 @@ def test_the_compiled_kernels_run_everything_without_a_warm_up():
     require_aot()
     from symctl import warmup as W
 
-    assert set(W.COMPILED_GROUPS) == set(W.GROUPS) - {"blocks"}
+    assert set(W.COMPILED_GROUPS) == set(W.GROUPS)
     res = _workload([], aot=True)
     assert res["new"] == {}, f"numba kernels loaded beside the compiled ones: {res['new']}"
 

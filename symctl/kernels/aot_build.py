@@ -2,9 +2,10 @@
 
 ``python -m symctl.kernels.aot_build`` (``make install`` runs it):
 
-1. warms every group of :mod:`symctl.warmup` but ``blocks`` with numba's
-   kernels, so that every entry point of :data:`compiled.EXPORTS`
-   holds the specializations (argument types) an in-process synthesis uses;
+1. warms the groups of :mod:`symctl.warmup` that the compiled kernels
+   cover (``COMPILED_GROUPS``: all of them) with numba's kernels, so that
+   every entry point of :data:`compiled.EXPORTS` holds the specializations
+   (argument types) a synthesis, in-process or in blocks, uses;
 2. exports each of those specializations with numba's ``pycc`` (plus the
    8- and 16-bit counter types of ``dijkstra_box``, chosen by the largest box
    volume; boxes of more than 65,535 cells run numba's kernel) into the
@@ -21,6 +22,12 @@
    ever names a complete module compiled from the sources it records, and
    a build that fails or is killed leaves the previous build usable (or
    unused, when the sources changed).
+
+Every export is compiled with numba's ``release_gil`` flag (pycc's own
+flags leave it off): its wrapper releases the GIL while the compiled code
+runs, as numba's dispatcher does for a ``nogil=True`` kernel, so a progress
+bar's thread and a Dask worker's event loop keep running beside it; the
+index records it (``"nogil": true``).
 
 Needs a C compiler (pycc compiles a small C wrapper); without one it prints
 why and exits 0: everything runs with numba's kernels as before.
@@ -143,6 +150,9 @@ def build(verbose=True):
     saved = getattr(aot_cg, "_customize_tm_features", None)
     if saved is not None and hasattr(aot_cg, "_get_host_cpu_features"):
         aot_cg._customize_tm_features = lambda self: self._get_host_cpu_features()
+    # wrappers that release the GIL around the compiled code, as numba's
+    # dispatcher does for ``nogil=True`` (pycc's own flags keep it)
+    nogil = _release_gil_flags()
     try:
         cc = CC(name, source_module="symctl.kernels")
         cc.output_dir = tmp
@@ -166,17 +176,47 @@ def build(verbose=True):
         try:
             _install(built, name + suffix, {
                 "module": name, "sources": sources, "numpy": np.__version__.split(".")[0],
-                "cpu": compiled.cpu_tag(), "exports": exports})
+                "cpu": compiled.cpu_tag(), "nogil": nogil is not None, "exports": exports})
         except OSError as e:  # a read-only installation, a full disk
             return skip(f"cannot write into {compiled.HERE}: {e}")
     finally:
         if saved is not None:
             aot_cg._customize_tm_features = saved
+        if nogil is not None:
+            nogil()
         shutil.rmtree(tmp, ignore_errors=True)
     if verbose:
         print(f"symctl: {len(exports)} ahead-of-time kernels built in "
               f"{time.perf_counter() - t0:.1f} s", file=sys.stderr)
     return len(exports)
+
+
+def _release_gil_flags():
+    """Make pycc compile every export with numba's ``release_gil`` flag (its
+    Python wrapper then releases the GIL while the compiled code runs, as
+    numba's dispatcher does for a ``nogil=True`` kernel).  Returns a function
+    that undoes it, or None where this numba has no such flag or pycc does
+    not take its flags from ``numba.core.compiler.Flags`` (the module is then
+    built as before, holding the GIL)."""
+    try:
+        from numba.pycc import compiler as pycc_compiler
+    except ImportError:  # pragma: no cover - numba without pycc
+        return None
+    base = getattr(pycc_compiler, "Flags", None)
+    if base is None or not hasattr(base(), "release_gil"):
+        return None  # pragma: no cover - another numba layout
+
+    class NoGilFlags(base):
+        def __init__(self, *args, **kwargs):
+            super().__init__(*args, **kwargs)
+            self.release_gil = True
+
+    pycc_compiler.Flags = NoGilFlags
+
+    def undo():
+        pycc_compiler.Flags = base
+
+    return undo
 
 
 def _part(path):

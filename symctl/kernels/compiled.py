@@ -1,4 +1,4 @@
-"""The kernels of synthesis, insertion and ``verify``, compiled ahead of time.
+"""The kernels of synthesis, insertion, ``verify`` and block solves, compiled ahead of time.
 
 A fresh process that calls a numba kernel pays for numba before its first
 instruction: importing numba (about 0.13 s: its typing, lowering and
@@ -8,7 +8,8 @@ memory.  On a small problem that is most of the run: SCOTS's maze solves in
 0.17 s inside a 0.6 s process.
 
 ``make install`` therefore also compiles the entry points of an in-process
-synthesis, of obstacle insertion and of ``symctl verify`` (:data:`EXPORTS`)
+synthesis, of obstacle insertion, of ``symctl verify`` and of a block-wise
+synthesis's workers (:data:`EXPORTS`)
 ahead of time with numba's ``pycc`` into one
 extension module, ``symctl/kernels/_aot_<hash><suffix>`` (see
 :mod:`symctl.kernels.aot_build`).  It is the same numba code, compiled once
@@ -26,11 +27,16 @@ kernel from there when it may, else numba's:
   sources on disk now (any edit of ``symctl/kernels/*.py`` or
   ``symctl/rowsets.py`` turns it off until the next ``make install``), the
   same numpy major version and the same CPU (:func:`cpu_tag`);
-* :func:`allowed` is the policy: never with ``SYMCTL_AOT=0``, never in a
-  task of a Dask worker (a compiled function holds the GIL: the worker's
-  event loop must keep running beside it), and not for a
-  large problem whose caller shows progress (the progress thread would
-  stop: numba's kernels release the GIL, the compiled ones cannot).
+* the builder compiles every export with numba's ``release_gil`` flag:
+  the module's functions release the GIL while they run, as numba's
+  ``nogil=True`` kernels do (:func:`releases_gil`, recorded in the index),
+  so a progress thread and a Dask worker's event loop keep running beside
+  them;
+* :func:`allowed` is the policy: never with ``SYMCTL_AOT=0``; with a
+  module that releases the GIL, always; with one that holds it (built by a
+  numba without the flag), never in a task of a Dask worker (its event loop
+  must keep answering the scheduler) nor for a large problem whose caller
+  shows progress (the progress thread would stop).
 
 Both versions are compiled from the same source by the same compiler, and
 the tests run the oracle comparisons of the solvers, the safety game,
@@ -57,10 +63,13 @@ INDEX = os.path.join(HERE, "_aot.json")
 #: in-process synthesis (the affine abstraction; box and explicit systems,
 #: reach-avoid and safety),
 #: of obstacle insertion (Alg. 1's waves, the repair's closure and
-#: re-solve) and of ``symctl verify``.
+#: re-solve), of ``symctl verify`` and of the block solves of a decomposed
+#: synthesis (:mod:`symctl.blocks`, on Dask workers or in-process).
 EXPORTS = {
     "affine": ("affine_boxes",),
-    "boxsolve": ("box_tables", "dijkstra_box", "canonical_box", "canonical_csr"),
+    "blocks": ("box_round", "box_start", "csr_round", "csr_start"),
+    "boxsolve": ("box_tables", "dijkstra_box", "canonical_box", "canonical_csr",
+                 "gmin_per_class", "pred_room", "trans_tables"),
     "boxes": ("count_transitions", "max_box_volume"),
     "dijkstra": ("dijkstra",),
     "inverse": ("build_inverse", "build_inverse_deltas"),
@@ -82,9 +91,10 @@ def module_path(module):
     return OUTSIDE.get(module, f"symctl.kernels.{module}")
 
 
-#: Above this many pairs (cells x inputs) a caller that shows progress gets
-#: numba's kernels (they release the GIL for the progress thread); below,
-#: the solve takes well under a second anyway.
+#: With a compiled module that holds the GIL: above this many pairs (cells x
+#: inputs) a caller that shows progress gets numba's kernels (they release
+#: the GIL for the progress thread); below, the solve takes well under a
+#: second anyway.
 PROGRESS_PAIRS = 1 << 23
 
 _state = {}
@@ -160,6 +170,7 @@ def _load():
                 for e in idx["exports"]:
                     table.setdefault((e["module"], e["name"]), {})[tuple(e["key"])] = e["export"]
                 res = (mod, table)
+                _state["nogil"] = bool(idx.get("nogil"))
     _state["loaded"] = res
     return res
 
@@ -185,13 +196,23 @@ def _in_dask_task():
     return True
 
 
+def releases_gil():
+    """Whether the compiled module's functions release the GIL while they run
+    (the index records how it was built: :mod:`symctl.kernels.aot_build`)."""
+    return _load()[0] is not None and bool(_state.get("nogil"))
+
+
 def allowed(pairs=0, progress=False):
     """Whether a caller may use the compiled kernels (module docstring)."""
-    if os.environ.get("SYMCTL_AOT", "1") == "0" or _state.get("off") or _in_dask_task():
+    if os.environ.get("SYMCTL_AOT", "1") == "0" or _state.get("off"):
         return False
-    if progress and pairs > PROGRESS_PAIRS:
+    if _load()[0] is None:
         return False
-    return _load()[0] is not None
+    if releases_gil():
+        return True
+    if _in_dask_task():
+        return False
+    return not (progress and pairs > PROGRESS_PAIRS)
 
 
 def arg_key(a):
