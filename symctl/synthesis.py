@@ -96,8 +96,8 @@ def synthesize(spec, progress=None):
         n_inputs = spec.n_inputs
         transitions = int(system.succ.shape[0])
     else:
-        cb = (lambda done, total: progress("abstraction", done, total)) if progress else None
-        ab = build_abstraction(spec, progress=cb)
+        acb = (lambda done, total: progress("abstraction", done, total)) if progress else None
+        ab = build_abstraction(spec, progress=acb)
         t["abstraction"] = time.perf_counter() - t0
         t1 = time.perf_counter()
         grid: Grid = ab.grid
