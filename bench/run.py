@@ -605,8 +605,9 @@ def bench_simulate(ctx: Context) -> Section:
     from symctl.simulation import simulate, summary, winning_starts
     from symctl.spec import load_spec
 
-    sec = Section("simulate", "symctl simulate --runs 1000 (in-process; cell lookup + RK4 of "
-                  "the ODE with twice the spec's substeps + disturbance)", SIM_COLUMNS, [])
+    sec = Section("simulate", "symctl simulate --runs 1000 (in-process, fastest of 3; cell "
+                  "lookup + RK4 of the ODE with twice the spec's substeps + disturbance)",
+                  SIM_COLUMNS, [])
     cases = [("specs/tiny/vehicle-reduced.yaml", "bench-vehicle-reduced.h5")]
     if ctx.full or os.path.exists(os.path.join(ctx.out_dir, "vehicle.h5")):
         cases.append(("specs/vehicle.yaml", "vehicle.h5"))
@@ -623,9 +624,14 @@ def bench_simulate(ctx: Context) -> Section:
         spec = load_spec(art.spec_text)
         X0 = winning_starts(art, 1000, seed=1)
         simulate(art, spec, X0[:10], steps=5, seed=1)  # warm
-        t0 = time.perf_counter()
-        tr = simulate(art, spec, X0, steps=300, seed=2)
-        dt = time.perf_counter() - t0
+        # the fastest of 3 runs (the same seed: the same steps), as the
+        # insertion's and the re-synthesis's times: one run swung between
+        # 67k and 138k steps/s across runs of one day
+        dt = float("inf")
+        for _ in range(3):
+            t0 = time.perf_counter()
+            tr = simulate(art, spec, X0, steps=300, seed=2)
+            dt = min(dt, time.perf_counter() - t0)
         steps = int(tr.steps.sum())
         rec = {"case": os.path.basename(path), "cells": art.n_cells, "runs": 1000,
                "steps": steps, "seconds": dt, "steps_per_s": steps / dt,
