@@ -48,12 +48,13 @@ $(WARM_BLOCKS): $(WARM)
 	$(PY) -m symctl.warmup blocks
 	touch $(WARM_BLOCKS)
 
-## compile the entry points of synthesis, insertion and verify ahead of time (numba's
-## pycc, about 25 s; needs a C compiler, else it says why and numba's kernels
-## run): a command then neither imports numba nor loads its cache
-## (symctl/kernels/compiled.py); rebuilt when a kernel source changes
-$(AOT): $(WARM) $(KERNELS)
-	@echo "symctl: compiling the kernels of synthesis, insertion and verify ahead of time (once; about 25 s)" >&2
+## compile the entry points of synthesis, insertion, verify and the block solves
+## ahead of time (numba's pycc, about 50 s; needs a C compiler, else it says why
+## and numba's kernels run): a command, and a Dask worker, then neither imports
+## numba nor loads its cache (symctl/kernels/compiled.py); rebuilt when a
+## kernel source changes
+$(AOT): $(WARM_BLOCKS) $(KERNELS)
+	@echo "symctl: compiling the kernels of synthesis, insertion, verify and the block solves ahead of time (once; about 50 s)" >&2
 	$(PY) -m symctl.kernels.aot_build
 	touch $(AOT)
 

@@ -104,7 +104,32 @@ def growth_radius(L, r0, w, tau):
     B = tau * (A + s * np.eye(d + 1))
     E = _expm_upper_nonneg(B) * math.exp(-s * tau) * (1.0 + 1e-14)
     v = np.concatenate([np.asarray(r0, dtype=np.float64), [1.0]])
-    return (E @ v)[:d]
+    return (E @ v)[:d] + _underflow_slack(A[None], v[None])[0]
+
+
+#: Added to an entry of a growth radius that the exact solution makes
+#: positive: it covers what underflow may lose below the normal range
+#: (each operation's error there is at most 2**-1075), and leaves every radius
+#: above about 2**-940 bit for bit as it was (it is far below half an ulp).
+_TINY = 2.0 ** -1000
+
+
+def _underflow_slack(A, v):
+    """(P, d) float64: :data:`_TINY` where ``(exp(A tau) v)_i`` is positive
+    (some ``j`` with ``v_j > 0`` reaches ``i`` along the positive entries of
+    ``A``, the ``w`` column included), else 0, for a stack ``A`` (P, d+1,
+    d+1) and ``v`` (P, d+1).  Without it a disturbance bound below the
+    normal range could give a radius of 0 (as ``w tau`` underflows), below
+    the exact one."""
+    P, n, _ = A.shape
+    edge = (A > 0) & ~np.eye(n, dtype=bool)[None]
+    reach = v > 0
+    for _ in range(n):
+        nxt = reach | np.any(edge & reach[:, None, :], axis=2)
+        if np.array_equal(nxt, reach):
+            break
+        reach = nxt
+    return np.where(reach[:, :n - 1], _TINY, 0.0)
 
 
 def _expm_upper_nonneg_batch(B):
@@ -180,4 +205,4 @@ def growth_radius_batch(L, r0, w, tau):
     out = E[:, :d, 0] * v[:, 0:1]
     for j in range(1, d + 1):
         out = out + E[:, :d, j] * v[:, j:j + 1]
-    return out
+    return out + _underflow_slack(A, v)

@@ -114,6 +114,26 @@ def test_growth_radius_diagonal_closed_form(problem):
     assert np.all(r <= exact * (1 + 1e-6) + 1e-12 * (1 + exact.max())), (r, exact)
 
 
+def test_growth_radius_is_an_upper_bound_below_the_normal_range():
+    """A disturbance bound of the smallest subnormal: ``w tau`` underflows to
+    0 in float64, but the radius stays an upper bound of the exact one
+    (found by the property test above), and a radius with no disturbance
+    and no growth stays exactly 0."""
+    from symctl.dynamics import growth_radius_batch
+
+    w = np.array([5e-324])
+    exact = np.array([5e-324], dtype=XF) * XF(0.5)
+    assert exact[0] > 0
+    assert growth_radius(np.zeros((1, 1)), np.zeros(1), w, 0.5).astype(XF)[0] >= exact[0]
+    assert growth_radius_batch(np.zeros((2, 1, 1)), np.zeros(1), w, 0.5).astype(XF).min() >= \
+        exact[0]
+    assert growth_radius(np.zeros((1, 1)), np.zeros(1), np.zeros(1), 0.5)[0] == 0.0
+    # coupled: the second state's disturbance reaches the first through L
+    L = np.array([[0.0, 1.0], [0.0, 0.0]])
+    r = growth_radius(L, np.zeros(2), np.array([0.0, 5e-324]), 0.5)
+    assert np.all(r > 0)
+
+
 def test_growth_radius_known_cases():
     # L = 0: r = r0 + w tau
     np.testing.assert_allclose(growth_radius(np.zeros((2, 2)), np.array([0.1, 0.2]),

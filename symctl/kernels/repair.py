@@ -366,132 +366,47 @@ def repair_box(S, cells, V, reach_lo, reach_hi, reach_tab, sat_limit, prog):
             prog[0] = done
         decode(y, cellco, j)
         q = cls_of[y]
-        if union:
-            # the active cells whose reach holds y, each pair tested against
-            # its own box: one walk for all inputs
-            total = 1
-            for i in range(d):
-                a0 = j[i] - reach_hi[i]
-                e0 = reach_hi[i] - reach_lo[i] + 1
-                if periodic[i]:
-                    if e0 > counts[i]:
-                        e0 = counts[i]
-                else:
-                    a1 = a0 + e0 - 1
-                    if a0 < 0:
-                        a0 = 0
-                    if a1 > counts[i] - 1:
-                        a1 = counts[i] - 1
-                    e0 = a1 - a0 + 1
-                lo[i] = a0
-                ex[i] = e0
-                total *= e0 if e0 > 0 else 0
-                idx[i] = 0
-            if total == 0:
-                continue
-            e_last = ex[last]
-            n_last = counts[last]
-            a_last = lo[last]
-            if periodic[last]:
-                a_last = a_last % n_last
-            for _ in range(total // e_last):
-                base = 0
-                for i in range(last):
-                    a0 = lo[i] + idx[i]
-                    if periodic[i]:
-                        a0 = a0 % counts[i]
-                    base += a0 * strides[i]
-                x0 = base + a_last
-                L = e_last
-                rest = 0
-                if a_last + e_last > n_last:
-                    L = n_last - a_last
-                    rest = e_last - L
-                while L > 0:
-                    ln = L if L < _RUN else _RUN
-                    w = x0 >> 6
-                    bits = _run_bits(act[w], act[w + 1], x0, ln)
-                    x = x0
-                    while bits != 0:
-                        if bits & _ONE:
-                            r = ridx[x]
-                            if V[x] <= v + gmin[r]:
-                                act[x >> 6] &= ~(_ONE << np.uint64(x & 63))
-                            else:
-                                kx = cls_of[x]
-                                # the inputs whose box holds the offset y - x
-                                w = 0
-                                for i in range(d):
-                                    t = j[i] - cellco[x, i] - reach_lo[i]
-                                    if periodic[i]:
-                                        t = t % counts[i]
-                                    w = w * (reach_hi[i] - reach_lo[i] + 1) + t
-                                us = reach_tab[kx, w]
-                                u = 0
-                                while us != 0:
-                                    if not us & _ONE:
-                                        us >>= _ONE
-                                        u += 1
-                                        continue
-                                    us >>= _ONE
-                                    u += 1
-                                    p = r * nu + u - 1
-                                    c = cnt[p]
-                                    if c <= 0:
-                                        continue
-                                    c -= 1
-                                    cnt[p] = c
-                                    if c == 0:
-                                        g = cost2d[ccls_of[x], u - 1]
-                                        decode(x, cellco, j2)
-                                        mx = _box_max(j2, kx, u - 1, off_lo, ext, counts,
-                                                      periodic, strides, V, sc, g, V[x], True)
-                                        cand = g + mx
-                                        if cand < V[x]:
-                                            V[x] = cand
-                                            n = heap_add(hv, hx, n, cand, x)
-                        bits >>= _ONE
-                        x += 1
-                    x0 += ln
-                    L -= ln
-                    if L == 0 and rest > 0:
-                        x0 = base
-                        L = rest
-                        rest = 0
-                for i in range(last - 1, -1, -1):
-                    idx[i] += 1
-                    if idx[i] < ex[i]:
-                        break
-                    idx[i] = 0
-            continue
-        for u in range(nu):
-            for e in range(inv_ptr[q * nu + u], inv_ptr[q * nu + u + 1]):
-                kp = inv_k[e]
-                # the cells of class kp whose box under u holds y: a box
-                # (pred_box, inlined by hand: a call that passes this many
-                # arrays costs more than the walk)
+        # the boxes of the cells that may have y in a box of theirs: the
+        # window of the boxes, once for all inputs (union), or one box per
+        # input and predecessor class (the factored inverse)
+        for ub in range(1 if union else nu):
+            e_lo, e_hi = (0, 1) if union else (inv_ptr[q * nu + ub], inv_ptr[q * nu + ub + 1])
+            for e in range(e_lo, e_hi):
                 empty = False
                 for i in range(d):
-                    if dep_mask[i]:
-                        lo[i] = cls_coords[kp, i]
-                        ex[i] = 1
+                    if union:
+                        a0 = j[i] - reach_hi[i]
+                        e0 = reach_hi[i] - reach_lo[i] + 1
+                        if not periodic[i]:
+                            a1 = a0 + e0 - 1
+                            if a0 < 0:
+                                a0 = 0
+                            if a1 > counts[i] - 1:
+                                a1 = counts[i] - 1
+                            e0 = a1 - a0 + 1
+                    elif dep_mask[i]:
+                        a0 = cls_coords[inv_k[e], i]
+                        e0 = 1
                     else:
-                        e_i = ext[kp, u, i]
-                        hi_i = j[i] - off_lo[kp, u, i]
-                        lo_i = hi_i - e_i + 1
+                        # (pred_box, inlined by hand: a call that passes this
+                        # many arrays costs more than the walk)
+                        e0 = ext[inv_k[e], ub, i]
+                        a1 = j[i] - off_lo[inv_k[e], ub, i]
+                        a0 = a1 - e0 + 1
                         if periodic[i]:
-                            lo[i] = lo_i
-                            ex[i] = e_i if e_i < counts[i] else counts[i]
+                            if e0 > counts[i]:
+                                e0 = counts[i]
                         else:
-                            if lo_i < 0:
-                                lo_i = 0
-                            if hi_i > counts[i] - 1:
-                                hi_i = counts[i] - 1
-                            lo[i] = lo_i
-                            ex[i] = hi_i - lo_i + 1
-                            if ex[i] <= 0:
-                                empty = True
-                                break
+                            if a0 < 0:
+                                a0 = 0
+                            if a1 > counts[i] - 1:
+                                a1 = counts[i] - 1
+                            e0 = a1 - a0 + 1
+                    if e0 <= 0:
+                        empty = True
+                        break
+                    lo[i] = a0
+                    ex[i] = e0
                 if empty:
                     continue
                 # the box's runs along the last dimension: the active cells only
@@ -529,21 +444,39 @@ def repair_box(S, cells, V, reach_lo, reach_hi, reach_tab, sat_limit, prog):
                                     # settled: it cannot improve any more
                                     act[x >> 6] &= ~(_ONE << np.uint64(x & 63))
                                 else:
-                                    p = r * nu + u
-                                    c = cnt[p]
-                                    if c > 0:
-                                        c -= 1
-                                        cnt[p] = c
-                                        if c == 0:
-                                            g = cost2d[ccls_of[x], u]
-                                            decode(x, cellco, j2)
-                                            mx = _box_max(j2, kp, u, off_lo, ext, counts,
-                                                          periodic, strides, V, sc, g, V[x],
-                                                          True)
-                                            cand = g + mx
-                                            if cand < V[x]:
-                                                V[x] = cand
-                                                n = heap_add(hv, hx, n, cand, x)
+                                    kx = cls_of[x]
+                                    if union:
+                                        # the inputs whose box holds the offset y - x
+                                        w = 0
+                                        for i in range(d):
+                                            t = j[i] - cellco[x, i] - reach_lo[i]
+                                            if periodic[i]:
+                                                t = t % counts[i]
+                                            w = w * (reach_hi[i] - reach_lo[i] + 1) + t
+                                        us = reach_tab[kx, w]
+                                        u = 0
+                                    else:
+                                        us = _ONE
+                                        u = ub
+                                    while us != 0:
+                                        if us & _ONE:
+                                            p = r * nu + u
+                                            c = cnt[p]
+                                            if c > 0:
+                                                c -= 1
+                                                cnt[p] = c
+                                                if c == 0:
+                                                    g = cost2d[ccls_of[x], u]
+                                                    decode(x, cellco, j2)
+                                                    mx = _box_max(j2, kx, u, off_lo, ext, counts,
+                                                                  periodic, strides, V, sc, g,
+                                                                  V[x], True)
+                                                    cand = g + mx
+                                                    if cand < V[x]:
+                                                        V[x] = cand
+                                                        n = heap_add(hv, hx, n, cand, x)
+                                        us >>= _ONE
+                                        u += 1
                             bits >>= _ONE
                             x += 1
                         x0 += ln
