@@ -142,10 +142,15 @@ def test_compiled_kernels_release_the_gil():
         th.join()
     assert compiled.CALLS["aot"] > before, "the solve did not run the compiled kernels"
     during = [t for t in ticks if t0 < t < t1]
-    # the solve takes over a second here; a kernel that held the GIL would
-    # leave the thread at most a few ticks (one per switch interval)
-    assert t1 - t0 > 0.3
-    assert len(during) > 0.3 * (t1 - t0) / 0.0011, (len(during), t1 - t0)
+    # the solve takes over a second here, most of it in one kernel
+    # (dijkstra_box): one that held the GIL would leave the thread no tick
+    # until it returns (a thread waiting for the GIL cannot take it from
+    # compiled code), a gap of most of the solve; beside one that releases
+    # it the thread ticks about every millisecond (less often on a loaded
+    # machine, never 0.4 of a second apart)
+    assert t1 - t0 > 0.8
+    gap = float(np.diff([t0, *during, t1]).max())
+    assert gap < 0.4 * (t1 - t0), (gap, t1 - t0, len(during))
 
 
 def test_a_kernel_falls_back_for_other_argument_types():
