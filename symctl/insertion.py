@@ -728,7 +728,7 @@ def insert(art, new_mask, mode="stopgap", evaluate=False):
         optimal = True
         semantics = "optimal"
     t3 = time.perf_counter()
-    # the cells whose input may differ (O(N) only in the optimal mode)
+    # the cells whose input may differ (O(N) only after a whole re-solve)
     if mode == "stopgap":
         touched, o_in = changed, orig
     else:
