@@ -11,8 +11,9 @@ from .boxes import (  # noqa: F401
     box_cells_s,
     box_fails,
     decode,
+    heap_add,
     heap_pop,
-    heap_push,
+    heap_room,
     pred_box,
     pred_cells,
     succ_cells,
@@ -158,6 +159,12 @@ def affected_region(S, new, V, inp, forbidden, reach_lo, reach_hi, reach_tab):
     if union:
         for i in range(d - 2, -1, -1):
             ws[i] = ws[i + 1] * (reach_hi[i + 1] - reach_lo[i + 1] + 1)
+    # pushes per expanded cell: at most one per cell of its window, or per
+    # predecessor pair (the heap grows between cells: an array rebound inside
+    # the loops below would cost reference counting on every pass of them)
+    room = nu * max(maxpred, 1)
+    if union:
+        room = max(room, ws[0] * (reach_hi[0] - reach_lo[0] + 1))
     state = np.zeros(N, dtype=np.uint8)  # 1 queued, 2 affected, 3 kept
     hv = np.empty(1024, dtype=np.float64)
     hx = np.empty(1024, dtype=np.int64)
@@ -174,6 +181,7 @@ def affected_region(S, new, V, inp, forbidden, reach_lo, reach_hi, reach_tab):
         while h < nq:
             z = q[h]
             h += 1
+            hv, hx = heap_room(hv, hx, n, room)
             if kind == BOX:
                 decode(z, cellco, j)
                 qz = cls_of[z]
@@ -228,7 +236,7 @@ def affected_region(S, new, V, inp, forbidden, reach_lo, reach_hi, reach_tab):
                             continue
                         if (reach_tab[cls_of[x], wb - t] >> np.uint64(u)) & np.uint64(1):
                             state[x] = 1
-                            hv, hx, n = heap_push(hv, hx, n, V[x], x)
+                            n = heap_add(hv, hx, n, V[x], x)
                     for i in range(last - 1, -1, -1):
                         sc[i] += 1
                         if sc[i] < ex[i]:
@@ -265,7 +273,7 @@ def affected_region(S, new, V, inp, forbidden, reach_lo, reach_hi, reach_tab):
                     if state[x] != 0 or inp[x] != u or forbidden[x]:
                         continue
                     state[x] = 1
-                    hv, hx, n = heap_push(hv, hx, n, V[x], x)
+                    n = heap_add(hv, hx, n, V[x], x)
         if n == 0:
             break
         v, x, n = heap_pop(hv, hx, n)
