@@ -155,8 +155,11 @@ class BoxArrays:
 
     def system(self):
         """The kernels' system tuple (see :mod:`symctl.kernels.boxes`), built once:
-        it includes the factored predecessors."""
+        it includes the factored predecessors.  The window table of the local
+        repair (:meth:`reach`) is built with it: both serve every insertion
+        into a controller that is operating."""
         if self._system is None:
+            self.reach()
             from .kernels.codes import BOX
             from .kernels.compiled import get
 
