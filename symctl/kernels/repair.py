@@ -237,6 +237,10 @@ def repair_box(S, cells, V, reach_lo, reach_hi, reach_tab, sat_limit, prog):
         opn[x >> 6] |= _ONE << np.uint64(x & 63)
     act = opn.copy()
     union = reach_lo.shape[0] == d
+    ws = np.ones(d, dtype=np.int64)  # the table's strides over the window
+    if union:
+        for i in range(d - 2, -1, -1):
+            ws[i] = ws[i + 1] * (reach_hi[i + 1] - reach_lo[i + 1] + 1)
     # the pairs' counters from a summed-area table of the region over its
     # window (2**d entries per pair) where it is small, else one
     # population count per run of each box
@@ -410,10 +414,15 @@ def repair_box(S, cells, V, reach_lo, reach_hi, reach_tab, sat_limit, prog):
                 if empty:
                     continue
                 # the box's runs along the last dimension: the active cells only
+                # (with the window: x = lo + s has the offset y - x at table
+                # index w0 - s . ws, unwrapped in periodic dimensions)
                 total = 1
+                w0 = 0
                 for i in range(d):
                     total *= ex[i]
                     idx[i] = 0
+                    if union:
+                        w0 += (j[i] - lo[i] - reach_lo[i]) * ws[i]
                 e_last = ex[last]
                 n_last = counts[last]
                 a_last = lo[last]
@@ -421,11 +430,13 @@ def repair_box(S, cells, V, reach_lo, reach_hi, reach_tab, sat_limit, prog):
                     a_last = a_last % n_last
                 for _ in range(total // e_last):
                     base = 0
+                    wb = w0
                     for i in range(last):
                         a0 = lo[i] + idx[i]
                         if periodic[i]:
                             a0 = a0 % counts[i]
                         base += a0 * strides[i]
+                        wb -= idx[i] * ws[i]
                     x0 = base + a_last
                     L = e_last
                     rest = 0
@@ -437,6 +448,7 @@ def repair_box(S, cells, V, reach_lo, reach_hi, reach_tab, sat_limit, prog):
                         w = x0 >> 6
                         bits = _run_bits(act[w], act[w + 1], x0, ln)
                         x = x0
+                        wx = wb  # (the table index of x's offset)
                         while bits != 0:
                             if bits & _ONE:
                                 r = ridx[x]
@@ -447,13 +459,7 @@ def repair_box(S, cells, V, reach_lo, reach_hi, reach_tab, sat_limit, prog):
                                     kx = cls_of[x]
                                     if union:
                                         # the inputs whose box holds the offset y - x
-                                        w = 0
-                                        for i in range(d):
-                                            t = j[i] - cellco[x, i] - reach_lo[i]
-                                            if periodic[i]:
-                                                t = t % counts[i]
-                                            w = w * (reach_hi[i] - reach_lo[i] + 1) + t
-                                        us = reach_tab[kx, w]
+                                        us = reach_tab[kx, wx]
                                         u = 0
                                     else:
                                         us = _ONE
@@ -479,7 +485,9 @@ def repair_box(S, cells, V, reach_lo, reach_hi, reach_tab, sat_limit, prog):
                                         u += 1
                             bits >>= _ONE
                             x += 1
+                            wx -= 1
                         x0 += ln
+                        wb -= ln
                         L -= ln
                         if L == 0 and rest > 0:
                             x0 = base
