@@ -692,7 +692,6 @@ def _csr_window(spec, plan, b):
     states ``lo <= x < hi``, ``Mb`` of them, first in ``gids``; local
     successor lists; predecessors of each window state per input, block
     states only; the blocks that own the halo)."""
-
     nu = spec.n_inputs
     lo, hi = (int(v[0]) for v in plan.block_range(b))
     Mb = hi - lo
@@ -760,7 +759,6 @@ def _connect(st, windows):
     """The cells of block ``st`` that lie in other blocks' windows (code
     EDGE), and for each such block their indices in its window
     (``st.sendto[n] = (own window indices sorted, theirs)``)."""
-
     for n, own, theirs in send_pairs(st.plan, st.window, st.b, windows,
                                      [int(i) for i in st.S[21]] if st.kind == "ode" else None):
         solve = (st.st[own] == KC.INNER) | (st.st[own] == KC.EDGE)
@@ -985,7 +983,6 @@ def block_piece(st, a, z):
     """The block's results on the global cells ``a <= id < z``: (positions
     relative to ``a`` (int32), value, input, target, obstacle); work and
     data in proportion to the block's cells in the range."""
-
     finish_block(st)
     gid, loc = own_cells(st)
     i0, i1 = np.searchsorted(gid, (a, z))

@@ -209,20 +209,17 @@ class BoxArrays:
             # (a box written several periods away is the same box)
             n = self.counts.astype(np.int64)
             per = self.periodic.astype(bool)
-            off = self.off_lo.astype(np.int64)
-            off = np.where(per, (off + n // 2) % n - n // 2, off)
-            end = (off + self.ext - 1)[ok]
-            off = off[ok]
-            lo, hi = off.min(axis=0), end.max(axis=0)
+            norm = self.off_lo.astype(np.int64)
+            norm = np.where(per, (norm + n // 2) % n - n // 2, norm)
+            lo, hi = norm[ok].min(axis=0), (norm + self.ext - 1)[ok].max(axis=0)
             shape = hi - lo + 1
             per_input = float(np.prod(self.ext[ok].astype(np.float64), axis=1).mean()) * nu
             if (np.any(per & (shape >= n))
                     or float(np.prod(shape.astype(np.float64))) > per_input):
                 return self._reach
-            off_all = np.where(per, (self.off_lo + n // 2) % n - n // 2, self.off_lo)
             tab = np.zeros((C, *shape), dtype=np.uint64)
             for k, u in zip(*np.nonzero(ok)):
-                a = off_all[k, u].astype(np.int64) - lo
+                a = norm[k, u] - lo
                 sl = tuple(slice(int(a[i]), int(a[i] + self.ext[k, u, i])) for i in range(d))
                 tab[k][sl] |= np.uint64(1) << np.uint64(u)
             self._reach = (lo, hi, tab.reshape(C, -1))

@@ -152,7 +152,7 @@ def build(verbose=True):
         aot_cg._customize_tm_features = lambda self: self._get_host_cpu_features()
     # wrappers that release the GIL around the compiled code, as numba's
     # dispatcher does for ``nogil=True`` (pycc's own flags keep it)
-    nogil = _release_gil_flags()
+    undo_nogil = _release_gil_flags()
     try:
         cc = CC(name, source_module="symctl.kernels")
         cc.output_dir = tmp
@@ -176,14 +176,14 @@ def build(verbose=True):
         try:
             _install(built, name + suffix, {
                 "module": name, "sources": sources, "numpy": np.__version__.split(".")[0],
-                "cpu": compiled.cpu_tag(), "nogil": nogil is not None, "exports": exports})
+                "cpu": compiled.cpu_tag(), "nogil": undo_nogil is not None, "exports": exports})
         except OSError as e:  # a read-only installation, a full disk
             return skip(f"cannot write into {compiled.HERE}: {e}")
     finally:
         if saved is not None:
             aot_cg._customize_tm_features = saved
-        if nogil is not None:
-            nogil()
+        if undo_nogil is not None:
+            undo_nogil()
         shutil.rmtree(tmp, ignore_errors=True)
     if verbose:
         print(f"symctl: {len(exports)} ahead-of-time kernels built in "
