@@ -630,12 +630,12 @@ def _box_block(spec, plan, b):
     g = _box_geometry(spec, plan, b)
     (grid, d, counts, per, U, nu, radius, lo, hi, dep, trans, perm, dep_mask, gcoords, off, ext,
      valid, wlo, wn, wper, blo, bhi, istr, Nw, cls_coords, nc, l_off, l_ext, l_valid, cmask,
-     ccoords, cost, l_cost, ccls, st, senders, tgt, target_bits, obs) = (
+     ccoords, cost, l_cost, ccls, st, senders, target_bits) = (
         getattr(g, k) for k in (
             "grid", "d", "counts", "per", "U", "nu", "radius", "lo", "hi", "dep", "trans",
             "perm", "dep_mask", "gcoords", "off", "ext", "valid", "wlo", "wn", "wper", "blo",
             "bhi", "istr", "Nw", "cls_coords", "nc", "l_off", "l_ext", "l_valid", "cmask",
-            "ccoords", "cost", "l_cost", "ccls", "st", "senders", "tgt", "target_bits", "obs"))
+            "ccoords", "cost", "l_cost", "ccls", "st", "senders", "target_bits"))
     del g
     # the box solver's tables on the window
     counts_w = wn.astype(np.int64)
@@ -651,6 +651,9 @@ def _box_block(spec, plan, b):
     for a in range(d - 2, -1, -1):
         pst[a] = pst[a + 1] * pc[a + 1]
     ctype = _counter_type(int(vol.max(initial=0)))
+    # the set-up's temporaries are gone: hand their memory back before the
+    # counters (most of a block's memory) are first touched
+    release_free_memory()
     cnt = np.empty(Nw * nu, dtype=ctype)
     words = (Nw >> 6) + 2
     act = np.zeros(words, dtype=np.uint64)
@@ -677,6 +680,27 @@ def _box_block(spec, plan, b):
                                                                    st_.stats)
     st_.seconds += time.perf_counter() - t0
     return st_
+
+
+def release_free_memory():
+    """Return the C heap's free pages to the operating system (glibc's
+    ``malloc_trim``; a no-op elsewhere).  Freed numpy temporaries below
+    glibc's mmap threshold stay in the process's heap, and so in its
+    resident size, until then."""
+    global _TRIM
+    if _TRIM is None:
+        _TRIM = False
+        try:
+            import ctypes
+
+            _TRIM = ctypes.CDLL(None).malloc_trim  # (the process's own libc)
+        except (OSError, AttributeError, TypeError):
+            pass
+    if _TRIM:
+        _TRIM(0)
+
+
+_TRIM = None
 
 
 def _counter_type(vmax):

@@ -32,7 +32,8 @@ def rk4(f, x0, u, tau, substeps):
     Parameters
     ----------
     f : callable
-        ``f(x, u) -> (d, M)`` for ``x`` (d, M) and ``u`` (m, M).
+        ``f(x, u) -> (d, M)`` for ``x`` (d, M) and ``u`` (m, M); a spec's
+        ``f`` (``f.at_inputs``) evaluates its input-only definitions once.
     x0 : ndarray (d, M), float64
     u : ndarray (m, M), float64
         Held constant over ``[0, tau]`` (zero-order hold).
@@ -46,12 +47,16 @@ def rk4(f, x0, u, tau, substeps):
     """
     h = tau / substeps
     x = np.array(x0, dtype=np.float64, copy=True)
-    for _ in range(substeps):
-        k1 = f(x, u)
-        k2 = f(x + (0.5 * h) * k1, u)
-        k3 = f(x + (0.5 * h) * k2, u)
-        k4 = f(x + h * k3, u)
-        x = x + (h / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+    # a spec's f evaluates its input-only definitions once for the held u
+    at = getattr(f, "at_inputs", None)
+    fx = at(u) if at is not None else (lambda x_: f(x_, u))
+    with np.errstate(all="ignore"):
+        for _ in range(substeps):
+            k1 = fx(x)
+            k2 = fx(x + (0.5 * h) * k1)
+            k3 = fx(x + (0.5 * h) * k2)
+            k4 = fx(x + h * k3)
+            x = x + (h / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
     return x
 
 

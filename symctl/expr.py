@@ -262,6 +262,23 @@ class Expr:
         return f"Expr({self.text!r})"
 
 
+#: Closures of one- and two-argument nodes by the kinds of their children
+#: (``v``: a variable, read from the environment; ``c``: a constant; ``f``: a
+#: closure), each taking ``(fn, *children)``.
+_DIRECT = {
+    "v": lambda fn, a: (lambda env: fn(env[a])),
+    "f": lambda fn, a: (lambda env: fn(a(env))),
+    "vv": lambda fn, a, b: (lambda env: fn(env[a], env[b])),
+    "vc": lambda fn, a, b: (lambda env: fn(env[a], b)),
+    "cv": lambda fn, a, b: (lambda env: fn(a, env[b])),
+    "vf": lambda fn, a, b: (lambda env: fn(env[a], b(env))),
+    "fv": lambda fn, a, b: (lambda env: fn(a(env), env[b])),
+    "cf": lambda fn, a, b: (lambda env: fn(a, b(env))),
+    "fc": lambda fn, a, b: (lambda env: fn(a(env), b)),
+    "ff": lambda fn, a, b: (lambda env: fn(a(env), b(env))),
+}
+
+
 class _Compiler:
     def __init__(self, text, names, key, source):
         self.text = text
@@ -381,15 +398,15 @@ class _Compiler:
             with np.errstate(all="ignore"):
                 val = fn(*[c for _, c, _ in parts])
             return None, float(val), tree
+        # one- and two-argument nodes read a variable or a constant child
+        # directly (a closure call less per child: the same values)
+        kinds = "".join("c" if f is None else "v" if t.op == "var" else "f" for f, _, t in parts)
+        args = [c if f is None else t.name if t.op == "var" else f for f, c, t in parts]
+        if kinds in _DIRECT:
+            return _DIRECT[kinds](fn, *args), None, tree
         closures = [
             (f if f is not None else (lambda env, c=c: c)) for f, c, _ in parts
         ]
-        if len(closures) == 1:
-            (a,) = closures
-            return (lambda env: fn(a(env))), None, tree
-        if len(closures) == 2:
-            a, b = closures
-            return (lambda env: fn(a(env), b(env))), None, tree
         if len(closures) == 3:
             a, b, c = closures
             return (lambda env: fn(a(env), b(env), c(env))), None, tree

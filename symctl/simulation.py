@@ -269,13 +269,17 @@ def simulate(art, spec, x0, steps=300, disturbance="random", seed=None, injectio
         x = X[idx].T.copy()
         uu = u.T
         corner = _disturbance(disturbance, w, x.shape, rng) if disturbance == "worst-corner" else None
-        for _ in range(n_sub):
-            wk = corner if corner is not None else _disturbance(disturbance, w, x.shape, rng)
-            k1 = spec.f(x, uu) + wk
-            k2 = spec.f(x + 0.5 * h * k1, uu) + wk
-            k3 = spec.f(x + 0.5 * h * k2, uu) + wk
-            k4 = spec.f(x + h * k3, uu) + wk
-            x = x + (h / 6.0) * (k1 + 2 * k2 + 2 * k3 + k4)
+        # u is held over the period: f's input-only definitions once per period
+        at = getattr(spec.f, "at_inputs", None)
+        fx = at(uu) if at is not None else (lambda x_, uu=uu: spec.f(x_, uu))
+        with np.errstate(all="ignore"):
+            for _ in range(n_sub):
+                wk = corner if corner is not None else _disturbance(disturbance, w, x.shape, rng)
+                k1 = fx(x) + wk
+                k2 = fx(x + 0.5 * h * k1) + wk
+                k3 = fx(x + 0.5 * h * k2) + wk
+                k4 = fx(x + h * k3) + wk
+                x = x + (h / 6.0) * (k1 + 2 * k2 + 2 * k3 + k4)
         x = x.T
         if per.any():
             x[:, per] = g.lower[per] + np.mod(x[:, per] - g.lower[per], period[per])

@@ -233,3 +233,37 @@ def test_persist_writes_the_injection_into_the_file(uav, tmp_path):
     assert after.obstacle.sum() > art.obstacle.sum()
     r = run("verify", str(p), "-q")
     assert r.returncode == 0, r.stdout
+
+
+def test_integration_is_rk4_of_the_spec_ode(vehicle):
+    """Without disturbance, every recorded step is RK4 of ``spec.f`` (twice
+    the spec's substeps, the recorded input held over the period, periodic
+    states wrapped), bit for bit: the integrator's once-per-period
+    evaluation of the input-only definitions (``f.at_inputs``) changes
+    nothing.  The reference steps the same batch of runs as the simulation
+    (the runs still active at each step), written out on ``spec.f``."""
+    path, spec = vehicle
+    art = artifact.load(path)
+    X0 = winning_starts(art, 40, seed=3)
+    tr = simulate(art, spec, X0, steps=60, disturbance="none", measurement="none", seed=1)
+    assert tr.steps.max() > 3
+    g = art.grid
+    per = g.periodic
+    n_sub = 2 * spec.substeps
+    h = spec.tau / n_sub
+    checked = 0
+    for t in range(int(tr.steps.max())):
+        idx = np.flatnonzero(tr.steps > t)
+        x = tr.states[t, idx].T.copy()
+        u = tr.inputs[t, idx].T
+        for _ in range(n_sub):
+            k1 = spec.f(x, u) + 0.0
+            k2 = spec.f(x + 0.5 * h * k1, u) + 0.0
+            k3 = spec.f(x + 0.5 * h * k2, u) + 0.0
+            k4 = spec.f(x + h * k3, u) + 0.0
+            x = x + (h / 6.0) * (k1 + 2 * k2 + 2 * k3 + k4)
+        x = x.T
+        x[:, per] = g.lower[per] + np.mod(x[:, per] - g.lower[per], (g.upper - g.lower)[per])
+        assert np.array_equal(x, tr.states[t + 1, idx]), f"step {t}"
+        checked += idx.size
+    assert checked > 40

@@ -354,3 +354,53 @@ def test_keys_of_another_objective_are_explained(objective, key, needle):
     with pytest.raises(SpecError) as ei:
         load_spec(text)
     assert ei.value.key == key and needle in str(ei.value)
+
+
+#: definitions that read inputs only, states only, both, and chains of them
+_AT_INPUTS = """\
+symctl: 1
+name: at-inputs
+kind: ode
+states:
+  - {name: x1, lower: -2, upper: 2, cells: 4}
+  - {name: x2, lower: -2, upper: 2, cells: 4}
+inputs:
+  - {name: u1, values: [-1, 0.5, 1]}
+  - {name: u2, values: [-0.4, 0, 0.4]}
+sampling_time: 0.1
+define:
+  a: atan(tan(u2) / 2)
+  b: 1 / cos(a) + u1**2
+  s: x1 * b - sin(x2)
+  c: s * a + exp(-x2**2)
+  k: 3 - 2
+dynamics:
+  x1: c * cos(a + x2) * b
+  x2: u1 * tan(u2) + k * x1 - s
+growth_bound: auto
+target:
+  - {x1: [1, 2], x2: [1, 2]}
+"""
+
+
+@pytest.mark.parametrize("text", [_AT_INPUTS, VEHICLE], ids=["defines", "vehicle3d"])
+def test_f_at_inputs_equals_f_bit_for_bit(text):
+    """``f.at_inputs(u)(x) == f(x, u)`` bit for bit (the integrator of
+    ``simulate`` evaluates the input-only definitions once per period), on
+    random states and inputs, with nan/inf where a definition overflows,
+    and for inputs broadcast over the states."""
+    spec = load_spec(text)
+    rng = np.random.default_rng(7)
+    d, m = len(spec.states), len(spec.inputs)
+    for M in (1, 5, 200):
+        x = rng.uniform(-40, 40, size=(d, M))
+        u = rng.uniform(-1.6, 1.6, size=(m, M))  # tan near pi/2: huge values, inf after exp
+        with np.errstate(all="ignore"):
+            got = spec.f.at_inputs(u)(x)
+        ref = spec.f(x, u)
+        assert got.shape == ref.shape == (d, M)
+        assert np.array_equal(got, ref, equal_nan=True)
+        # one input column for all states
+        with np.errstate(all="ignore"):
+            got1 = spec.f.at_inputs(u[:, :1])(x)
+        assert np.array_equal(got1, spec.f(x, u[:, :1]), equal_nan=True)
