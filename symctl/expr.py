@@ -258,6 +258,25 @@ class Expr:
             return self._const
         return self._fn(env)
 
+    def staged(self, fixed):
+        """A closure ``env -> value`` of this expression in which every
+        subtree that reads only names of ``fixed`` (a mapping name -> float
+        or array) is evaluated now, from ``fixed``: the same numpy functions
+        on the same operands as calling the expression with ``env`` and
+        ``fixed`` together, so the same values bit for bit.  For integrators
+        that hold the inputs over many evaluations.  Call it under
+        ``np.errstate(all="ignore")`` (as :meth:`raw`)."""
+        if self._const is not None:
+            c = self._const
+            return lambda env: c
+        with np.errstate(all="ignore"):
+            kind, p = _stage(self.tree, fixed)
+        if kind == "c":
+            return lambda env: p
+        if kind == "v":
+            return lambda env: env[p]
+        return p
+
     def __repr__(self):
         return f"Expr({self.text!r})"
 
@@ -555,6 +574,32 @@ _TREE_FUNCS = {
     "<": np.less, "<=": np.less_equal, ">": np.greater, ">=": np.greater_equal,
     "==": np.equal, "!=": np.not_equal,
 }
+
+
+def _stage(node, fixed):
+    """``(kind, payload)`` of :func:`Expr.staged`: ``("c", value)`` for a
+    subtree that reads only names in ``fixed`` (evaluated now), ``("v",
+    name)`` for another variable, ``("f", closure)`` otherwise."""
+    op = node.op
+    if op == "num" or op == "const":
+        return "c", node.value
+    if op == "var":
+        if node.name in fixed:
+            return "c", fixed[node.name]
+        return "v", node.name
+    parts = [_stage(a, fixed) for a in node.args]
+    fn = _TREE_FUNCS.get(op)
+    if fn is None:
+        fn = FUNCTIONS[op][0]
+    args = [p for _, p in parts]
+    kinds = "".join(k for k, _ in parts)
+    if "v" not in kinds and "f" not in kinds:
+        return "c", fn(*args)
+    if kinds in _DIRECT:
+        return "f", _DIRECT[kinds](fn, *args)
+    closures = [p if k == "f" else (lambda env, n=p: env[n]) if k == "v" else (lambda env, c=p: c)
+                for k, p in parts]
+    return "f", (lambda env: fn(*[g(env) for g in closures]))
 
 
 def eval_tree(node, env):

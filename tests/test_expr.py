@@ -115,6 +115,24 @@ def test_random_trees_match_numpy(tree, rows):
     assert ex.names <= set(NAMES)
 
 
+@pytest.mark.property
+@settings(max_examples=150, deadline=None)
+@given(tree=trees, rows=arrays, fixed=st.sets(st.sampled_from(NAMES)))
+def test_staged_equals_the_expression_bit_for_bit(tree, rows, fixed):
+    """``Expr.staged(fixed)`` (the subtrees that read only the ``fixed``
+    names evaluated once) gives the values of the expression itself, bit for
+    bit, for every subset of names held fixed."""
+    text, _ = tree
+    a = np.array(rows, dtype=np.float64).T
+    env = dict(zip(NAMES, a))
+    ex = compile_expr(text, NAMES, "k")
+    want = np.broadcast_to(ex(env), a.shape[1:])
+    g = ex.staged({n: env[n] for n in fixed})
+    with np.errstate(all="ignore"):
+        got = np.broadcast_to(g({n: v for n, v in env.items() if n not in fixed}), a.shape[1:])
+    assert np.array_equal(got, want, equal_nan=True)
+
+
 def test_names_and_constants():
     ex = compile_expr("u1*cos(alpha + x3) + pi", ["u1", "alpha", "x3", "x1"], "k")
     assert ex.names == frozenset({"u1", "alpha", "x3"})

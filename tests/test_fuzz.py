@@ -211,14 +211,29 @@ def mutants(tmp_path_factory):
 def run_jobs(jobs, tmp_path, warm=(), workers=2):
     """Run the jobs in ``workers`` processes, each after the untimed jobs
     ``warm`` (on the good files: the first run of a kernel may compile it);
-    returns {id: result}."""
+    returns {id: result}.  Each worker runs its warm-ups on its own copies of
+    the files named ``warm-*.h5`` (a warm-up that patches its file in place
+    would otherwise change the file under the other worker's warm-ups)."""
     results, procs = {}, []
     timeout = 600 + LIMIT_S * 2 + 0.25 * len(jobs)
     for w in range(workers):
         # a job given as a list of jobs: they run in order in one worker
         part = [j for g in jobs[w::workers] for j in (g if isinstance(g, list) else [g])]
+        own = {}
+
+        def private(a, w=w, own=own):
+            p = Path(a)
+            if not (p.name.startswith("warm-") and p.suffix == ".h5" and p.is_file()):
+                return a
+            if a not in own:
+                own[a] = str(p.with_name(f"w{w}-{p.name}"))
+                shutil.copy(p, own[a])
+            return own[a]
+
+        warm_w = [dict(j, id=f"warm-up {j['id']}", args=[private(a) for a in j["args"]])
+                  for j in warm]
         jf = tmp_path / f"jobs{w}.json"
-        jf.write_text(json.dumps([dict(j, id=f"warm-up {j['id']}") for j in warm] + part))
+        jf.write_text(json.dumps(warm_w + part))
         procs.append((subprocess.Popen([sys.executable, str(HERE / "fuzz_cli.py"), str(jf)],
                                        stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                                        text=True), part))

@@ -284,28 +284,30 @@ def parse_dynamics(ctx, data, model):
                 out[i] = ex.raw(env)
         return out
 
-    # the definitions that read no state, evaluated once per input (their
-    # order is kept: one that reads no state reads no definition that does)
+    # f at fixed inputs: the definitions that read no state, and every subtree
+    # that reads inputs only, evaluated once (their order is kept: a
+    # definition that reads no state reads no definition that does)
     u_defs = tuple((k, ex) for k, ex in f_defs if not model.def_state_deps[k])
     x_defs = tuple((k, ex) for k, ex in f_defs if model.def_state_deps[k])
 
     def f_at_inputs(u):
         u = np.asarray(u, dtype=np.float64)
         with np.errstate(all="ignore"):
-            base = model.make_env(None, u, u_defs)
+            fixed = model.make_env(None, u, u_defs)
+        # every subtree that reads inputs only, evaluated once (Expr.staged)
+        xd = [(k, ex.staged(fixed)) for k, ex in x_defs]
+        dy = [ex.staged(fixed) for ex in dyn]
         ushape = u.shape[1:]
 
         def fx(x):
             shape = x.shape[1:] if x.shape[1:] == ushape else np.broadcast_shapes(x.shape[1:],
                                                                                      ushape)
             out = np.empty((d,) + shape, dtype=np.float64)
-            env = dict(base)
-            for i, sn in enumerate(state_names):
-                env[sn] = x[i]
-            for k, ex in x_defs:
-                env[k] = ex.raw(env)
-            for i, ex in enumerate(dyn):
-                out[i] = ex.raw(env)
+            env = {sn: x[i] for i, sn in enumerate(state_names)}
+            for k, g in xd:
+                env[k] = g(env)
+            for i, g in enumerate(dy):
+                out[i] = g(env)
             return out
 
         return fx

@@ -33,9 +33,10 @@ class OdeSpec:
         ``f(x, u) -> ndarray (d, M)`` for ``x`` of shape ``(d, M)`` and ``u``
         of shape ``(m, M)``, float64; vectorized over the last axis.
         ``f.at_inputs(u)`` returns ``fx`` with ``fx(x) == f(x, u)`` bit for
-        bit: the definitions that read no state are evaluated once, for an
-        integrator that holds ``u`` over many stages (call ``fx`` under
-        ``np.errstate(all="ignore")``, as ``f`` evaluates).
+        bit: every definition and subexpression that reads no state is
+        evaluated once, for an integrator that holds ``u`` over many stages
+        (call ``fx`` under ``np.errstate(all="ignore")``, as ``f``
+        evaluates).
     f_deps : frozenset of int
         State dimensions that ``f`` reads (through definitions too).
     growth_bound : callable
