@@ -498,3 +498,35 @@ def test_grid_index_and_cell_coords_equal_unravel(counts, data):
     co = subgrid_coords(np.array(counts), range(len(counts)), np.int32)
     assert co.dtype == np.int32 and co.shape == (N, len(counts))
     assert np.array_equal(co, idx.T)
+
+
+@pytest.mark.property
+@prop_settings(60)
+@given(seed=st.integers(0, 2**32 - 1), nt=st.integers(0, 3), dtype=st.sampled_from(
+    [np.uint8, np.uint16, np.int32]))
+def test_init_counters_equal_the_definition(seed, nt, dtype):
+    """The box solver's initial counters (``kernels.boxsolve.init_counters``)
+    against their definition written with numpy: pair ``(k, t, u)`` holds
+    ``vol[k, u]`` where every translation index ``t_b`` lies in ``[tlo,
+    thi]`` of ``(k, u, b)`` (empty ranges included), else 0."""
+    from symctl.kernels import boxsolve
+
+    rng = np.random.default_rng(seed)
+    C, nu = int(rng.integers(1, 5)), int(rng.integers(1, 7))
+    tcount = rng.integers(1, 6, size=max(nt, 1)).astype(np.int64)
+    T = int(np.prod(tcount[:nt])) if nt else 1
+    lo = rng.integers(-1, 6, size=(C, nu, max(nt, 1)))
+    hi = lo + rng.integers(-2, 6, size=lo.shape)
+    tlo, thi = lo.astype(np.int32).reshape(-1), hi.astype(np.int32).reshape(-1)
+    vol = rng.integers(0, np.iinfo(dtype).max if dtype != np.int32 else 10**6,
+                       size=(C, nu)).astype(np.int64)
+    cnt = np.full(C * T * nu, 7, dtype=dtype)
+    boxsolve.init_counters(vol, tcount, tlo, thi, nt, T, cnt)
+    if nt:
+        tj = np.indices(tuple(tcount[:nt])).reshape(nt, -1).T  # (T, nt), row-major
+        ok = np.all((tj[None, :, None, :] >= lo[:, None, :, :nt])
+                    & (tj[None, :, None, :] <= hi[:, None, :, :nt]), axis=3)  # (C, T, nu)
+    else:
+        ok = np.ones((C, 1, nu), dtype=bool)
+    want = np.where(ok, vol[:, None, :], 0).astype(dtype).reshape(-1)
+    assert np.array_equal(cnt, want)

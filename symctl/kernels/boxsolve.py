@@ -353,28 +353,55 @@ def init_counters(vol, tcount, tlo, thi, nt, T, cnt):
     """Counters ``cnt[x * nu + u]`` in the internal layout: the box volume
     where the pair does not fail, else 0 (per pair, the translation indices
     whose box stays inside the domain; ``nt`` translation dimensions, ``T``
-    cells in their sub-grid, tables of :func:`trans_tables`)."""
+    cells in their sub-grid, tables of :func:`trans_tables`).
+
+    Per class and index of the outer translation dimensions, the inputs'
+    volumes (0 where an outer index fails) are written along the innermost
+    dimension with its range per input: a contiguous, branch-free store of
+    ``nu`` counters per cell."""
     C, nu = vol.shape
-    tj = np.zeros(max(nt, 1), dtype=np.int64)
+    if nt == 0:
+        x = 0
+        for k in range(C):
+            for u in range(nu):
+                cnt[x] = vol[k, u]
+                x += 1
+        return
+    last = nt - 1
+    L = tcount[last]
+    outer = T // L
+    tj = np.zeros(nt, dtype=np.int64)
+    row = np.zeros(nu, dtype=np.int64)
+    lo = np.zeros(nu, dtype=np.int64)
+    hi = np.zeros(nu, dtype=np.int64)
     x = 0
     for k in range(C):
+        for u in range(nu):
+            ku = (k * nu + u) * nt
+            lo[u] = tlo[ku + last]
+            hi[u] = thi[ku + last]
         for b in range(nt):
             tj[b] = 0
-        for t in range(T):
+        for o in range(outer):
             for u in range(nu):
-                cv = vol[k, u]
                 ku = (k * nu + u) * nt
-                for b in range(nt):
+                cv = np.int64(vol[k, u])
+                for b in range(last):
                     if tj[b] < tlo[ku + b] or tj[b] > thi[ku + b]:
                         cv = 0
                         break
-                cnt[x] = cv
-                x += 1
-            for b in range(nt - 1, -1, -1):
+                row[u] = cv
+            for jj in range(L):
+                for u in range(nu):
+                    cnt[x + u] = row[u] if (jj >= lo[u] and jj <= hi[u]) else 0
+                x += nu
+            b = last - 1
+            while b >= 0:
                 tj[b] += 1
                 if tj[b] < tcount[b]:
                     break
                 tj[b] = 0
+                b -= 1
 
 
 @njit(cache=True, nogil=True)
