@@ -139,6 +139,81 @@ def test_repair_box_is_the_least_fixpoint(backend, way, case):
     assert np.all(inp[others] == 99), "canonical_cells wrote outside its cells"
 
 
+@st.composite
+def sat_repairs(draw):
+    """Random box systems on which the repair counts with its summed-area
+    table: the dynamics read no state (one class), input 0's box is the
+    3-cell cube around the cell and every other input's a box of 1 or 2
+    cells per dimension inside it, one cell away in one dimension (the
+    window of the boxes, 3 cells wide, is input 0's box: the table applies),
+    on 1 to 5 non-periodic dimensions;
+    a new obstacle and a region as in :func:`repairs` (never empty)."""
+    from symctl.abstraction import BoxAbstraction
+
+    d = draw(st.integers(1, 5))
+    counts = [draw(st.integers(3, {1: 12, 2: 10, 3: 7}.get(d, 4))) for _ in range(d)]
+    nu = draw(st.integers(2, 9))
+    rng = np.random.default_rng(draw(st.integers(0, 2**32 - 1)))
+    off = np.full((1, nu, d), -1, dtype=np.int32)
+    ext = np.full((1, nu, d), 3, dtype=np.int32)
+    ext[0, 1:] = 1 + (rng.random((nu - 1, d)) < (0.5 if d <= 2 else 0.2))
+    off[0, 1:] = np.where(ext[0, 1:] == 2, rng.integers(-1, 1, size=(nu - 1, d)),
+                          rng.integers(-1, 2, size=(nu - 1, d)))
+    # every input but 0 leaves the cell for sure (a step of one cell in some
+    # dimension), so that many cells can reach the target
+    step = rng.integers(0, d, size=nu - 1)
+    ext[0, 1 + np.arange(nu - 1), step] = 1
+    off[0, 1 + np.arange(nu - 1), step] = rng.choice([-1, 1], size=nu - 1)
+    valid = np.ones((1, nu), dtype=bool)
+    valid[0, 1:] = rng.random(nu - 1) < 0.9
+    cost = (rng.integers(1, 5, size=(1, nu)).astype(np.float64) if draw(st.booleans())
+            else rng.uniform(0.05, 3.0, size=(1, nu)))
+    grid = make_grid(np.zeros(d), np.ones(d), counts, [False] * d)
+    ab = BoxAbstraction(grid=grid, inputs=np.arange(nu, dtype=np.float64)[:, None],
+                        dep_dims=np.zeros(0, dtype=np.int64), off_lo=off, ext=ext, valid=valid,
+                        cost_dims=np.zeros(0, dtype=np.int64), cost=cost, radius=np.zeros((nu, d)))
+    N = grid.size
+    target = rng.random(N) < draw(st.sampled_from([0.05, 0.2]))
+    j = grid.unravel(np.arange(N))[int(rng.integers(d))]
+    target |= j == 0
+    obstacle = rng.random(N) < draw(st.sampled_from([0.0, 0.1]))
+    H = rng.random(N) < draw(st.sampled_from([0.05, 0.2]))
+    tgt, obs = target & ~H, obstacle | H
+    lists, costs = brute_successors(ab), brute_costs(ab)
+    ptr, succ = to_csr(lists)
+    V = reference.value_iteration(N, nu, ptr, succ, costs, tgt, obs)
+    V0 = reference.value_iteration(N, nu, ptr, succ, costs, target, obstacle)
+    free = ~(tgt & ~obs) & ~obs
+    region = free & ((V != V0) | (rng.random(N) < draw(st.sampled_from([0.5, 0.9]))))
+    if not region.any():
+        region[np.flatnonzero(free)[:1]] = True
+    return ab, V, np.flatnonzero(region).astype(np.int64)
+
+
+@pytest.mark.property
+@pytest.mark.parametrize("backend", BACKENDS)
+@prop_settings(100)
+@given(case=sat_repairs())
+def test_repair_box_with_summed_area_counters(backend, case):
+    """The re-solve with the summed-area counters (which the kernel writes
+    out for 2 to 4 dimensions and loops over otherwise) against value
+    iteration, bitwise, on 1 to 5 dimensions; the table and the counters do
+    apply on every example."""
+    ab, Vstar, region = case
+    if not region.size:  # (every free cell is a target or an obstacle)
+        return
+    arr = BoxArrays.from_abstraction(ab)
+    reach = arr.reach()
+    assert reach[0].shape[0] == ab.grid.ndim, "the window table does not apply"
+    V = Vstar.copy()
+    V[region] = np.inf
+    with kernel_backend(backend):
+        done = _kernels().repair_box(arr.system(), region, V, *reach, 1 << 30,
+                                     np.zeros(1, np.int64))
+    np.testing.assert_array_equal(V, Vstar)
+    assert done == int(np.isfinite(Vstar[region]).sum())
+
+
 @pytest.mark.property
 @pytest.mark.parametrize("backend", BACKENDS)
 @prop_settings(120)

@@ -47,6 +47,16 @@ from ._jit import njit
 from .boxes import BOX, INF, decode, heap_add, heap_pop, heap_push, heap_room, succ_cells
 
 _ONE = np.uint64(1)
+
+#: The index of a 64-bit word's lowest set bit ``b`` (a power of two) is
+#: ``_LOWBIT[(b * _DEBRUIJN) >> 58]`` (a de Bruijn sequence: every 6-bit
+#: window of it occurs once), so a loop over the set bits of an input mask
+#: visits only those.
+_DEBRUIJN = np.uint64(0x03F79D71B4CB0A89)
+_LOWBIT = np.zeros(64, dtype=np.int64)
+for _i in range(64):
+    _LOWBIT[((1 << _i) * 0x03F79D71B4CB0A89 % (1 << 64)) >> 58] = _i
+del _i
 #: Longest run read from a bitmap at once (a run and its offset in the word
 #: fit one 64-bit shift).
 _RUN = 57
@@ -280,23 +290,100 @@ def repair_box(S, cells, V, reach_lo, reach_hi, reach_tab, sat_limit, prog):
             if g < gmin[i]:
                 gmin[i] = g
             if use_sat:
-                # inclusion-exclusion over the box's 2**d corners
-                for a in range(d):
-                    b = j[a] + off_lo[k, u, a] - wlo[a]
-                    if periodic[a]:
-                        b = b % counts[a]
-                    bl[a] = b
-                c = 0
-                for corner in range(1 << d):
-                    f = 0
-                    sign = 1
+                # inclusion-exclusion over the box's 2**d corners (sat[...] with
+                # the lower (l) or upper (h) end of the box in each dimension; the
+                # signs: (-1)**(number of lower ends)), written out for 2 to 4
+                # dimensions (a loop over the corners and dimensions costs three
+                # times as much), a loop otherwise
+                if d == 3:
+                    b0 = j[0] + off_lo[k, u, 0] - wlo[0]
+                    b1 = j[1] + off_lo[k, u, 1] - wlo[1]
+                    b2 = j[2] + off_lo[k, u, 2] - wlo[2]
+                    if periodic[0]:
+                        b0 = b0 % counts[0]
+                    if periodic[1]:
+                        b1 = b1 % counts[1]
+                    if periodic[2]:
+                        b2 = b2 % counts[2]
+                    l0 = b0 * sst[0]
+                    h0 = (b0 + ext[k, u, 0]) * sst[0]
+                    l1 = b1 * sst[1]
+                    h1 = (b1 + ext[k, u, 1]) * sst[1]
+                    l2 = b2
+                    h2 = b2 + ext[k, u, 2]
+                    c = (np.int64(sat[h0 + h1 + h2])
+                         - np.int64(sat[h0 + h1 + l2]) - np.int64(sat[h0 + l1 + h2])
+                         + np.int64(sat[h0 + l1 + l2]) - np.int64(sat[l0 + h1 + h2])
+                         + np.int64(sat[l0 + h1 + l2]) + np.int64(sat[l0 + l1 + h2])
+                         - np.int64(sat[l0 + l1 + l2]))
+                elif d == 2:
+                    b0 = j[0] + off_lo[k, u, 0] - wlo[0]
+                    b1 = j[1] + off_lo[k, u, 1] - wlo[1]
+                    if periodic[0]:
+                        b0 = b0 % counts[0]
+                    if periodic[1]:
+                        b1 = b1 % counts[1]
+                    l0 = b0 * sst[0]
+                    h0 = (b0 + ext[k, u, 0]) * sst[0]
+                    l1 = b1
+                    h1 = b1 + ext[k, u, 1]
+                    c = (np.int64(sat[h0 + h1])
+                         - np.int64(sat[h0 + l1]) - np.int64(sat[l0 + h1])
+                         + np.int64(sat[l0 + l1]))
+                elif d == 4:
+                    b0 = j[0] + off_lo[k, u, 0] - wlo[0]
+                    b1 = j[1] + off_lo[k, u, 1] - wlo[1]
+                    b2 = j[2] + off_lo[k, u, 2] - wlo[2]
+                    b3 = j[3] + off_lo[k, u, 3] - wlo[3]
+                    if periodic[0]:
+                        b0 = b0 % counts[0]
+                    if periodic[1]:
+                        b1 = b1 % counts[1]
+                    if periodic[2]:
+                        b2 = b2 % counts[2]
+                    if periodic[3]:
+                        b3 = b3 % counts[3]
+                    l0 = b0 * sst[0]
+                    h0 = (b0 + ext[k, u, 0]) * sst[0]
+                    l1 = b1 * sst[1]
+                    h1 = (b1 + ext[k, u, 1]) * sst[1]
+                    l2 = b2 * sst[2]
+                    h2 = (b2 + ext[k, u, 2]) * sst[2]
+                    l3 = b3
+                    h3 = b3 + ext[k, u, 3]
+                    c = (np.int64(sat[h0 + h1 + h2 + h3])
+                         - np.int64(sat[h0 + h1 + h2 + l3])
+                         - np.int64(sat[h0 + h1 + l2 + h3])
+                         + np.int64(sat[h0 + h1 + l2 + l3])
+                         - np.int64(sat[h0 + l1 + h2 + h3])
+                         + np.int64(sat[h0 + l1 + h2 + l3])
+                         + np.int64(sat[h0 + l1 + l2 + h3])
+                         - np.int64(sat[h0 + l1 + l2 + l3])
+                         - np.int64(sat[l0 + h1 + h2 + h3])
+                         + np.int64(sat[l0 + h1 + h2 + l3])
+                         + np.int64(sat[l0 + h1 + l2 + h3])
+                         - np.int64(sat[l0 + h1 + l2 + l3])
+                         + np.int64(sat[l0 + l1 + h2 + h3])
+                         - np.int64(sat[l0 + l1 + h2 + l3])
+                         - np.int64(sat[l0 + l1 + l2 + h3])
+                         + np.int64(sat[l0 + l1 + l2 + l3]))
+                else:
                     for a in range(d):
-                        if (corner >> a) & 1:
-                            f += (bl[a] + ext[k, u, a]) * sst[a]
-                        else:
-                            f += bl[a] * sst[a]
-                            sign = -sign
-                    c += sign * sat[f]
+                        b = j[a] + off_lo[k, u, a] - wlo[a]
+                        if periodic[a]:
+                            b = b % counts[a]
+                        bl[a] = b
+                    c = 0
+                    for corner in range(1 << d):
+                        f = 0
+                        sign = 1
+                        for a in range(d):
+                            if (corner >> a) & 1:
+                                f += (bl[a] + ext[k, u, a]) * sst[a]
+                            else:
+                                f += bl[a] * sst[a]
+                                sign = -sign
+                        c += sign * sat[f]
                 if c > 0:
                     cnt[p] = c
                     continue
@@ -460,29 +547,32 @@ def repair_box(S, cells, V, reach_lo, reach_hi, reach_tab, sat_limit, prog):
                                     if union:
                                         # the inputs whose box holds the offset y - x
                                         us = reach_tab[kx, wx]
-                                        u = 0
                                     else:
-                                        us = _ONE
-                                        u = ub
+                                        us = _ONE  # (one input: ub)
                                     while us != 0:
-                                        if us & _ONE:
-                                            p = r * nu + u
-                                            c = cnt[p]
-                                            if c > 0:
-                                                c -= 1
-                                                cnt[p] = c
-                                                if c == 0:
-                                                    g = cost2d[ccls_of[x], u]
-                                                    decode(x, cellco, j2)
-                                                    mx = _box_max(j2, kx, u, off_lo, ext, counts,
-                                                                  periodic, strides, V, sc, g,
-                                                                  V[x], True)
-                                                    cand = g + mx
-                                                    if cand < V[x]:
-                                                        V[x] = cand
-                                                        n = heap_add(hv, hx, n, cand, x)
-                                        us >>= _ONE
-                                        u += 1
+                                        if union:
+                                            # the lowest input left (increasing order)
+                                            low = us & (~us + _ONE)
+                                            us ^= low
+                                            u = _LOWBIT[(low * _DEBRUIJN) >> np.uint64(58)]
+                                        else:
+                                            us = np.uint64(0)
+                                            u = ub
+                                        p = r * nu + u
+                                        c = cnt[p]
+                                        if c > 0:
+                                            c -= 1
+                                            cnt[p] = c
+                                            if c == 0:
+                                                g = cost2d[ccls_of[x], u]
+                                                decode(x, cellco, j2)
+                                                mx = _box_max(j2, kx, u, off_lo, ext, counts,
+                                                              periodic, strides, V, sc, g,
+                                                              V[x], True)
+                                                cand = g + mx
+                                                if cand < V[x]:
+                                                    V[x] = cand
+                                                    n = heap_add(hv, hx, n, cand, x)
                             bits >>= _ONE
                             x += 1
                             wx -= 1
