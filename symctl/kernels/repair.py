@@ -256,7 +256,8 @@ def repair_box(S, cells, V, reach_lo, reach_hi, reach_tab, sat_limit, prog):
     # population count per run of each box
     wlo = np.zeros(d, dtype=np.int64)
     sst = np.zeros(d, dtype=np.int64)
-    bl = np.zeros(d, dtype=np.int64)
+    fl = np.zeros(d, dtype=np.int64)  # (a box's corners in the table, per dimension)
+    fh = np.zeros(d, dtype=np.int64)
     if union and M > 0:
         sat = _region_sat(cells, cellco, counts, periodic, reach_lo, reach_hi, sat_limit,
                           wlo, sst)
@@ -290,98 +291,57 @@ def repair_box(S, cells, V, reach_lo, reach_hi, reach_tab, sat_limit, prog):
             if g < gmin[i]:
                 gmin[i] = g
             if use_sat:
-                # inclusion-exclusion over the box's 2**d corners (sat[...] with
-                # the lower (l) or upper (h) end of the box in each dimension; the
-                # signs: (-1)**(number of lower ends)), written out for 2 to 4
-                # dimensions (a loop over the corners and dimensions costs three
-                # times as much), a loop otherwise
+                # inclusion-exclusion over the box's 2**d corners: sat at the
+                # lower (fl) or upper (fh) end of the box in each dimension, with
+                # the sign (-1)**(number of lower ends); written out for 2 to 4
+                # dimensions (a loop over the corners and, in each, over the
+                # dimensions took three times as long), a loop otherwise
+                for a in range(d):
+                    b = j[a] + off_lo[k, u, a] - wlo[a]
+                    if periodic[a]:
+                        b = b % counts[a]
+                    fl[a] = b * sst[a]
+                    fh[a] = (b + ext[k, u, a]) * sst[a]
                 if d == 3:
-                    b0 = j[0] + off_lo[k, u, 0] - wlo[0]
-                    b1 = j[1] + off_lo[k, u, 1] - wlo[1]
-                    b2 = j[2] + off_lo[k, u, 2] - wlo[2]
-                    if periodic[0]:
-                        b0 = b0 % counts[0]
-                    if periodic[1]:
-                        b1 = b1 % counts[1]
-                    if periodic[2]:
-                        b2 = b2 % counts[2]
-                    l0 = b0 * sst[0]
-                    h0 = (b0 + ext[k, u, 0]) * sst[0]
-                    l1 = b1 * sst[1]
-                    h1 = (b1 + ext[k, u, 1]) * sst[1]
-                    l2 = b2
-                    h2 = b2 + ext[k, u, 2]
-                    c = (np.int64(sat[h0 + h1 + h2])
-                         - np.int64(sat[h0 + h1 + l2]) - np.int64(sat[h0 + l1 + h2])
-                         + np.int64(sat[h0 + l1 + l2]) - np.int64(sat[l0 + h1 + h2])
-                         + np.int64(sat[l0 + h1 + l2]) + np.int64(sat[l0 + l1 + h2])
-                         - np.int64(sat[l0 + l1 + l2]))
+                    c = (np.int64(sat[fh[0] + fh[1] + fh[2]])
+                         - np.int64(sat[fh[0] + fh[1] + fl[2]])
+                         - np.int64(sat[fh[0] + fl[1] + fh[2]])
+                         + np.int64(sat[fh[0] + fl[1] + fl[2]])
+                         - np.int64(sat[fl[0] + fh[1] + fh[2]])
+                         + np.int64(sat[fl[0] + fh[1] + fl[2]])
+                         + np.int64(sat[fl[0] + fl[1] + fh[2]])
+                         - np.int64(sat[fl[0] + fl[1] + fl[2]]))
                 elif d == 2:
-                    b0 = j[0] + off_lo[k, u, 0] - wlo[0]
-                    b1 = j[1] + off_lo[k, u, 1] - wlo[1]
-                    if periodic[0]:
-                        b0 = b0 % counts[0]
-                    if periodic[1]:
-                        b1 = b1 % counts[1]
-                    l0 = b0 * sst[0]
-                    h0 = (b0 + ext[k, u, 0]) * sst[0]
-                    l1 = b1
-                    h1 = b1 + ext[k, u, 1]
-                    c = (np.int64(sat[h0 + h1])
-                         - np.int64(sat[h0 + l1]) - np.int64(sat[l0 + h1])
-                         + np.int64(sat[l0 + l1]))
+                    c = (np.int64(sat[fh[0] + fh[1]])
+                         - np.int64(sat[fh[0] + fl[1]]) - np.int64(sat[fl[0] + fh[1]])
+                         + np.int64(sat[fl[0] + fl[1]]))
                 elif d == 4:
-                    b0 = j[0] + off_lo[k, u, 0] - wlo[0]
-                    b1 = j[1] + off_lo[k, u, 1] - wlo[1]
-                    b2 = j[2] + off_lo[k, u, 2] - wlo[2]
-                    b3 = j[3] + off_lo[k, u, 3] - wlo[3]
-                    if periodic[0]:
-                        b0 = b0 % counts[0]
-                    if periodic[1]:
-                        b1 = b1 % counts[1]
-                    if periodic[2]:
-                        b2 = b2 % counts[2]
-                    if periodic[3]:
-                        b3 = b3 % counts[3]
-                    l0 = b0 * sst[0]
-                    h0 = (b0 + ext[k, u, 0]) * sst[0]
-                    l1 = b1 * sst[1]
-                    h1 = (b1 + ext[k, u, 1]) * sst[1]
-                    l2 = b2 * sst[2]
-                    h2 = (b2 + ext[k, u, 2]) * sst[2]
-                    l3 = b3
-                    h3 = b3 + ext[k, u, 3]
-                    c = (np.int64(sat[h0 + h1 + h2 + h3])
-                         - np.int64(sat[h0 + h1 + h2 + l3])
-                         - np.int64(sat[h0 + h1 + l2 + h3])
-                         + np.int64(sat[h0 + h1 + l2 + l3])
-                         - np.int64(sat[h0 + l1 + h2 + h3])
-                         + np.int64(sat[h0 + l1 + h2 + l3])
-                         + np.int64(sat[h0 + l1 + l2 + h3])
-                         - np.int64(sat[h0 + l1 + l2 + l3])
-                         - np.int64(sat[l0 + h1 + h2 + h3])
-                         + np.int64(sat[l0 + h1 + h2 + l3])
-                         + np.int64(sat[l0 + h1 + l2 + h3])
-                         - np.int64(sat[l0 + h1 + l2 + l3])
-                         + np.int64(sat[l0 + l1 + h2 + h3])
-                         - np.int64(sat[l0 + l1 + h2 + l3])
-                         - np.int64(sat[l0 + l1 + l2 + h3])
-                         + np.int64(sat[l0 + l1 + l2 + l3]))
+                    c = (np.int64(sat[fh[0] + fh[1] + fh[2] + fh[3]])
+                         - np.int64(sat[fh[0] + fh[1] + fh[2] + fl[3]])
+                         - np.int64(sat[fh[0] + fh[1] + fl[2] + fh[3]])
+                         + np.int64(sat[fh[0] + fh[1] + fl[2] + fl[3]])
+                         - np.int64(sat[fh[0] + fl[1] + fh[2] + fh[3]])
+                         + np.int64(sat[fh[0] + fl[1] + fh[2] + fl[3]])
+                         + np.int64(sat[fh[0] + fl[1] + fl[2] + fh[3]])
+                         - np.int64(sat[fh[0] + fl[1] + fl[2] + fl[3]])
+                         - np.int64(sat[fl[0] + fh[1] + fh[2] + fh[3]])
+                         + np.int64(sat[fl[0] + fh[1] + fh[2] + fl[3]])
+                         + np.int64(sat[fl[0] + fh[1] + fl[2] + fh[3]])
+                         - np.int64(sat[fl[0] + fh[1] + fl[2] + fl[3]])
+                         + np.int64(sat[fl[0] + fl[1] + fh[2] + fh[3]])
+                         - np.int64(sat[fl[0] + fl[1] + fh[2] + fl[3]])
+                         - np.int64(sat[fl[0] + fl[1] + fl[2] + fh[3]])
+                         + np.int64(sat[fl[0] + fl[1] + fl[2] + fl[3]]))
                 else:
-                    for a in range(d):
-                        b = j[a] + off_lo[k, u, a] - wlo[a]
-                        if periodic[a]:
-                            b = b % counts[a]
-                        bl[a] = b
                     c = 0
                     for corner in range(1 << d):
                         f = 0
                         sign = 1
                         for a in range(d):
                             if (corner >> a) & 1:
-                                f += (bl[a] + ext[k, u, a]) * sst[a]
+                                f += fh[a]
                             else:
-                                f += bl[a] * sst[a]
+                                f += fl[a]
                                 sign = -sign
                         c += sign * sat[f]
                 if c > 0:
