@@ -32,8 +32,9 @@ def rk4(f, x0, u, tau, substeps):
     Parameters
     ----------
     f : callable
-        ``f(x, u) -> (d, M)`` for ``x`` (d, M) and ``u`` (m, M); a spec's
-        ``f`` (``f.at_inputs``) evaluates its input-only definitions once.
+        ``f(x, u) -> (d, M)`` for ``x`` (d, M) and ``u`` (m, M); for a
+        spec's ``f`` (``f.at_inputs``) every part that reads no state is
+        evaluated once for the held ``u``.
     x0 : ndarray (d, M), float64
     u : ndarray (m, M), float64
         Held constant over ``[0, tau]`` (zero-order hold).
@@ -47,7 +48,7 @@ def rk4(f, x0, u, tau, substeps):
     """
     h = tau / substeps
     x = np.array(x0, dtype=np.float64, copy=True)
-    # a spec's f evaluates its input-only definitions once for the held u
+    # a spec's f: every part that reads no state evaluated once for the held u
     at = getattr(f, "at_inputs", None)
     fx = at(u) if at is not None else (lambda x_: f(x_, u))
     with np.errstate(all="ignore"):

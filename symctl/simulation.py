@@ -269,7 +269,7 @@ def simulate(art, spec, x0, steps=300, disturbance="random", seed=None, injectio
         x = X[idx].T.copy()
         uu = u.T
         corner = _disturbance(disturbance, w, x.shape, rng) if disturbance == "worst-corner" else None
-        # u is held over the period: f's input-only definitions once per period
+        # u is held over the period: the parts of f that read no state, once
         at = getattr(spec.f, "at_inputs", None)
         fx = at(uu) if at is not None else (lambda x_, uu=uu: spec.f(x_, uu))
         with np.errstate(all="ignore"):
