@@ -153,11 +153,13 @@ def _where(mask, a, b):
 # -- arithmetic ---------------------------------------------------------------
 
 def _add(a, b):
-    return Interval(_down(a.lo + b.lo), _up(a.hi + b.hi), a.defined & b.defined)
+    with np.errstate(over="ignore"):  # (a sum beyond the doubles: the bound is +-inf)
+        return Interval(_down(a.lo + b.lo), _up(a.hi + b.hi), a.defined & b.defined)
 
 
 def _sub(a, b):
-    return Interval(_down(a.lo - b.hi), _up(a.hi - b.lo), a.defined & b.defined)
+    with np.errstate(over="ignore"):
+        return Interval(_down(a.lo - b.hi), _up(a.hi - b.lo), a.defined & b.defined)
 
 
 def _neg(a):
