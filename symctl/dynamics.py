@@ -3,7 +3,8 @@
 Two quantities make a growth-bound abstraction (SCOTS's "GB" method):
 
 * the nominal successor ``phi(tau; c, u)`` of a cell centre ``c``, by a
-  fixed-step RK4 with ``substeps`` steps (:func:`rk4`);
+  fixed-step RK4 with ``substeps`` steps (:func:`rk4`; the input held, so
+  :func:`at_inputs` evaluates the parts of ``f`` that read no state once);
 * the radius ``r(tau)`` of the reachable box, the solution of the linear
   comparison system ``r' = L(u) r + w``, ``r(0) = r0`` (:func:`growth_radius`).
 
@@ -24,6 +25,14 @@ from __future__ import annotations
 import math
 
 import numpy as np
+
+
+def at_inputs(f, u):
+    """``x -> f(x, u)`` for inputs ``u`` held over many evaluations: a spec's
+    ``f`` (``f.at_inputs``) evaluates every part that reads no state once
+    (the same values bit for bit); call it under ``np.errstate(all="ignore")``."""
+    at = getattr(f, "at_inputs", None)
+    return at(u) if at is not None else (lambda x: f(x, u))
 
 
 def rk4(f, x0, u, tau, substeps):
@@ -48,9 +57,7 @@ def rk4(f, x0, u, tau, substeps):
     """
     h = tau / substeps
     x = np.array(x0, dtype=np.float64, copy=True)
-    # a spec's f: every part that reads no state evaluated once for the held u
-    at = getattr(f, "at_inputs", None)
-    fx = at(u) if at is not None else (lambda x_: f(x_, u))
+    fx = at_inputs(f, u)
     with np.errstate(all="ignore"):
         for _ in range(substeps):
             k1 = fx(x)

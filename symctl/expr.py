@@ -281,6 +281,24 @@ class Expr:
         return f"Expr({self.text!r})"
 
 
+def _closure(fn, parts):
+    """The closure ``env -> fn(children)`` of a node whose children are
+    ``parts``, pairs ``(kind, payload)``: ``("c", value)`` a constant,
+    ``("v", name)`` a variable, ``("f", closure)`` a subexpression.  One-
+    and two-argument nodes read a variable or constant child directly (a
+    closure call less per child: the same values)."""
+    kinds = "".join(k for k, _ in parts)
+    args = [p for _, p in parts]
+    if kinds in _DIRECT:
+        return _DIRECT[kinds](fn, *args)
+    closures = [p if k == "f" else (lambda env, n=p: env[n]) if k == "v" else (lambda env, c=p: c)
+                for k, p in parts]
+    if len(closures) == 3:
+        a, b, c = closures
+        return lambda env: fn(a(env), b(env), c(env))
+    return lambda env: fn(*[g(env) for g in closures])
+
+
 #: Closures of one- and two-argument nodes by the kinds of their children
 #: (``v``: a variable, read from the environment; ``c``: a constant; ``f``: a
 #: closure), each taking ``(fn, *children)``.
@@ -417,19 +435,8 @@ class _Compiler:
             with np.errstate(all="ignore"):
                 val = fn(*[c for _, c, _ in parts])
             return None, float(val), tree
-        # one- and two-argument nodes read a variable or a constant child
-        # directly (a closure call less per child: the same values)
-        kinds = "".join("c" if f is None else "v" if t.op == "var" else "f" for f, _, t in parts)
-        args = [c if f is None else t.name if t.op == "var" else f for f, c, t in parts]
-        if kinds in _DIRECT:
-            return _DIRECT[kinds](fn, *args), None, tree
-        closures = [
-            (f if f is not None else (lambda env, c=c: c)) for f, c, _ in parts
-        ]
-        if len(closures) == 3:
-            a, b, c = closures
-            return (lambda env: fn(a(env), b(env), c(env))), None, tree
-        return (lambda env: fn(*[g(env) for g in closures])), None, tree
+        return _closure(fn, [("c", c) if f is None else ("v", t.name) if t.op == "var"
+                             else ("f", f) for f, c, t in parts]), None, tree
 
     # -- predicates (``where:``) ---------------------------------------------
     def visit_bool(self, node):
@@ -591,15 +598,9 @@ def _stage(node, fixed):
     fn = _TREE_FUNCS.get(op)
     if fn is None:
         fn = FUNCTIONS[op][0]
-    args = [p for _, p in parts]
-    kinds = "".join(k for k, _ in parts)
-    if "v" not in kinds and "f" not in kinds:
-        return "c", fn(*args)
-    if kinds in _DIRECT:
-        return "f", _DIRECT[kinds](fn, *args)
-    closures = [p if k == "f" else (lambda env, n=p: env[n]) if k == "v" else (lambda env, c=p: c)
-                for k, p in parts]
-    return "f", (lambda env: fn(*[g(env) for g in closures]))
+    if all(k == "c" for k, _ in parts):
+        return "c", fn(*[p for _, p in parts])
+    return "f", _closure(fn, parts)
 
 
 def eval_tree(node, env):

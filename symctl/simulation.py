@@ -40,6 +40,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from .dynamics import at_inputs
 from .errors import InputError
 from .insertion import insert, obstacle_cells
 from .sets import contains
@@ -269,9 +270,7 @@ def simulate(art, spec, x0, steps=300, disturbance="random", seed=None, injectio
         x = X[idx].T.copy()
         uu = u.T
         corner = _disturbance(disturbance, w, x.shape, rng) if disturbance == "worst-corner" else None
-        # u is held over the period: the parts of f that read no state, once
-        at = getattr(spec.f, "at_inputs", None)
-        fx = at(uu) if at is not None else (lambda x_, uu=uu: spec.f(x_, uu))
+        fx = at_inputs(spec.f, uu)  # (u is held over the period)
         with np.errstate(all="ignore"):
             for _ in range(n_sub):
                 wk = corner if corner is not None else _disturbance(disturbance, w, x.shape, rng)
