@@ -45,6 +45,7 @@ from .grid import Grid
 from .kernels import codes as KC
 from .kernels.codes import N_STATS as KB_N_STATS
 from .sets import region_mask
+from .solver import packed_cost_classes
 
 
 def _kernels(module):
@@ -558,8 +559,9 @@ def _box_geometry(spec, plan, b):
             lc[:, i] = np.mod(lc[:, i], counts[i])
     lc[:, ~cmask] = 0
     l_cost[(lc * ccstr[None, :]).sum(axis=1)] = cost
-    # per window cell (internal order): cost class and code
-    ccls = _outer_sum([np.arange(wn[i]) * ccstr[i] for i in perm], np.int32)
+    # the window cells' cost classes (internal order), as two small tables,
+    # and per window cell its code
+    ccls = packed_cost_classes(wn, ccstr, dep, trans)
     wg = []
     for i in range(d):
         g = wlo[i] + np.arange(wn[i])

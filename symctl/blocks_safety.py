@@ -125,7 +125,7 @@ def _box_safety_block(spec, plan, b):
     warr = BoxArrays(counts=wn.astype(np.int64), periodic=wper.astype(np.uint8),
                      strides=istr.astype(np.int64), _cls_of=cls_of, cls_coords=g.cls_coords,
                      dep_mask=g.dep_mask.astype(np.uint8), off_lo=g.l_off, ext=g.l_ext,
-                     valid=g.l_valid, ccls_of=np.zeros(Nw, dtype=np.int32),
+                     valid=g.l_valid, cost_stride=np.zeros(len(wn), dtype=np.int64),
                      cost=np.ones((1, nu)), _cellco=cellco)
     allowed = SF._available(warr, (safe & inblock).astype(np.uint8))
     win_ = Window("ode", tuple(int(v) for v in g.wlo), tuple(int(v) for v in wn),

@@ -81,6 +81,39 @@ def grid_index(counts, stride):
     return out.reshape(-1)
 
 
+def packed_cost_classes(counts, cost_stride, dep, trans):
+    """The cost class of every cell of the box solver's internal layout, as
+    the sum of two small tables.
+
+    A cell of the internal layout is ``x = k * T + t``: ``k`` its class (its
+    indices along ``dep``, row-major) and ``t`` its indices along ``trans``
+    (row-major, ``T`` of them).  Its cost class ``sum_i j_i * cost_stride[i]``
+    splits into a part of ``t`` and a part of ``k``:
+
+        ccls(x) = packed[t] + packed[T + k]
+
+    so the kernels need ``T + C`` integers instead of one per cell (on SCOTS's
+    aircraft 24,589 instead of 8.1 million).
+
+    Parameters
+    ----------
+    counts : (d,) int64
+        Cells per dimension.
+    cost_stride : (d,) int64
+    dep, trans : (nd,), (nt,) int64
+        The dimensions the dynamics read and the others, sorted.
+
+    Returns
+    -------
+    ndarray (T + C,), int32
+    """
+    counts = np.asarray(counts, dtype=np.int64)
+    stride = np.asarray(cost_stride, dtype=np.int64)
+    part_t = grid_index(counts[trans], stride[trans])
+    part_k = grid_index(counts[dep], stride[dep])
+    return np.concatenate([part_t, part_k]).astype(np.int32)
+
+
 _I64 = np.zeros(0, dtype=np.int64)
 _I32 = np.zeros(0, dtype=np.int32)
 _U8 = np.zeros(0, dtype=np.uint8)
@@ -105,8 +138,10 @@ class BoxArrays:
     off_lo: np.ndarray
     ext: np.ndarray
     valid: np.ndarray
-    ccls_of: np.ndarray
+    #: (d,) int64: a cell's cost class is ``sum_i j_i * cost_stride[i]``.
+    cost_stride: np.ndarray
     cost: np.ndarray
+    _ccls_of: np.ndarray = None
     _cellco: np.ndarray = None
     _system: tuple = None
     _layout: tuple = None
@@ -125,7 +160,7 @@ class BoxArrays:
                    dep_mask=dep_mask, off_lo=np.ascontiguousarray(ab.off_lo, dtype=np.int32),
                    ext=np.ascontiguousarray(ab.ext, dtype=np.int32),
                    valid=np.ascontiguousarray(ab.valid, dtype=np.uint8),
-                   ccls_of=grid_index(g.counts, ab.cost_stride),
+                   cost_stride=np.asarray(ab.cost_stride, dtype=np.int64),
                    cost=np.ascontiguousarray(ab.cost, dtype=np.float64))
 
     @property
@@ -138,6 +173,20 @@ class BoxArrays:
             stride = subgrid_strides(self.counts, np.flatnonzero(self.dep_mask).tolist())
             self._cls_of = grid_index(self.counts, stride)
         return self._cls_of
+
+    @property
+    def ccls_of(self):
+        """(N,) int32: every cell's cost class (built on first use: the
+        synthesis solver reads :meth:`cost_classes_internal` instead)."""
+        if self._ccls_of is None:
+            self._ccls_of = grid_index(self.counts, self.cost_stride)
+        return self._ccls_of
+
+    def cost_classes_internal(self):
+        """The cost classes of the cells in the box solver's internal layout,
+        in two parts: (T + C,) int32 (:func:`packed_cost_classes`)."""
+        dep, trans = self.layout()[:2]
+        return packed_cost_classes(self.counts, self.cost_stride, dep, trans)
 
     @property
     def cellco(self):
@@ -358,7 +407,7 @@ def solve(arr, target, obstacle, progress=None, engine="auto"):
         state[tgt] = 2
         state_i = arr.to_internal(state)
         del state, free  # (only the internal-order copy is read by the kernel)
-        ccls_i = arr.to_internal(arr.ccls_of)
+        ccls_i = arr.cost_classes_internal()
         Vi = np.empty(N)
         cnt = np.empty(N * vol.shape[1], dtype=_counter_dtype(int(vol.max(initial=0))))
         _run(lambda: dijkstra_box(arr.counts, arr.periodic, dep, trans, off_n, ext_n, vol,
@@ -460,7 +509,7 @@ def canonical_inputs(arr, V, target, obstacle):
         dep, trans, off_n, ext_n, vol = arr.layout()[:5]
         inp_i = np.empty(N, dtype=np.int32)
         bad = KS.canonical_box(arr.counts, arr.periodic, dep, trans, off_n, ext_n, vol,
-                               arr.cls_coords, arr.to_internal(arr.ccls_of), arr.cost,
+                               arr.cls_coords, arr.cost_classes_internal(), arr.cost,
                                arr.to_internal(V), arr.to_internal(state), inp_i)
         inp = arr.from_internal(inp_i)
     else:

@@ -300,6 +300,18 @@ def test_late_halo_values_are_exercised():
     assert rep.rounds > 5
 
 
+def test_late_path_reads_costs_of_every_dimension():
+    # the racing blocks above, with a running cost of a dimension the dynamics
+    # read (x3: the cell's class) and of one they do not (x1): the late path
+    # evaluates pairs of both kinds of cost class (it fails with either part
+    # of the packed cost-class table left out)
+    with open("specs/tiny/demo.yaml") as f:
+        text = f.read()
+    spec = load_spec(text + "cost: 1 + 0.1 * x1 + 0.05 * abs(x3)\n")
+    rep = check_against_inprocess(spec, 4, schedule={"budget": 200, "wait": "none"})
+    assert rep.work["late_halo_pops"] > 0 and rep.work["late_pops"] > rep.work["late_halo_pops"]
+
+
 def test_waiting_blocks_receive_halo_values_in_order():
     # a pipeline along x1 (every block waits for the lower ones): what a block
     # receives it has not passed yet, so its halo values arrive in order

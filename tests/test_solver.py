@@ -530,3 +530,31 @@ def test_init_counters_equal_the_definition(seed, nt, dtype):
         ok = np.ones((C, 1, nu), dtype=bool)
     want = np.where(ok, vol[:, None, :], 0).astype(dtype).reshape(-1)
     assert np.array_equal(cnt, want)
+
+
+@pytest.mark.property
+@given(st.lists(st.integers(1, 5), min_size=1, max_size=4), st.data())
+def test_packed_cost_classes_sum_to_every_cells_cost_class(counts, data):
+    # the box solver reads a cell's cost class as packed[t] + packed[T + k]
+    # (x = k * T + t in its internal layout); the definition: the class of the
+    # cell's grid indices, sum_i j_i * stride_i, moved to the internal order
+    from symctl.solver import grid_index, packed_cost_classes
+
+    d = len(counts)
+    counts = np.array(counts, dtype=np.int64)
+    dep_mask = np.array(data.draw(st.lists(st.booleans(), min_size=d, max_size=d)))
+    cdims = [i for i in range(d) if data.draw(st.booleans())]
+    stride = np.zeros(d, dtype=np.int64)
+    s = 1
+    for i in reversed(cdims):
+        stride[i] = s
+        s *= counts[i]
+    dep, trans = np.flatnonzero(dep_mask), np.flatnonzero(~dep_mask)
+    packed = packed_cost_classes(counts, stride, dep, trans)
+    T = int(np.prod(counts[trans]))
+    C = int(np.prod(counts[dep]))
+    assert packed.shape == (T + C,) and packed.dtype == np.int32
+    internal = grid_index(counts, stride).reshape(tuple(counts)).transpose(
+        np.concatenate([dep, trans])).reshape(-1)
+    x = np.arange(C * T)
+    np.testing.assert_array_equal(packed[x % T] + packed[T + x // T], internal)

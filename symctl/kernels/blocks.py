@@ -215,7 +215,7 @@ def _late(y, v, first, M, nu, T, nt, trans, tcount, tper, ts, tof, tex, inv_ptr,
                                 cnt[p] = cv
                             if cv != 0:
                                 continue
-                    cc = ccls[x]
+                    cc = ccls[x - blk] + ccls[T + k]
                     g = cost[cc, u]
                     vx = V[x]
                     if not (g + v < vx):

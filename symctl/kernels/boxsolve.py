@@ -212,7 +212,7 @@ def _expand(y, m, v, nu, T, nt, tcount, tper, ts, tof, tex, inv_ptr, inv_k, ccls
                                 cnt[p] = cv
                                 if cv == 0:
                                     # the pair's last successor: its value is g + v
-                                    cc = ccls[x]
+                                    cc = ccls[x - blk] + ccls[T + k]
                                     cand = cost[cc, u] + v
                                     if cand < V[x]:
                                         V[x] = cand
@@ -425,8 +425,9 @@ def dijkstra_box(counts, periodic, dep, trans, off_n, ext_n, vol, inv_ptr, inv_k
     inv_ptr : (n_class * nu + 1,) int64
     inv_k : (n_entries,) int32
         The factored inverse (:func:`symctl.kernels.inverse.build_inverse`).
-    ccls : (N,) int32
-        Cost class of every cell.
+    ccls : (T + C,) int32
+        Cost classes in two parts: cell ``x = k * T + t`` has the cost class
+        ``ccls[t] + ccls[T + k]`` (:func:`symctl.solver.packed_cost_classes`).
     cost : (n_cost_class, nu) float64, > 0
     state : (N,) uint8
         0 obstacle, 1 to solve, 2 target.
@@ -534,7 +535,8 @@ def canonical_box(counts, periodic, dep, trans, off_n, ext_n, vol, cls_coords, c
 
     over the available pairs, for every cell with a finite value that is not
     a target (``state`` 2: ``inp = -2``; infinite value: ``inp = -1``).
-    Arrays over cells in the internal layout (see :func:`dijkstra_box`).
+    Arrays over cells in the internal layout, ``ccls`` the cost classes in
+    two parts (see :func:`dijkstra_box`).
 
     Returns
     -------
@@ -583,7 +585,7 @@ def canonical_box(counts, periodic, dep, trans, off_n, ext_n, vol, cls_coords, c
             inp[x] = -1
             continue
         k = x // T
-        cc = ccls[x]
+        cc = ccls[x - k * T] + ccls[T + k]
         found = -1
         for u in range(nu):
             if vol[k, u] == 0:
