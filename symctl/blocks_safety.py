@@ -103,7 +103,7 @@ def _box_safety_block(spec, plan, b):
 
     g = _box_geometry(spec, plan, b)
     d, wn, wper, perm, istr = g.d, g.wn, g.wper, g.perm, g.istr
-    Nw, nu = int(g.Nw), int(g.nu)
+    nu = int(g.nu)
     safe_raw = g.internal(region_mask(g.grid, spec.safe, True, margin=g.z, index=g.wg))
     safe = safe_raw & ~g.obs
     # window indices per cell, in the internal order of the window (row-major
