@@ -976,33 +976,78 @@ def finish_block(st):
     return st
 
 
-def own_cells(st):
-    """The block's own cells in increasing global id: ``(gid, loc)``, the
-    global row-major ids (N_b,) int64, sorted, and the window indices
-    (N_b,) int64 of the same cells; computed once (by broadcasting over the
-    block's box: a block is a box of the global grid, so its cells in
-    row-major order have increasing global ids)."""
-    if getattr(st, "_own", None) is None:
+def _box_count_below(a, lo, hi, counts):
+    """How many cells of the box ``lo <= j < hi`` of a row-major grid with
+    ``counts`` have a global id below ``a`` (``0 <= a <= N``)."""
+    d = len(counts)
+    ext = [int(h) - int(l) for l, h in zip(lo, hi)]
+    rest = int(np.prod(ext))
+    if a >= int(np.prod(counts)):
+        return rest
+    c = np.unravel_index(int(a), tuple(int(n) for n in counts))
+    total = 0
+    for i in range(d):
+        rest //= ext[i]
+        if c[i] < lo[i]:
+            return total
+        if c[i] >= hi[i]:
+            return total + ext[i] * rest
+        total += (int(c[i]) - int(lo[i])) * rest
+    return total
+
+
+def own_range(st, a, z, chunk=1 << 16):
+    """The block's own cells among the global ids ``a <= id < z``, in
+    increasing id, in runs of at most ``chunk`` cells: yields ``(k, pos,
+    loc)``, the run's offset among the range's cells of the block, their ids
+    minus ``a`` (K,) int32 and their window indices (K,) int64.
+
+    A block is a box of the global grid, so its cells in row-major order
+    have increasing ids: the range is a run ``i0 <= k < i1`` of the block's
+    own row-major order (:func:`_box_count_below`), unravelled over the
+    block's box alone, a run at a time; work in proportion to the block's
+    cells in the range, memory to ``chunk`` (no per-cell table of the whole
+    block is kept)."""
+    w = st.window
+    if st.kind == "finite":
+        lo, hi = w.lo[0], w.hi[0]
+        i0, i1 = max(a, lo) - lo, max(min(z, hi), max(a, lo)) - lo
+    else:
+        counts, per = st.plan.counts, st.plan.periodic
+        d = len(counts)
+        i0 = _box_count_below(a, w.lo, w.hi, counts)
+        i1 = _box_count_below(z, w.lo, w.hi, counts)
+        shape = tuple(int(h - l) for l, h in zip(w.lo, w.hi))
+        gtab, ltab = [], []
+        gstr = 1
+        for i in range(d - 1, -1, -1):
+            g = np.arange(w.lo[i], w.hi[i], dtype=np.int64)
+            gtab.append(g * gstr)
+            ltab.append(w.dim_index(i, g, counts[i], per[i]) * w.istr[i])
+            gstr *= int(counts[i])
+        gtab, ltab = gtab[::-1], ltab[::-1]
+    for k0 in range(i0, i1, chunk):
+        k1 = min(k0 + chunk, i1)
         if st.kind == "finite":
-            lo, hi = st.window.lo[0], st.window.hi[0]
-            loc = np.arange(hi - lo, dtype=np.int64)
-            st._own = (loc + lo, loc)
-        else:
-            w, counts, per = st.window, st.plan.counts, st.plan.periodic
-            d = len(counts)
-            shape = tuple(int(h - l) for l, h in zip(w.lo, w.hi))
-            gid = np.zeros(shape, dtype=np.int64)
-            loc = np.zeros(shape, dtype=np.int64)
-            gstr = 1
-            for i in range(d - 1, -1, -1):
-                sh = [1] * d
-                sh[i] = shape[i]
-                j = np.arange(w.lo[i], w.hi[i], dtype=np.int64)
-                gid += (j * gstr).reshape(sh)
-                loc += (w.dim_index(i, j, counts[i], per[i]) * w.istr[i]).reshape(sh)
-                gstr *= int(counts[i])
-            st._own = (gid.reshape(-1), loc.reshape(-1))
-    return st._own
+            loc = np.arange(k0, k1, dtype=np.int64)
+            yield k0 - i0, (loc + (lo - a)).astype(np.int32), loc
+            continue
+        j = np.unravel_index(np.arange(k0, k1, dtype=np.int64), shape)
+        gid = gtab[0][j[0]]
+        loc = ltab[0][j[0]]
+        for i in range(1, d):
+            gid += gtab[i][j[i]]
+            loc += ltab[i][j[i]]
+        yield k0 - i0, (gid - a).astype(np.int32), loc
+
+
+def own_count(st, a, z):
+    """How many of the block's own cells have a global id ``a <= id < z``."""
+    w = st.window
+    if st.kind == "finite":
+        return max(0, min(z, w.hi[0]) - max(a, w.lo[0]))
+    counts = st.plan.counts
+    return _box_count_below(z, w.lo, w.hi, counts) - _box_count_below(a, w.lo, w.hi, counts)
 
 
 def block_piece(st, a, z):
@@ -1010,12 +1055,20 @@ def block_piece(st, a, z):
     relative to ``a`` (int32), value, input, target, obstacle); work and
     data in proportion to the block's cells in the range."""
     finish_block(st)
-    gid, loc = own_cells(st)
-    i0, i1 = np.searchsorted(gid, (a, z))
-    cells = loc[i0:i1]
-    code = st.st[cells]
-    return ((gid[i0:i1] - a).astype(np.int32), st.V[cells], st.inp[cells], st.raw_target[cells],
-            code == KC.OBSTACLE)
+    K = own_count(st, a, z)
+    pos = np.empty(K, dtype=np.int32)
+    V = np.empty(K)
+    inp = np.empty(K, dtype=np.int32)
+    tgt = np.empty(K, dtype=bool)
+    obs = np.empty(K, dtype=bool)
+    for k, p, cells in own_range(st, a, z):
+        s = slice(k, k + p.shape[0])
+        pos[s] = p
+        V[s] = st.V[cells]
+        inp[s] = st.inp[cells]
+        tgt[s] = st.raw_target[cells]
+        obs[s] = st.st[cells] == KC.OBSTACLE
+    return pos, V, inp, tgt, obs
 
 
 def class_piece(st, which, a, z):

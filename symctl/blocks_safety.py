@@ -36,8 +36,8 @@ import time
 
 import numpy as np
 
-from .blocks import (RoundReport, Window, _csr_window, _spec, block_transitions,
-                     own_cells, send_pairs, start_blocks)
+from .blocks import (RoundReport, Window, _csr_window, _spec, block_transitions, own_count,
+                     own_range, send_pairs, start_blocks)
 from .sets import region_mask
 
 _I32 = np.zeros(0, dtype=np.int32)
@@ -255,12 +255,20 @@ def block_piece(st, a, z):
     """The block's results on the global cells ``a <= id < z``: (positions
     relative to ``a`` (int32), allowed (K, nu) bool, safe (K,) bool,
     obstacle (K,) bool); work in proportion to the block's cells there
-    (:func:`symctl.blocks.own_cells`)."""
-    gid, loc = own_cells(st)
-    i0, i1 = np.searchsorted(gid, (a, z))
-    cells = loc[i0:i1]
-    allowed = st.allowed.reshape(-1, st.nu)[cells].astype(bool)
-    return (gid[i0:i1] - a).astype(np.int32), allowed, st.safe_raw[cells], st.obstacle[cells]
+    (:func:`symctl.blocks.own_range`)."""
+    K = own_count(st, a, z)
+    pos = np.empty(K, dtype=np.int32)
+    allowed = np.empty((K, st.nu), dtype=bool)
+    safe = np.empty(K, dtype=bool)
+    obs = np.empty(K, dtype=bool)
+    al = st.allowed.reshape(-1, st.nu)
+    for k, p, cells in own_range(st, a, z):
+        s = slice(k, k + p.shape[0])
+        pos[s] = p
+        allowed[s] = al[cells]
+        safe[s] = st.safe_raw[cells]
+        obs[s] = st.obstacle[cells]
+    return pos, allowed, safe, obs
 
 
 # ------------------------------------------------------------------ the loop
