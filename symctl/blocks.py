@@ -996,8 +996,8 @@ def _box_count_below(a, lo, hi, counts):
     return total
 
 
-def own_range(st, a, z, chunk=1 << 16):
-    """The block's own cells among the global ids ``a <= id < z``, in
+def own_range(window, plan, a, z, chunk=1 << 16):
+    """A block's own cells among the global ids ``a <= id < z``, in
     increasing id, in runs of at most ``chunk`` cells: yields ``(k, pos,
     loc)``, the run's offset among the range's cells of the block, their ids
     minus ``a`` (K,) int32 and their window indices (K,) int64.
@@ -1005,70 +1005,130 @@ def own_range(st, a, z, chunk=1 << 16):
     A block is a box of the global grid, so its cells in row-major order
     have increasing ids: the range is a run ``i0 <= k < i1`` of the block's
     own row-major order (:func:`_box_count_below`), unravelled over the
-    block's box alone, a run at a time; work in proportion to the block's
-    cells in the range, memory to ``chunk`` (no per-cell table of the whole
-    block is kept)."""
-    w = st.window
-    if st.kind == "finite":
+    block's box alone, whole rows of its last dimension at a time; work in
+    proportion to the block's cells in the range, memory to ``chunk`` (no
+    per-cell table of the whole block is kept).  Needs only the block's :class:`Window` and the plan, so
+    the client computes the positions and a block the window indices of the
+    same cells, in the same order."""
+    w = window
+    if w.kind == "finite":
         lo, hi = w.lo[0], w.hi[0]
         i0, i1 = max(a, lo) - lo, max(min(z, hi), max(a, lo)) - lo
-    else:
-        counts, per = st.plan.counts, st.plan.periodic
-        d = len(counts)
-        i0 = _box_count_below(a, w.lo, w.hi, counts)
-        i1 = _box_count_below(z, w.lo, w.hi, counts)
-        shape = tuple(int(h - l) for l, h in zip(w.lo, w.hi))
-        gtab, ltab = [], []
-        gstr = 1
-        for i in range(d - 1, -1, -1):
-            g = np.arange(w.lo[i], w.hi[i], dtype=np.int64)
-            gtab.append(g * gstr)
-            ltab.append(w.dim_index(i, g, counts[i], per[i]) * w.istr[i])
-            gstr *= int(counts[i])
-        gtab, ltab = gtab[::-1], ltab[::-1]
-    for k0 in range(i0, i1, chunk):
-        k1 = min(k0 + chunk, i1)
-        if st.kind == "finite":
-            loc = np.arange(k0, k1, dtype=np.int64)
+        for k0 in range(i0, i1, chunk):
+            loc = np.arange(k0, min(k0 + chunk, i1), dtype=np.int64)
             yield k0 - i0, (loc + (lo - a)).astype(np.int32), loc
-            continue
-        j = np.unravel_index(np.arange(k0, k1, dtype=np.int64), shape)
-        gid = gtab[0][j[0]]
-        loc = ltab[0][j[0]]
-        for i in range(1, d):
-            gid += gtab[i][j[i]]
-            loc += ltab[i][j[i]]
-        yield k0 - i0, (gid - a).astype(np.int32), loc
+        return
+    counts, per = plan.counts, plan.periodic
+    d = len(counts)
+    i0 = _box_count_below(a, w.lo, w.hi, counts)
+    i1 = _box_count_below(z, w.lo, w.hi, counts)
+    shape = tuple(int(h - l) for l, h in zip(w.lo, w.hi))
+    gtab, ltab = [], []  # per dimension: the ids' and window indices' parts
+    gstr = 1
+    for i in range(d - 1, -1, -1):
+        g = np.arange(w.lo[i], w.hi[i], dtype=np.int64)
+        gtab.append(g * gstr)
+        ltab.append(w.dim_index(i, g, counts[i], per[i]) * w.istr[i])
+        gstr *= int(counts[i])
+    gtab, ltab = gtab[::-1], ltab[::-1]
+    # rows of the block's box along its last dimension: a row's ids and
+    # window indices are the row's first plus those of the last dimension
+    e = shape[-1]
+    outer = shape[:-1]
+    per_chunk = max(1, chunk // e)
+    r_end = -(-i1 // e)
+    for r0 in range(i0 // e, r_end, per_chunk):
+        r1 = min(r0 + per_chunk, r_end)
+        jr = np.unravel_index(np.arange(r0, r1, dtype=np.int64), outer) if outer else ()
+        g0 = np.zeros(r1 - r0, dtype=np.int64)
+        l0 = np.zeros(r1 - r0, dtype=np.int64)
+        for i in range(d - 1):
+            g0 += gtab[i][jr[i]]
+            l0 += ltab[i][jr[i]]
+        gid = (g0[:, None] + gtab[-1][None, :]).reshape(-1)
+        loc = (l0[:, None] + ltab[-1][None, :]).reshape(-1)
+        k0, k1 = max(i0, r0 * e), min(i1, r1 * e)
+        s = slice(k0 - r0 * e, k1 - r0 * e)
+        yield k0 - i0, (gid[s] - a).astype(np.int32), loc[s]
 
 
-def own_count(st, a, z):
-    """How many of the block's own cells have a global id ``a <= id < z``."""
-    w = st.window
-    if st.kind == "finite":
+def own_count(window, plan, a, z):
+    """How many of a block's own cells have a global id ``a <= id < z``."""
+    w = window
+    if w.kind == "finite":
         return max(0, min(z, w.hi[0]) - max(a, w.lo[0]))
-    counts = st.plan.counts
-    return _box_count_below(z, w.lo, w.hi, counts) - _box_count_below(a, w.lo, w.hi, counts)
+    return (_box_count_below(z, w.lo, w.hi, plan.counts)
+            - _box_count_below(a, w.lo, w.hi, plan.counts))
+
+
+def own_positions(window, plan, a, z):
+    """The positions relative to ``a`` of a block's own cells among the
+    global ids ``a <= id < z``, in increasing id: (K,) int32."""
+    pos = np.empty(own_count(window, plan, a, z), dtype=np.int32)
+    for k, p, _ in own_range(window, plan, a, z):
+        pos[k:k + p.shape[0]] = p
+    return pos
+
+
+def block_window(st):
+    """The block's :class:`Window` (small)."""
+    return st.window
+
+
+def _input_wire_type(nu):
+    """The smallest signed integer type that holds the inputs ``-2 .. nu - 1``."""
+    for dt in (np.int8, np.int16):
+        if nu - 1 <= np.iinfo(dt).max:
+            return dt
+    return np.int32
 
 
 def block_piece(st, a, z):
-    """The block's results on the global cells ``a <= id < z``: (positions
-    relative to ``a`` (int32), value, input, target, obstacle); work and
-    data in proportion to the block's cells in the range."""
+    """The block's results on the global cells ``a <= id < z``, in increasing
+    id, packed for the trip to the client (:func:`unpack_piece`; the client
+    knows which cells they are, :func:`own_positions`): ``(K, finite,
+    values, inputs, target, obstacle)``: the number of cells, a bitmap of
+    those with a finite value (``np.packbits``), their values (float64) and
+    inputs (the smallest type that holds them) in the same order, and
+    bitmaps of the target and obstacle cells.  A cell with an infinite value
+    has the input ``-1`` (:func:`symctl.solver.canonical_inputs`), so
+    neither travels: SCOTS's aircraft sends 2.6 bytes per cell instead of
+    18.  Work in proportion to the block's cells in the range."""
     finish_block(st)
-    K = own_count(st, a, z)
-    pos = np.empty(K, dtype=np.int32)
-    V = np.empty(K)
-    inp = np.empty(K, dtype=np.int32)
+    K = own_count(st.window, st.plan, a, z)
+    fin = np.empty(K, dtype=bool)
     tgt = np.empty(K, dtype=bool)
     obs = np.empty(K, dtype=bool)
-    for k, p, cells in own_range(st, a, z):
+    vals, inps = [], []
+    wt = _input_wire_type(int(st.S[0]) if st.kind == "ode" else int(st.C[0]))
+    for k, p, cells in own_range(st.window, st.plan, a, z):
         s = slice(k, k + p.shape[0])
-        pos[s] = p
-        V[s] = st.V[cells]
-        inp[s] = st.inp[cells]
+        v = st.V[cells]
+        f = v < np.inf
+        i = st.inp[cells]
+        if (i[~f] != -1).any():  # pragma: no cover - canonical_box sets -1 there
+            raise RuntimeError(f"block {st.b}: a cell with an infinite value has an input")
+        fin[s] = f
+        vals.append(v[f])
+        inps.append(i[f].astype(wt))
         tgt[s] = st.raw_target[cells]
         obs[s] = st.st[cells] == KC.OBSTACLE
-    return pos, V, inp, tgt, obs
+    cat = (lambda xs, dt: np.concatenate(xs) if xs else np.zeros(0, dtype=dt))
+    return (K, np.packbits(fin), cat(vals, np.float64), cat(inps, wt), np.packbits(tgt),
+            np.packbits(obs))
+
+
+def unpack_piece(packed):
+    """The arrays of a :func:`block_piece`: (value (K,) float64, input (K,)
+    int32, target (K,) bool, obstacle (K,) bool)."""
+    K, fin, vals, inps, tgt, obs = packed
+    fin = np.unpackbits(fin, count=K).astype(bool)
+    V = np.full(K, np.inf)
+    V[fin] = vals
+    inp = np.full(K, -1, dtype=np.int32)
+    inp[fin] = inps
+    return (V, inp, np.unpackbits(tgt, count=K).astype(bool),
+            np.unpackbits(obs, count=K).astype(bool))
 
 
 def class_piece(st, which, a, z):
@@ -1511,6 +1571,8 @@ def write_blocks(path, spec, plan, sts, ex, meta=None, progress=None, infos=None
         summ["allowed_pairs"] += int(al.sum())
 
     ids = [plan.id_range(b) for b in range(B)]
+    windows = ([i["window"] for i in infos] if infos else
+               ex.gather([ex.submit(block_window, s) for s in sts]))
 
     def blocks_in(a, z):
         """The blocks with cells in ``[a, z)`` (each piece asks only those)."""
@@ -1531,9 +1593,13 @@ def write_blocks(path, spec, plan, sts, ex, meta=None, progress=None, infos=None
             inp = np.full(z - a, -1, dtype=np.int32)
             tgt = np.zeros(z - a, dtype=bool)
             obs = np.zeros(z - a, dtype=bool)
-            for pos, v, i, tg, ob in ex.gather([ex.submit(block_piece, sts[b], a, z)
-                                                 for b in blocks_in(a, z)]):
-                V[pos], inp[pos], tgt[pos], obs[pos] = v, i, tg, ob
+            bs = blocks_in(a, z)
+            for b, packed in zip(bs, ex.gather([ex.submit(block_piece, sts[b], a, z)
+                                                for b in bs])):
+                pos = own_positions(windows[b], plan, a, z)
+                if pos.size and int(pos[-1]) - int(pos[0]) + 1 == pos.size:
+                    pos = slice(int(pos[0]), int(pos[-1]) + 1)  # (increasing: a run)
+                V[pos], inp[pos], tgt[pos], obs[pos] = unpack_piece(packed)
             f["controller/value"][a:z] = V
             f["controller/input"][a:z] = inp.astype(f["controller/input"].dtype)
             f["sets/target"][a:z] = tgt.astype(np.uint8)
@@ -1562,7 +1628,11 @@ def write_blocks(path, spec, plan, sts, ex, meta=None, progress=None, infos=None
                         raise RuntimeError(f"class table {nm}: rows {a}..{z} not all owned")
                     ds[a:z] = buf
 
+    # every block computes its inputs now, beside the others (each piece asks
+    # only the blocks it holds cells of, one piece after the other)
+    finishing = [] if safety else [ex.submit(finish_block, st) for st in sts]
     save_blockwise(path, art, fill)
+    del finishing
     return summ
 
 
@@ -1582,8 +1652,10 @@ def gather_controller(plan, sts, ex, n_cells=None):
     tgt = np.zeros(N, dtype=bool)
     obs = np.zeros(N, dtype=bool)
     for s in sts:
-        pos, v, i, t, o = ex.gather([ex.submit(block_piece, s, 0, N)])[0]
-        V[pos], inp[pos], tgt[pos], obs[pos] = v, i, t, o
+        packed, window = ex.gather([ex.submit(block_piece, s, 0, N),
+                                    ex.submit(block_window, s)])
+        pos = own_positions(window, plan, 0, N)
+        V[pos], inp[pos], tgt[pos], obs[pos] = unpack_piece(packed)
     return V, inp, tgt, obs
 
 

@@ -256,13 +256,13 @@ def block_piece(st, a, z):
     relative to ``a`` (int32), allowed (K, nu) bool, safe (K,) bool,
     obstacle (K,) bool); work in proportion to the block's cells there
     (:func:`symctl.blocks.own_range`)."""
-    K = own_count(st, a, z)
+    K = own_count(st.window, st.plan, a, z)
     pos = np.empty(K, dtype=np.int32)
     allowed = np.empty((K, st.nu), dtype=bool)
     safe = np.empty(K, dtype=bool)
     obs = np.empty(K, dtype=bool)
     al = st.allowed.reshape(-1, st.nu)
-    for k, p, cells in own_range(st, a, z):
+    for k, p, cells in own_range(st.window, st.plan, a, z):
         s = slice(k, k + p.shape[0])
         pos[s] = p
         allowed[s] = al[cells]

@@ -155,7 +155,8 @@ def test_block_pieces_of_any_range_equal_inprocess(case, data):
     z = data.draw(st.integers(a, N))
     seen = np.zeros(z - a, dtype=int)
     for b, s in enumerate(sts):
-        pos, v, i, tg, ob = ex.gather([ex.submit(BL.block_piece, s, a, z)])[0]
+        v, i, tg, ob = BL.unpack_piece(ex.gather([ex.submit(BL.block_piece, s, a, z)])[0])
+        pos = BL.own_positions(ex.gather([ex.submit(BL.block_window, s)])[0], plan, a, z)
         lo, hi = plan.block_range(b)
         gco = np.array(np.unravel_index(np.arange(a, z), plan.counts))
         mine = np.all((gco >= lo[:, None]) & (gco < hi[:, None]), axis=0)
