@@ -80,11 +80,21 @@ MARGIN = 1e-10
 
 
 #: (class, input) pairs per batch of :func:`class_boxes`: small enough that
-#: the batch's float64 temporaries (RK4 stages, the growth radius) stay in
-#: the cache (SCOTS's aircraft: 1.31 s at 2**18, 0.91 s at 2**15, 0.83 s at
-#: 2**13, 1.07 s at 2**11); the boxes do not depend on it (every class is
-#: computed elementwise on its own).
-CHUNK = 1 << 15
+#: the batch's float64 temporaries (RK4 stages) stay in the cache and below
+#: glibc's initial mmap threshold (128 KiB: a state component of 4,096
+#: pairs is 32 KiB, the stages' (d, n) arrays 96-128 KiB).  A Dask worker
+#: runs with ``MALLOC_TRIM_THRESHOLD_`` set, which fixes that threshold: a
+#: larger temporary is then a fresh mmap that page-faults on first touch,
+#: and a block's set-up ran 2x slower there (SCOTS's aircraft's abstraction
+#: with that variable set, fastest of 3: 1.65 s at 2**15, 1.25 s at 2**13,
+#: 0.67 s at 2**12; without it 0.64, 0.58 and 0.61 s; the 4-D vehicle 0.48,
+#: 0.46, 0.22 s with and 0.22, 0.20, 0.20 s without).  The boxes do not
+#: depend on it (every class is computed elementwise on its own).
+CHUNK = 1 << 12
+#: The same with ``growth_bound: auto-per-class``, whose interval bounds
+#: cost more numpy calls per batch (SCOTS's aircraft: 4.93 s at 2**15, 5.32
+#: s at 2**12).
+CHUNK_PER_CLASS = 1 << 15
 
 
 def subgrid_strides(counts, dims):
@@ -342,7 +352,7 @@ def _initial_radius(grid, z):
     return grid.width / 2 + MARGIN * grid.width + z
 
 
-def class_boxes(spec, grid, U, radius, coords, progress=None, chunk=CHUNK):
+def class_boxes(spec, grid, U, radius, coords, progress=None, chunk=None):
     """Successor boxes of the classes with the given cell coordinates.
 
     Every class is computed on its own (elementwise numpy, and the growth
@@ -363,6 +373,9 @@ def class_boxes(spec, grid, U, radius, coords, progress=None, chunk=CHUNK):
         dimensions ``f`` does not read).
     progress : callable, optional
         ``progress(done, total)`` over the (class, input) pairs.
+    chunk : int, optional
+        (Class, input) pairs integrated at once (default :data:`CHUNK`, or
+        :data:`CHUNK_PER_CLASS` with ``growth_bound: auto-per-class``).
 
     Returns
     -------
@@ -388,6 +401,8 @@ def class_boxes(spec, grid, U, radius, coords, progress=None, chunk=CHUNK):
         r_cls = np.where(dep_mask, r0, np.inf)
         w = np.asarray(spec.disturbance, dtype=np.float64)
         radius = np.zeros((nu, d))
+    if chunk is None:
+        chunk = CHUNK_PER_CLASS if per_class else CHUNK
     total = n_class * nu
     off_lo = np.empty((n_class, nu, d), dtype=np.int32)
     ext = np.empty((n_class, nu, d), dtype=np.int32)
@@ -508,7 +523,7 @@ def _affine_apply(P, c, dx):
     return out
 
 
-def build_abstraction(spec, progress=None, chunk=CHUNK):
+def build_abstraction(spec, progress=None, chunk=None):
     """Compute the growth-bound abstraction of an :class:`~symctl.spec.OdeSpec`.
 
     Parameters
@@ -516,8 +531,9 @@ def build_abstraction(spec, progress=None, chunk=CHUNK):
     spec : OdeSpec
     progress : callable, optional
         ``progress(done, total)`` called while integrating.
-    chunk : int
-        Number of (class, input) pairs integrated at once.
+    chunk : int, optional
+        Number of (class, input) pairs integrated at once
+        (:func:`class_boxes`).
 
     Returns
     -------
