@@ -1294,7 +1294,9 @@ def simulate(controller, x0=None, *, runs=None, steps=300, disturbance="random",
         With ``runs``: simulate in batches of this many runs, each with its
         own random stream (seeds ``seed``, ``seed + 1``, ...; the result
         depends on the batch size, not on where the batches run); default
-        250 on a cluster, one batch otherwise.
+        on a cluster :func:`symctl.simulation.default_batch_size` (about 64
+        batches of 250 to 5,000 runs, by ``runs`` alone), one batch
+        otherwise.
     workers, scheduler, client : optional
         With ``runs``: run the batches on a Dask cluster (``--workers N``, a
         local cluster of N processes; ``--scheduler ADDRESS|FILE``; or an
@@ -1327,8 +1329,11 @@ def simulate(controller, x0=None, *, runs=None, steps=300, disturbance="random",
                                    not isinstance(batch_size, (int, np.integer)) or
                                    batch_size < 1):
         raise InputError(f"batch_size must be an integer >= 1, got {batch_size!r}")
-    if distributed and batch_size is None:
-        batch_size = 250
+    if distributed and batch_size is None and isinstance(runs, (int, np.integer)) \
+            and not isinstance(runs, bool) and runs >= 1:
+        from .simulation import default_batch_size
+
+        batch_size = default_batch_size(runs)  # (a bad runs is reported below)
     ctrl = _controller(controller)
     if distributed and ctrl.path is None:
         raise InputError("simulating on a cluster reads the controller from its file: save "

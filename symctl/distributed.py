@@ -304,14 +304,49 @@ def map_specs(client, specs, on_result):
         raise
 
 
-def _sim_task(path, x0, steps, disturbance, seed, injections, substeps, measurement):
-    from . import artifact, warmup
-    from .simulation import simulate
+#: The controller file a worker loaded last for ``simulate`` batches:
+#: ``path -> ((path, inode, size, mtime), artifact, spec)``.
+_LOADED = {}
+_LOADED_LOCK = None
+
+
+def _loaded(path):
+    """The controller file ``path`` and its embedded spec, loaded once per
+    worker process while the file stays the same (inode, size, modification
+    time: a file replaced by a rename, as symctl writes, is loaded again).
+    A Monte Carlo run of 100,000 runs is 400 batches of 250: loading the
+    file and compiling its spec for each was most of their time."""
+    global _LOADED_LOCK
+    import threading
+
+    from . import artifact
     from .spec import load_spec
 
-    art = artifact.load(path)
-    spec = load_spec(art.spec_text, source=f"{path} (embedded spec)")
+    if _LOADED_LOCK is None:
+        _LOADED_LOCK = threading.Lock()
+    st = os.stat(path)
+    key = (path, st.st_ino, st.st_size, st.st_mtime_ns)
+    with _LOADED_LOCK:
+        hit = _LOADED.get(path)
+        if hit is None or hit[0] != key:
+            art = artifact.load(path)
+            spec = load_spec(art.spec_text, source=f"{path} (embedded spec)")
+            _LOADED.clear()  # (one file at a time)
+            _LOADED[path] = hit = (key, art, spec)
+    return hit[1], hit[2]
+
+
+def _sim_task(path, x0, steps, disturbance, seed, injections, substeps, measurement):
+    import copy
+
+    from . import warmup
+    from .simulation import simulate
+
+    art, spec = _loaded(path)
     if injections:
+        # an injection patches the controller it runs on, in memory: every
+        # batch starts from the file's controller (as in-process)
+        art = copy.deepcopy(art)
         # as in-process: the insertion kernels and the controller's kernel
         # arrays before step 0, so that each injection's latency excludes them
         warmup.prepare([art])

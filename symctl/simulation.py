@@ -188,10 +188,19 @@ def simulate(art, spec, x0, steps=300, disturbance="random", seed=None, injectio
     cur = np.full(M, -1, dtype=np.int64)  # the input applied last (safety input rule)
     switches = np.zeros(M, dtype=np.int64)
 
-    states = np.full((steps + 1, M, d), np.nan)
-    measured = np.full((steps + 1, M, d), np.nan)
-    inputs = np.full((steps, M, m), np.nan)
-    cells = np.full((steps + 1, M), -1, dtype=np.int64)
+    # the time axes grow as the runs go on (doubling, at most steps + 1 rows):
+    # a Monte Carlo batch whose runs end early never holds steps + 1 rows
+    # (the vehicle's runs end by step 45 of the default 300)
+    cap = min(steps + 1, 64)
+    states = np.full((cap, M, d), np.nan)
+    measured = np.full((cap, M, d), np.nan)
+    inputs = np.full((cap, M, m), np.nan)
+    cells = np.full((cap, M), -1, dtype=np.int64)
+
+    def grown(a, fill, rows):
+        out = np.full((rows,) + a.shape[1:], fill, dtype=a.dtype)
+        out[:a.shape[0]] = a
+        return out
     outcome = np.array([RUNNING] * M, dtype=object)
     nsteps = np.zeros(M, dtype=np.int64)
     cost = np.zeros(M)
@@ -209,6 +218,10 @@ def simulate(art, spec, x0, steps=300, disturbance="random", seed=None, injectio
     states[0] = X
     next_inj = 0
     for t in range(steps + 1):
+        if t + 1 >= cap and cap < steps + 1:
+            cap = min(steps + 1, 2 * cap)
+            states, measured = grown(states, np.nan, cap), grown(measured, np.nan, cap)
+            inputs, cells = grown(inputs, np.nan, cap), grown(cells, -1, cap)
         injected = False
         while next_inj < len(inj) and inj[next_inj].step <= t:
             injected = True
@@ -285,9 +298,12 @@ def simulate(art, spec, x0, steps=300, disturbance="random", seed=None, injectio
         X[idx] = x
         states[t + 1, idx] = x
     T = int(nsteps.max()) if M else 0
-    return Trajectories(states=states[:T + 1], inputs=inputs[:T], cells=cells[:T + 1],
-                        outcome=list(outcome), steps=nsteps, cost=cost, bound=bound,
-                        injections=list(inj), measured=measured[:T + 1], switches=switches,
+    # (copies where the arrays hold rows beyond the longest run: no view keeps them)
+    trim = (lambda a, n: a[:n].copy() if a.shape[0] > n else a)
+    return Trajectories(states=trim(states, T + 1), inputs=trim(inputs, T),
+                        cells=trim(cells, T + 1), outcome=list(outcome), steps=nsteps,
+                        cost=cost, bound=bound, injections=list(inj),
+                        measured=trim(measured, T + 1), switches=switches,
                         objective="safety" if safety else "reach-avoid")
 
 
@@ -424,6 +440,16 @@ def summary(tr):
         "cost_within_bound": (None if tr.injections else
                               bool(np.all(tr.cost[ok] <= tr.bound[ok] * (1 + 1e-9) + 1e-9))),
     }
+
+
+def default_batch_size(runs):
+    """The batch size of a Monte Carlo run on a cluster when none is given: a
+    function of the number of runs only (so the result does not depend on
+    the cluster), about 64 batches, 250 to 5,000 runs each.  A batch costs
+    its steps' Python overhead once for all its runs: 100,000 runs of the
+    reduced vehicle on 2 workers took 15.9 s in batches of 250 and 8.1 s in
+    batches of 1,000."""
+    return int(min(5000, max(250, -(-int(runs) // 64))))
 
 
 def batches(x0, size, seed=None):

@@ -343,6 +343,24 @@ def test_api_simulate_batches_on_the_cluster(client, tmp_path):
         symctl.simulate(p, [0.5, 0.5, 0.5], batch_size=4)
 
 
+def test_workers_load_a_replaced_controller_file_again(client, tmp_path):
+    # a worker keeps the controller file it loaded for simulate batches while
+    # the file stays the same; an in-place patch (a new file renamed over
+    # it) must be seen by the next Monte Carlo on the same cluster
+    import symctl
+
+    path = os.path.join(ROOT, "specs", "tiny", "uav-small.yaml")
+    p = tmp_path / "u.h5"
+    symctl.synthesize(path, p)
+    before = symctl.simulate(p, runs=30, seed=4, batch_size=10, steps=80, client=client)
+    symctl.insert_obstacle(p, ["px=0.4:1.4,py=0.4:1.4,pz=-0.2:1.8"], mode="optimal")
+    local = symctl.simulate(p, runs=30, seed=4, batch_size=10, steps=80)
+    after = symctl.simulate(p, runs=30, seed=4, batch_size=10, steps=80, client=client)
+    assert not np.array_equal(before.inputs, local.inputs, equal_nan=True)  # (the patch matters)
+    np.testing.assert_array_equal(after.states, local.states)
+    np.testing.assert_array_equal(after.inputs, local.inputs)
+
+
 def _datasets(path):
     import h5py
 

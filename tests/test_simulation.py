@@ -267,3 +267,43 @@ def test_integration_is_rk4_of_the_spec_ode(vehicle):
         assert np.array_equal(x, tr.states[t + 1, idx]), f"step {t}"
         checked += idx.size
     assert checked > 40
+
+
+def test_long_runs_grow_the_time_axes_without_losing_a_step(tmp_path_factory):
+    """A safety controller's runs go on for every step: the trajectory arrays
+    grow past their first capacity (64 rows) and then double; every recorded
+    step is still RK4 of the spec from the step before it (across the growth
+    boundaries), the cells are the states' cells, and the shapes are those of
+    the longest run."""
+    from symctl.simulation import concat
+
+    path, spec = controller(tmp_path_factory, "specs/tiny/dcdc-small.yaml")
+    art = artifact.load(path)
+    X0 = winning_starts(art, 12, seed=5)
+    steps = 150
+    tr = simulate(art, spec, X0, steps=steps, disturbance="none", measurement="none", seed=1)
+    assert int(tr.steps.max()) == steps  # (safe runs never stop early)
+    assert tr.states.shape == (steps + 1, 12, 2) and tr.inputs.shape == (steps, 12, 1)
+    assert tr.cells.shape == (steps + 1, 12)
+    n_sub = 2 * spec.substeps
+    h = spec.tau / n_sub
+    for t in range(steps):
+        x = tr.states[t].T.copy()
+        u = tr.inputs[t].T
+        for _ in range(n_sub):
+            k1 = spec.f(x, u) + 0.0
+            k2 = spec.f(x + 0.5 * h * k1, u) + 0.0
+            k3 = spec.f(x + 0.5 * h * k2, u) + 0.0
+            k4 = spec.f(x + h * k3, u) + 0.0
+            x = x + (h / 6.0) * (k1 + 2 * k2 + 2 * k3 + k4)
+        assert np.array_equal(x.T, tr.states[t + 1]), f"step {t}"
+        np.testing.assert_array_equal(tr.cells[t], art.grid.locate(tr.states[t]))
+    # batches of different lengths: concat pads each one's time axis
+    short = simulate(art, spec, X0[:5], steps=70, disturbance="none", measurement="none", seed=1)
+    both = concat([short, tr])
+    assert both.states.shape == (steps + 1, 17, 2)
+    np.testing.assert_array_equal(both.states[:71, :5], short.states)
+    assert np.isnan(both.states[71:, :5]).all() and (both.cells[71:, :5] == -1).all()
+    np.testing.assert_array_equal(both.states[:, 5:], tr.states)
+    np.testing.assert_array_equal(both.inputs[:70, :5], short.inputs)
+    np.testing.assert_array_equal(both.cells[:, 5:], tr.cells)

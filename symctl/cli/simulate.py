@@ -67,7 +67,8 @@ def read_state_from_stdin(names):
 @click.option("--batch-size", type=click.IntRange(1), metavar="M",
               help="With --runs: simulate in batches of M runs, each with its own random "
                    "stream drawn from --seed (the same result in-process and on any cluster; "
-                   "default 250 with --workers/--scheduler).")
+                   "default with --workers/--scheduler: about 64 batches of 250 to 5,000 runs, "
+                   "by --runs alone).")
 @click.option("--workers", type=click.IntRange(1), metavar="N",
               help="With --runs: run the batches on a local Dask cluster of N worker processes.")
 @click.option("--scheduler", metavar="ADDRESS|FILE",
