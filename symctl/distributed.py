@@ -324,7 +324,11 @@ def _loaded(path):
 
     if _LOADED_LOCK is None:
         _LOADED_LOCK = threading.Lock()
-    st = os.stat(path)
+    try:
+        st = os.stat(path)
+    except OSError:
+        artifact.load(path)  # (raises the file's error, as without the cache)
+        raise
     key = (path, st.st_ino, st.st_size, st.st_mtime_ns)
     with _LOADED_LOCK:
         hit = _LOADED.get(path)
