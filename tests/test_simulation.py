@@ -235,6 +235,23 @@ def test_persist_writes_the_injection_into_the_file(uav, tmp_path):
     assert r.returncode == 0, r.stdout
 
 
+def rk4_of_spec(spec, X, U):
+    """One sampling period of the simulation's integrator written out on
+    ``spec.f``: RK4 with twice the spec's substeps, the input held, no
+    disturbance; states ``X`` (M, d) and inputs ``U`` (M, m).  Returns
+    (M, d), periodic states not wrapped."""
+    n_sub = 2 * spec.substeps
+    h = spec.tau / n_sub
+    x, u = X.T.copy(), U.T
+    for _ in range(n_sub):
+        k1 = spec.f(x, u) + 0.0
+        k2 = spec.f(x + 0.5 * h * k1, u) + 0.0
+        k3 = spec.f(x + 0.5 * h * k2, u) + 0.0
+        k4 = spec.f(x + h * k3, u) + 0.0
+        x = x + (h / 6.0) * (k1 + 2 * k2 + 2 * k3 + k4)
+    return x.T
+
+
 def test_integration_is_rk4_of_the_spec_ode(vehicle):
     """Without disturbance, every recorded step is RK4 of ``spec.f`` (twice
     the spec's substeps, the recorded input held over the period, periodic
@@ -249,20 +266,10 @@ def test_integration_is_rk4_of_the_spec_ode(vehicle):
     assert tr.steps.max() > 3
     g = art.grid
     per = g.periodic
-    n_sub = 2 * spec.substeps
-    h = spec.tau / n_sub
     checked = 0
     for t in range(int(tr.steps.max())):
         idx = np.flatnonzero(tr.steps > t)
-        x = tr.states[t, idx].T.copy()
-        u = tr.inputs[t, idx].T
-        for _ in range(n_sub):
-            k1 = spec.f(x, u) + 0.0
-            k2 = spec.f(x + 0.5 * h * k1, u) + 0.0
-            k3 = spec.f(x + 0.5 * h * k2, u) + 0.0
-            k4 = spec.f(x + h * k3, u) + 0.0
-            x = x + (h / 6.0) * (k1 + 2 * k2 + 2 * k3 + k4)
-        x = x.T
+        x = rk4_of_spec(spec, tr.states[t, idx], tr.inputs[t, idx])
         x[:, per] = g.lower[per] + np.mod(x[:, per] - g.lower[per], (g.upper - g.lower)[per])
         assert np.array_equal(x, tr.states[t + 1, idx]), f"step {t}"
         checked += idx.size
@@ -285,18 +292,9 @@ def test_long_runs_grow_the_time_axes_without_losing_a_step(tmp_path_factory):
     assert int(tr.steps.max()) == steps  # (safe runs never stop early)
     assert tr.states.shape == (steps + 1, 12, 2) and tr.inputs.shape == (steps, 12, 1)
     assert tr.cells.shape == (steps + 1, 12)
-    n_sub = 2 * spec.substeps
-    h = spec.tau / n_sub
     for t in range(steps):
-        x = tr.states[t].T.copy()
-        u = tr.inputs[t].T
-        for _ in range(n_sub):
-            k1 = spec.f(x, u) + 0.0
-            k2 = spec.f(x + 0.5 * h * k1, u) + 0.0
-            k3 = spec.f(x + 0.5 * h * k2, u) + 0.0
-            k4 = spec.f(x + h * k3, u) + 0.0
-            x = x + (h / 6.0) * (k1 + 2 * k2 + 2 * k3 + k4)
-        assert np.array_equal(x.T, tr.states[t + 1]), f"step {t}"
+        assert np.array_equal(rk4_of_spec(spec, tr.states[t], tr.inputs[t]), tr.states[t + 1]), \
+            f"step {t}"
         np.testing.assert_array_equal(tr.cells[t], art.grid.locate(tr.states[t]))
     # batches of different lengths: concat pads each one's time axis
     short = simulate(art, spec, X0[:5], steps=70, disturbance="none", measurement="none", seed=1)
