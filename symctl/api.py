@@ -1123,6 +1123,10 @@ class Simulation:
         the input while the cell allows it).
     t : ndarray (T + 1,), float64
         The sampling instants.
+
+        Simulated with ``trajectories=False``, ``states``, ``measured``,
+        ``inputs``, ``cells`` and ``t`` are ``None``, and :meth:`trajectory`
+        and :meth:`to_csv` raise :class:`InputError`.
     injections : list of dict
         Per injected obstacle: ``step``, ``mode``, ``latency_ms`` and the
         insertion's counts (as in the report).
@@ -1145,16 +1149,22 @@ class Simulation:
         self.cells, self.steps, self.cost, self.bound = tr.cells, tr.steps, tr.cost, tr.bound
         self.switches = tr.switches
         self.outcome = np.array(tr.outcome, dtype=str)
-        self.t = np.arange(tr.states.shape[0]) * tau
+        self.t = None if tr.states is None else np.arange(tr.states.shape[0]) * tau
         self.injections = list(report.get("insertions", []))
 
     @property
     def runs(self):
         """Number of runs ``M``: int."""
-        return int(self.states.shape[1])
+        return int(self.steps.shape[0])
+
+    def _recorded(self, what):
+        if self.states is None:
+            raise InputError(f"{what}: this simulation kept no trajectories "
+                             "(simulate(..., trajectories=False))")
 
     def trajectory(self, run=0):
         """The states of one run up to its stop: ndarray (steps + 1, d), float64."""
+        self._recorded("trajectory")
         return self.states[: int(self.steps[run]) + 1, run]
 
     def to_csv(self, file=None):
@@ -1173,6 +1183,7 @@ class Simulation:
         str or None
             The CSV text when ``file`` is None.
         """
+        self._recorded("to_csv")
         if file is None:
             buf = io.StringIO()
             self._write_csv(buf)
@@ -1252,7 +1263,7 @@ def _injections(inject, names, mode):
 def simulate(controller, x0=None, *, runs=None, steps=300, disturbance="random",
              measurement_noise="random", seed=None, inject=None, inject_mode="stopgap",
              persist=False, substeps=None, batch_size=None, workers=None, scheduler=None,
-             client=None):
+             client=None, trajectories=True):
     """Simulate the closed loop on the spec's real ODE (``symctl simulate``):
     at each sampling instant the state's cell gives the input, held for
     ``tau`` while the ODE is integrated by a fine RK4 with an admissible
@@ -1302,6 +1313,11 @@ def simulate(controller, x0=None, *, runs=None, steps=300, disturbance="random",
         local cluster of N processes; ``--scheduler ADDRESS|FILE``; or an
         existing ``distributed.Client``).  The controller must be a file that
         every worker can read; the result equals the in-process batches.
+    trajectories : bool
+        Keep every run's states, inputs and cells (default).  ``False``
+        keeps only what the report needs: memory in proportion to the runs
+        instead of runs x steps (``symctl simulate --runs N --json`` without
+        ``-o``); the same runs and the same report.
 
     Returns
     -------
@@ -1390,7 +1406,7 @@ def simulate(controller, x0=None, *, runs=None, steps=300, disturbance="random",
         warm_s = {"kernels": tk, "controller": ta, "total": tk + ta}
     if batch_size:
         tr = _batched(art, spec, path, X0, batch_size, seed, steps, disturbance, injections,
-                      substeps, measurement_noise, workers, scheduler, client)
+                      substeps, measurement_noise, workers, scheduler, client, trajectories)
         if persist:
             for ij in tr.injections:
                 persist_cb(ij, None)
@@ -1398,7 +1414,7 @@ def simulate(controller, x0=None, *, runs=None, steps=300, disturbance="random",
         tr = _simulate(art, spec, X0, steps=steps, disturbance=disturbance, seed=seed,
                        injections=injections, substeps=substeps,
                        on_injection=persist_cb if persist else None,
-                       measurement=measurement_noise)
+                       measurement=measurement_noise, record=bool(trajectories))
     inj = [{"step": i.step, "mode": i.mode, "latency_ms": 1000 * i.latency_s,
             **{k: i.report[k] for k in ("obstacle_cells", "newly_forbidden", "switched",
                                          "lost_symbol")}}
@@ -1418,7 +1434,7 @@ def simulate(controller, x0=None, *, runs=None, steps=300, disturbance="random",
 
 
 def _batched(art, spec, path, X0, batch_size, seed, steps, disturbance, injections, substeps,
-             measurement, workers, scheduler, client):
+             measurement, workers, scheduler, client, record=True):
     """Monte Carlo in batches (each with its own seed), in this process or on a
     Dask cluster: one Trajectories, batches in order."""
     import contextlib
@@ -1433,7 +1449,7 @@ def _batched(art, spec, path, X0, batch_size, seed, steps, disturbance, injectio
         # patches the controller it runs on, in memory)
         trs = [_simulate(copy.deepcopy(art) if injections else art, spec, x, steps=steps,
                          disturbance=disturbance, seed=sd, injections=copy.deepcopy(injections),
-                         substeps=substeps, measurement=measurement)
+                         substeps=substeps, measurement=measurement, record=record)
                for x, sd in parts]
         return concat(trs)
     from .distributed import cluster, simulate_batches
@@ -1442,7 +1458,7 @@ def _batched(art, spec, path, X0, batch_size, seed, steps, disturbance, injectio
            else cluster(workers=workers, scheduler=scheduler))
     with ctx as c:
         trs = simulate_batches(c, path, parts, steps, disturbance, injections, substeps,
-                               measurement)
+                               measurement, record=record)
     return concat(trs)
 
 

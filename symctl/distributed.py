@@ -340,7 +340,8 @@ def _loaded(path):
     return hit[1], hit[2]
 
 
-def _sim_task(path, x0, steps, disturbance, seed, injections, substeps, measurement):
+def _sim_task(path, x0, steps, disturbance, seed, injections, substeps, measurement,
+              record=True):
     import copy
 
     from . import warmup
@@ -355,11 +356,12 @@ def _sim_task(path, x0, steps, disturbance, seed, injections, substeps, measurem
         # arrays before step 0, so that each injection's latency excludes them
         warmup.prepare([art])
     return simulate(art, spec, x0, steps=steps, disturbance=disturbance, seed=seed,
-                    injections=injections, substeps=substeps, measurement=measurement)
+                    injections=injections, substeps=substeps, measurement=measurement,
+                    record=record)
 
 
 def simulate_batches(client, path, batches, steps, disturbance, injections, substeps,
-                     measurement="random"):
+                     measurement="random", record=True):
     """Run Monte Carlo batches ``[(x0, seed), ...]`` of the controller file
     ``path`` (which every worker must be able to read) on the cluster;
     returns their :class:`~symctl.simulation.Trajectories` in order."""
@@ -367,7 +369,8 @@ def simulate_batches(client, path, batches, steps, disturbance, injections, subs
 
     path = os.path.abspath(path)
     futs = [client.submit(_sim_task, path, x0, steps, disturbance, seed,
-                          copy.deepcopy(list(injections)), substeps, measurement, pure=False)
+                          copy.deepcopy(list(injections)), substeps, measurement, record,
+                          pure=False)
             for x0, seed in batches]
     try:
         return client.gather(futs)

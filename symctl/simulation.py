@@ -128,7 +128,7 @@ def _noise(kind, z, shape, rng):
 
 
 def simulate(art, spec, x0, steps=300, disturbance="random", seed=None, injections=(),
-             substeps=None, on_injection=None, measurement="random"):
+             substeps=None, on_injection=None, measurement="random", record=True):
     """Simulate the closed loop from the initial states ``x0``.
 
     Parameters
@@ -153,10 +153,17 @@ def simulate(art, spec, x0, steps=300, disturbance="random", seed=None, injectio
         The measurement error the controller sees when the artifact has one
         (``z > 0``): uniform in ``[-z, z]``, a random corner ``±z``, or 0;
         drawn anew at every sampling instant.
+    record : bool
+        Keep the trajectories (``states``, ``measured``, ``inputs``,
+        ``cells``).  ``False`` keeps only what :func:`summary` reads (per run:
+        outcome, steps, cost, bound, switches): memory in proportion to the
+        runs, not to runs x steps; the runs themselves, and every random
+        draw, are the same.
 
     Returns
     -------
     Trajectories
+        Without ``record`` its trajectory arrays are ``None``.
     """
     if art.kind != "ode":
         raise InputError("simulate needs a controller of an ODE spec (kind: ode)")
@@ -191,11 +198,12 @@ def simulate(art, spec, x0, steps=300, disturbance="random", seed=None, injectio
     # the time axes grow as the runs go on (doubling, at most steps + 1 rows):
     # a Monte Carlo batch whose runs end early never holds steps + 1 rows
     # (the vehicle's runs end by step 45 of the default 300)
-    cap = min(steps + 1, 64)
+    cap = min(steps + 1, 64) if record else 1
     states = np.full((cap, M, d), np.nan)
     measured = np.full((cap, M, d), np.nan)
     inputs = np.full((cap, M, m), np.nan)
     cells = np.full((cap, M), -1, dtype=np.int64)
+    row = (lambda t: t) if record else (lambda t: 0)  # (without record: one scratch row)
 
     def grown(a, fill, rows):
         out = np.full((rows,) + a.shape[1:], fill, dtype=a.dtype)
@@ -218,7 +226,7 @@ def simulate(art, spec, x0, steps=300, disturbance="random", seed=None, injectio
     states[0] = X
     next_inj = 0
     for t in range(steps + 1):
-        if t + 1 >= cap and cap < steps + 1:
+        if record and t + 1 >= cap and cap < steps + 1:
             cap = min(steps + 1, 2 * cap)
             states, measured = grown(states, np.nan, cap), grown(measured, np.nan, cap)
             inputs, cells = grown(inputs, np.nan, cap), grown(cells, -1, cap)
@@ -237,10 +245,10 @@ def simulate(art, spec, x0, steps=300, disturbance="random", seed=None, injectio
         inp = art.controller.input
         c = g.locate(X)
         c_safe = np.maximum(c, 0)
-        cells[t, active] = c[active]
+        cells[row(t), active] = c[active]
         # what the controller sees
         Xm = measure(X, e0 if t == 0 else _noise(measurement, z, X.shape, rng))
-        measured[t, active] = Xm[active]
+        measured[row(t), active] = Xm[active]
         cm = g.locate(Xm) if np.any(z) else c
         cm_safe = np.maximum(cm, 0)
         if injected:
@@ -276,7 +284,7 @@ def simulate(art, spec, x0, steps=300, disturbance="random", seed=None, injectio
             switches[idx] += (prev >= 0) & (cu != prev)
             cur[idx] = cu
         u = U[cu]  # (A, m)
-        inputs[t, idx] = u
+        inputs[row(t), idx] = u
         j = g.unravel(cm[idx])
         cost[idx] += ab.cost[(j * ccls_stride[:, None]).sum(axis=0), cu]
         nsteps[idx] += 1
@@ -296,10 +304,11 @@ def simulate(art, spec, x0, steps=300, disturbance="random", seed=None, injectio
         if per.any():
             x[:, per] = g.lower[per] + np.mod(x[:, per] - g.lower[per], period[per])
         X[idx] = x
-        states[t + 1, idx] = x
+        states[row(t + 1), idx] = x
     T = int(nsteps.max()) if M else 0
     # (copies where the arrays hold rows beyond the longest run: no view keeps them)
-    trim = (lambda a, n: a[:n].copy() if a.shape[0] > n else a)
+    trim = ((lambda a, n: a[:n].copy() if a.shape[0] > n else a) if record else
+            (lambda a, n: None))
     return Trajectories(states=trim(states, T + 1), inputs=trim(inputs, T),
                         cells=trim(cells, T + 1), outcome=list(outcome), steps=nsteps,
                         cost=cost, bound=bound, injections=list(inj),
@@ -466,7 +475,17 @@ def batches(x0, size, seed=None):
 
 def concat(trs):
     """One :class:`Trajectories` from batches (runs in batch order; time axes
-    padded with nan / -1 to the longest batch)."""
+    padded with nan / -1 to the longest batch; batches simulated without
+    ``record`` give no trajectory arrays)."""
+    if any(t.states is None for t in trs):
+        return Trajectories(
+            states=None, inputs=None, cells=None, outcome=[o for t in trs for o in t.outcome],
+            steps=np.concatenate([t.steps for t in trs]),
+            cost=np.concatenate([t.cost for t in trs]),
+            bound=np.concatenate([t.bound for t in trs]), injections=list(trs[0].injections),
+            measured=None, switches=(None if any(t.switches is None for t in trs) else
+                                     np.concatenate([t.switches for t in trs])),
+            objective=trs[0].objective)
     T = max(t.states.shape[0] for t in trs)
 
     def pad(a, fill, length):
@@ -484,4 +503,7 @@ def concat(trs):
         steps=np.concatenate([t.steps for t in trs]), cost=np.concatenate([t.cost for t in trs]),
         bound=np.concatenate([t.bound for t in trs]), injections=list(trs[0].injections),
         measured=(None if any(t.measured is None for t in trs) else
-                  np.concatenate([pad(t.measured, np.nan, T) for t in trs], axis=1)))
+                  np.concatenate([pad(t.measured, np.nan, T) for t in trs], axis=1)),
+        switches=(None if any(t.switches is None for t in trs) else
+                  np.concatenate([t.switches for t in trs])),
+        objective=trs[0].objective)

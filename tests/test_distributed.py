@@ -336,6 +336,11 @@ def test_api_simulate_batches_on_the_cluster(client, tmp_path):
     b = symctl.simulate(p, runs=40, seed=2, batch_size=15, steps=80, client=client)
     np.testing.assert_array_equal(a.states, b.states)
     assert a.report == b.report
+    # without the trajectories, on the cluster: the same runs, the same report
+    c = symctl.simulate(p, runs=40, seed=2, batch_size=15, steps=80, client=client,
+                        trajectories=False)
+    assert c.states is None and c.report == a.report
+    np.testing.assert_array_equal(c.steps, a.steps)
     r = _run("simulate", p, "--runs", "40", "--seed", "2", "--batch-size", "15", "--steps", "80",
              "--json")
     assert r.returncode == 0 and json.loads(r.stdout) == dict(a.report)

@@ -305,3 +305,58 @@ def test_long_runs_grow_the_time_axes_without_losing_a_step(tmp_path_factory):
     np.testing.assert_array_equal(both.states[:, 5:], tr.states)
     np.testing.assert_array_equal(both.inputs[:70, :5], short.inputs)
     np.testing.assert_array_equal(both.cells[:, 5:], tr.cells)
+
+
+def test_safety_monte_carlo_in_batches_reports_the_safety_summary(tmp_path_factory):
+    """Batches of a safety controller's Monte Carlo (``--batch-size``, and
+    every cluster run) are one safety summary: each run stays safe (the
+    guarantee), and the input switches are those of the batches' runs.  (The
+    batches' concatenation once dropped the objective and the switches: a
+    batched safety Monte Carlo reported a reach-avoid summary with success
+    rate 0.)"""
+    import symctl
+    from symctl.simulation import batches, concat, summary
+
+    path, spec = controller(tmp_path_factory, "specs/tiny/dcdc-small.yaml")
+    sim = symctl.simulate(path, runs=50, seed=1, steps=30, batch_size=10)
+    rep = sim.report
+    assert rep["objective"] == "safety" and rep["runs"] == 50 and rep["stayed_safe"] == 50
+    art = artifact.load(path)
+    X0 = winning_starts(art, 50, seed=1)
+    parts = [simulate(art, spec, x, steps=30, seed=s) for x, s in batches(X0, 10, 1)]
+    sw = np.concatenate([p.switches for p in parts])
+    assert rep["input_switches"] == {"mean": float(sw.mean()), "min": float(sw.min()),
+                                     "max": float(sw.max())}
+    both = concat(parts)
+    assert summary(both) == {k: v for k, v in rep.items() if k != "insertions"}
+    # without the trajectories: the same runs, the same summary
+    lean = concat([simulate(art, spec, x, steps=30, seed=s, record=False)
+                   for x, s in batches(X0, 10, 1)])
+    assert lean.states is None and lean.cells is None
+    assert summary(lean) == summary(both)
+
+
+def test_without_trajectories_the_same_runs_and_report(vehicle):
+    """``trajectories=False`` (what ``--runs N --json`` without ``-o`` uses)
+    keeps no per-step arrays, and every run and the report are those of the
+    full simulation (the random draws do not depend on what is kept)."""
+    import symctl
+
+    path, _ = vehicle
+    full = symctl.simulate(path, runs=300, seed=9, disturbance="worst-corner")
+    lean = symctl.simulate(path, runs=300, seed=9, disturbance="worst-corner",
+                           trajectories=False)
+    assert lean.states is None and lean.cells is None and lean.t is None
+    assert lean.report == full.report and lean.runs == full.runs == 300
+    np.testing.assert_array_equal(lean.steps, full.steps)
+    np.testing.assert_array_equal(lean.cost, full.cost)
+    np.testing.assert_array_equal(lean.outcome, full.outcome)
+    with pytest.raises(symctl.InputError, match="no trajectories"):
+        lean.trajectory(0)
+    with pytest.raises(symctl.InputError, match="no trajectories"):
+        lean.to_csv()
+    # the command line keeps none when it prints only the summary, and says the same
+    r = subprocess.run([SYMCTL, "simulate", str(path), "--runs", "300", "--seed", "9",
+                        "--disturbance", "worst-corner", "--json"], capture_output=True,
+                       text=True)
+    assert r.returncode == 0 and json.loads(r.stdout) == dict(full.report)

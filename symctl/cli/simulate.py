@@ -63,7 +63,9 @@ def read_state_from_stdin(names):
               help="RK4 substeps per period (default: twice the spec's).")
 @click.option("-o", "--output", default=None, metavar="FILE|-",
               help="CSV of the trajectory (default: stdout, or nothing with --json).")
-@click.option("--json", "as_json", is_flag=True, help="Print a JSON summary on stdout.")
+@click.option("--json", "as_json", is_flag=True,
+              help="Print a JSON summary on stdout (with --runs and no -o, no trajectory is "
+                   "kept: memory in proportion to the runs).")
 @click.option("--batch-size", type=click.IntRange(1), metavar="M",
               help="With --runs: simulate in batches of M runs, each with its own random "
                    "stream drawn from --seed (the same result in-process and on any cluster; "
@@ -135,7 +137,9 @@ def simulate_cmd(controller, start, runs, steps, disturbance, measurement, seed,
     sim = api.simulate(ctrl, x0, runs=runs, steps=steps, disturbance=disturbance,
                        measurement_noise=measurement, seed=seed, inject=inject,
                        inject_mode=inject_mode, persist=persist, substeps=substeps,
-                       batch_size=batch_size, workers=workers, scheduler=scheduler)
+                       batch_size=batch_size, workers=workers, scheduler=scheduler,
+                       # only the summary is printed: no trajectories kept
+                       trajectories=not (runs is not None and as_json and output is None))
     w = sim.report.get("warm_up_s")
     if w is not None:
         click.echo(f"symctl: warm-up before step 0: {w['total']:.2f} s (insertion kernels "
