@@ -255,6 +255,16 @@ def read_observations(text, names, source):
                          f"{','.join(head)!r}, expected t,{','.join(names)}")
     idx = [head.index(n) for n in names]
     ti = head.index("t") if "t" in head else None
+    if "run" in head and "run" not in names:
+        # the CSV of `symctl simulate --runs N`: one agent is one run
+        ri = head.index("run")
+        runs = sorted({r[ri].strip() for r in rows[1:] if ri < len(r)})
+        if len(runs) > 1:
+            raise InputError(
+                f"{source}: the observations hold {len(runs)} runs (column run: "
+                f"{', '.join(runs[:3])}{', ...' if len(runs) > 3 else ''}), one agent's "
+                "trajectory is one run; keep one, e.g. "
+                f"awk -F, 'NR == 1 || ${ri + 1} == {runs[0]}'")
     obs, times = [], []
     for k, r in enumerate(rows[1:], start=2):
         vals = []

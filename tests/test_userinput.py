@@ -100,3 +100,9 @@ def test_observations_with_gaps():
         read_observations("t,x1\n0,1\n", NAMES, "o")
     with pytest.raises(InputError, match="line 2, column x2"):
         read_observations("x1,x2,speed,z\n1,a,3,4\n", NAMES, "o")
+    # the CSV of simulate --runs: one run is one agent's observations
+    runs = "run,t,x1,x2,speed,z\n0,0,1,2,3,4\n0,1,1,2,3,5\n3,0,5,6,7,8\n"
+    with pytest.raises(InputError, match=r"2 runs .*awk -F, 'NR == 1 \|\| \$1 == 0'"):
+        read_observations(runs, NAMES, "o")
+    one = "\n".join(runs.splitlines()[:3]) + "\n"
+    assert read_observations(one, NAMES, "o")[1].tolist() == [[1, 2, 3, 4], [1, 2, 3, 5]]

@@ -32,7 +32,8 @@ from .mission_plan import parse_named
 def recognize_cmd(observations, candidates, kappa, beta, horizon, quiet):
     """Infer which candidate controller the agent observed in OBSERVATIONS
     (a CSV with columns t and the state names, e.g. t,x,y,z; '-' for stdin;
-    empty fields or NaN are gaps; the CSV of `symctl simulate` works as is).
+    empty fields or NaN are gaps; the CSV of `symctl simulate` works as is, that
+    of `simulate --runs N` one run at a time).
 
     Prints one JSON line per observation (consistent candidates, posterior,
     current inference, restarts) and a final JSON line with the inferred
