@@ -236,6 +236,18 @@ def split_inject(text, option="--inject"):
     return int(step), box
 
 
+def one_run(values, column, source, what, why):
+    """Refuse the CSV of ``symctl simulate --runs N`` with several runs (the
+    values of its ``run`` column, at 0-based ``column``) where one
+    trajectory is meant; the message shows a filter that keeps the first."""
+    runs = sorted({v.strip() for v in values}, key=lambda v: (len(v), v))
+    if len(runs) > 1:
+        raise InputError(
+            f"{source}: {len(runs)} runs in {what} (column run: "
+            f"{', '.join(runs[:3])}{', ...' if len(runs) > 3 else ''}): {why}; keep one, "
+            f"e.g. awk -F, 'NR == 1 || ${column + 1} == {runs[0]}'")
+
+
 def read_observations(text, names, source):
     """Rows of a CSV with a header naming the state columns (and optionally
     ``t``); empty fields or NaN are gaps.
@@ -256,15 +268,9 @@ def read_observations(text, names, source):
     idx = [head.index(n) for n in names]
     ti = head.index("t") if "t" in head else None
     if "run" in head and "run" not in names:
-        # the CSV of `symctl simulate --runs N`: one agent is one run
         ri = head.index("run")
-        runs = sorted({r[ri].strip() for r in rows[1:] if ri < len(r)})
-        if len(runs) > 1:
-            raise InputError(
-                f"{source}: the observations hold {len(runs)} runs (column run: "
-                f"{', '.join(runs[:3])}{', ...' if len(runs) > 3 else ''}), one agent's "
-                "trajectory is one run; keep one, e.g. "
-                f"awk -F, 'NR == 1 || ${ri + 1} == {runs[0]}'")
+        one_run([r[ri] for r in rows[1:] if ri < len(r)], ri, source,
+                "the observations", "one agent's trajectory is one run")
     obs, times = [], []
     for k, r in enumerate(rows[1:], start=2):
         vals = []

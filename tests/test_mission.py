@@ -179,7 +179,7 @@ def test_mission_plan_command(uav):
     ("", "no observations"),
     ("t,x,y,z\n0,,,\n1,nan,nan,nan\n", "no complete observation"),
     # a Monte Carlo CSV: several agents, not one
-    ("run,step,t,x,y,z\n0,0,0,0,0,0.1\n1,0,0,1,1,0.1\n", "hold 2 runs"),
+    ("run,step,t,x,y,z\n0,0,0,0,0,0.1\n1,0,0,1,1,0.1\n", "2 runs in the observations"),
 ])
 def test_recognize_bad_input(uav, tmp_path, csv_text, needle):
     _, _, paths = uav

@@ -138,6 +138,16 @@ def test_csv_schema_pipeline_and_seed(uav, tmp_path):
     # a plain line of coordinates on stdin
     p = run("simulate", str(path), "--from", "-", "--json", stdin=start.replace(",", " ") + "\n")
     assert p.returncode == 0 and json.loads(p.stdout)["outcome"] == REACHED
+    # a Monte Carlo CSV holds several runs: its last row is no start state;
+    # one run of it is (the filter the message gives)
+    many = run("simulate", str(path), "--runs", "3", "--seed", "2").stdout
+    p = run("simulate", str(path), "--from", "-", "--json", stdin=many)
+    assert p.returncode == 2 and "3 runs in the CSV on stdin" in p.stderr
+    assert "awk -F, 'NR == 1 || $1 == 0'" in p.stderr and "Traceback" not in p.stderr
+    first = "\n".join(ln for k, ln in enumerate(many.splitlines())
+                      if k == 0 or ln.split(",")[0] == "0") + "\n"
+    p = run("simulate", str(path), "--from", "-", "--json", stdin=first)
+    assert p.returncode == 0 and json.loads(p.stdout)["outcome"] == REACHED
     # -o FILE and --json together
     out = tmp_path / "run.csv"
     p = run("simulate", str(path), "--from", start, "-o", str(out), "--json", "--seed", "7")

@@ -13,7 +13,7 @@ from .. import api
 from ..errors import InputError
 from ..insertion import MODES
 from ..simulation import DISTURBANCES, MEASUREMENTS
-from ..userinput import BoxText, parse_state, split_inject
+from ..userinput import BoxText, one_run, parse_state, split_inject
 from .boxes import BOX_HELP
 from .main import EXIT_CODES, cli, handle_errors
 
@@ -30,6 +30,9 @@ def read_state_from_stdin(names):
         rows = list(csv.DictReader(io.StringIO("\n".join(lines))))
         if not rows:
             raise InputError("--from -: the CSV on stdin has a header but no rows")
+        if "run" in head and "run" not in names:
+            one_run([r["run"] or "" for r in rows], head.index("run"), "--from -",
+                    "the CSV on stdin", "its last row would be the last run's")
         row = rows[-1]
         return parse_state(",".join(row[n] for n in names), names)
     return parse_state(lines[0], names)
