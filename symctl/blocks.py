@@ -998,18 +998,19 @@ def _box_count_below(a, lo, hi, counts):
 
 def own_range(window, plan, a, z, chunk=1 << 16):
     """A block's own cells among the global ids ``a <= id < z``, in
-    increasing id, in runs of at most ``chunk`` cells: yields ``(k, pos,
-    loc)``, the run's offset among the range's cells of the block, their ids
-    minus ``a`` (K,) int32 and their window indices (K,) int64.
+    increasing id, in runs of about ``chunk`` cells (whole rows of the
+    block's last dimension): yields ``(k, pos, loc)``, the run's offset among
+    the range's cells of the block, their ids minus ``a`` (K,) int32 and
+    their window indices (K,) int64.
 
     A block is a box of the global grid, so its cells in row-major order
     have increasing ids: the range is a run ``i0 <= k < i1`` of the block's
     own row-major order (:func:`_box_count_below`), unravelled over the
-    block's box alone, whole rows of its last dimension at a time; work in
-    proportion to the block's cells in the range, memory to ``chunk`` (no
-    per-cell table of the whole block is kept).  Needs only the block's :class:`Window` and the plan, so
-    the client computes the positions and a block the window indices of the
-    same cells, in the same order."""
+    block's box alone a few rows at a time; work in proportion to the
+    block's cells in the range, memory to ``chunk`` (no per-cell table of
+    the whole block is kept).  It needs only the block's :class:`Window` and
+    the plan, so the client computes the positions and a block the window
+    indices of the same cells, in the same order."""
     w = window
     if w.kind == "finite":
         lo, hi = w.lo[0], w.hi[0]
@@ -1092,7 +1093,7 @@ def block_piece(st, a, z):
     inputs (the smallest type that holds them) in the same order, and
     bitmaps of the target and obstacle cells.  A cell with an infinite value
     has the input ``-1`` (:func:`symctl.solver.canonical_inputs`), so
-    neither travels: SCOTS's aircraft sends 2.6 bytes per cell instead of
+    neither travels: SCOTS's aircraft sends 2.8 bytes per cell instead of
     18.  Work in proportion to the block's cells in the range."""
     finish_block(st)
     K = own_count(st.window, st.plan, a, z)
