@@ -1345,11 +1345,6 @@ def simulate(controller, x0=None, *, runs=None, steps=300, disturbance="random",
                                    not isinstance(batch_size, (int, np.integer)) or
                                    batch_size < 1):
         raise InputError(f"batch_size must be an integer >= 1, got {batch_size!r}")
-    if distributed and batch_size is None and isinstance(runs, (int, np.integer)) \
-            and not isinstance(runs, bool) and runs >= 1:
-        from .simulation import default_batch_size
-
-        batch_size = default_batch_size(runs)  # (a bad runs is reported below)
     ctrl = _controller(controller)
     if distributed and ctrl.path is None:
         raise InputError("simulating on a cluster reads the controller from its file: save "
@@ -1388,6 +1383,10 @@ def simulate(controller, x0=None, *, runs=None, steps=300, disturbance="random",
             raise InputError(f"runs must be an integer >= 1, got {runs!r}")
         X0 = winning_starts(art, int(runs), seed=seed)
         single = False
+        if distributed and batch_size is None:
+            from .simulation import default_batch_size
+
+            batch_size = default_batch_size(runs)
 
     def persist_cb(ij, a):
         # the same insertion into the file, under its lock, on what the file

@@ -30,6 +30,7 @@ from __future__ import annotations
 import contextlib
 import logging
 import os
+import threading
 import time
 
 from .errors import ClusterError, InputError
@@ -307,7 +308,7 @@ def map_specs(client, specs, on_result):
 #: The controller file a worker loaded last for ``simulate`` batches:
 #: ``path -> ((path, inode, size, mtime), artifact, spec)``.
 _LOADED = {}
-_LOADED_LOCK = None
+_LOADED_LOCK = threading.Lock()
 
 
 def _loaded(path):
@@ -317,14 +318,9 @@ def _loaded(path):
     Loading the file and compiling its spec for each batch was most of a
     batch's time (100,000 runs in batches of 250 on 2 workers: 24.0 s with
     a load per batch, 15.9 s with this)."""
-    global _LOADED_LOCK
-    import threading
-
     from . import artifact
     from .spec import load_spec
 
-    if _LOADED_LOCK is None:
-        _LOADED_LOCK = threading.Lock()
     try:
         st = os.stat(path)
     except OSError:
