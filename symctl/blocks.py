@@ -847,6 +847,7 @@ def _round(st, r, ctrl, msgs):
     theta = math.inf
     parts_i, parts_v = [], []
     bound = dict(ctrl.get("bound", ()))
+    mine = st.outs.get(r - 1, {})
     for m in msgs:
         idx, val, a, src = m
         st.received_bytes += idx.nbytes + val.nbytes + 16
@@ -855,6 +856,10 @@ def _round(st, r, ctrl, msgs):
             parts_i.append(idx)
             parts_v.append(val)
         if src in bound:
+            if a == math.inf and src in mine and mine[src][1].shape[0]:
+                # an idle sender pops next from the values this block sent
+                # it in the round before, not from infinity
+                a = float(mine[src][1].min())
             theta = min(theta, a + bound[src])
     if r == 1 and bound:
         # no sender has reported yet: each has reached at least 0
@@ -890,6 +895,7 @@ def _round(st, r, ctrl, msgs):
     st.cpu_seconds = getattr(st, "cpu_seconds", 0.0) + time.thread_time() - c0
     st.rinfo[r] = {"b": st.b, "round": r, "theta": theta, "reached": st.heap_top, "budget": budget,
                    "M": float(st.M), "idle": st.n == 0, "sent": int(nch),
+                   "sent_to": {int(n): int(o[0].shape[0]) for n, o in outs.items() if o[0].shape[0]},
                    "work": int(st.stats[KC.ST_WORK]) - work0, "seconds": dt,
                    "dep": {int(st.senders[s]): int(v) for s, v in enumerate(st.dep_imp) if v},
                    "stats": st.stats.tolist(), "received": len(hidx),
@@ -1205,7 +1211,9 @@ class Schedule:
     """The rounds' bounds: per block a work budget and a value bound
     ``theta``, the least over some of its senders ``c`` of the value ``c``
     has reached plus an allowance (0: *waits* for ``c``; ``window``: a value
-    window).
+    window).  A sender with an empty heap counts as having reached the least
+    value the block sent it in the round before, if any (it pops next from
+    there: :func:`_round`).
 
     At first every block keeps within a value window of its senders (so
     that no block runs far ahead of the others on values that they will
@@ -1222,7 +1230,7 @@ class Schedule:
     form a cycle (waits once set are kept while the potentials change).
     Deadlock cannot occur anyway: from round 2 on, the block with the least
     value on its heap can always pop it.  A block whose senders have all finished
-    (nothing left, nothing sent) has no budget.  Any schedule gives the same
+    (nothing left, nothing sent, nothing sent to them) has no budget.  Any schedule gives the same
     values: it decides only how much work is done twice and how long the
     workers wait.
     """
@@ -1260,10 +1268,12 @@ class Schedule:
     def update(self, infos):
         """Take the statistics of the latest round read (one dict per block)."""
         self.seen += 1
+        fed = {n for i in infos for n in i.get("sent_to", ())}
         for i in infos:
             b = i["b"]
             self.dep[b] = dict(i["dep"])
-            self.finished[b] = bool(i["idle"] and not i["sent"])
+            # finished: nothing left, nothing sent, nothing on its way to it
+            self.finished[b] = bool(i["idle"] and not i["sent"] and b not in fed)
             used = i["budget"]
             if used is None or used < 0 or i["seconds"] <= 0:
                 continue

@@ -10,6 +10,7 @@ borders.
 
 from __future__ import annotations
 
+import math
 import os
 import tempfile
 
@@ -320,3 +321,40 @@ def test_waiting_blocks_receive_halo_values_in_order():
     rep = check_against_inprocess(spec, 3, BL.parse_cut("x1", spec.state_names),
                                   schedule={"budget": 500, "wait": "index"})
     assert rep.work["halo_pops"] > 0
+
+
+def test_an_idle_sender_with_values_on_the_way_bounds_the_round():
+    # SCOTS's vehicle cut across x1 near the target: the small block runs out
+    # of work while the big one still sends it halo values.  The idle block
+    # pops next from those values, so the big block must not pop past them
+    # as if its sender had finished (the rounds then redo the work the
+    # returning values lower).  Oracle for the work: a schedule of small
+    # fixed budgets, which never runs far ahead (budgets that grow fourfold
+    # each round, as on a fast machine, reach the same work within 15 %;
+    # treating the idle sender as finished took 39 % more).
+    import math
+
+    from symctl.grid import Grid
+
+    spec = load_spec(os.path.join(os.path.dirname(__file__), "specs", "scots-vehicle.yaml"))
+    g = Grid.from_states(spec.states)
+    cut = {0: (float(g.lower[0] + 38 * g.width[0]),)}
+    careful = block_solve(spec, 2, cut, schedule={"budget": 20000})[4]
+    rep = check_against_inprocess(spec, 2, cut, schedule={"seconds": math.inf})
+    assert rep.work["total"] <= 1.15 * careful.work["total"]
+    assert careful.rounds > 10 * rep.rounds
+
+
+def test_a_sender_with_values_on_the_way_has_not_finished():
+    # two blocks that send to each other: block 1's budget is lifted only
+    # when block 0 is idle, sent nothing and was sent nothing (values on
+    # their way to it wake it up, and what it then computes comes back)
+    def info(b, idle, sent, sent_to):
+        return {"b": b, "dep": {}, "idle": idle, "sent": sent, "sent_to": sent_to,
+                "budget": 1 << 21, "work": 0, "seconds": 0.0, "theta": math.inf}
+
+    sched = BL.Schedule([[1], [0]])
+    sched.update([info(0, True, 0, {}), info(1, False, 7, {0: 7})])
+    assert sched.ctrl(1, 3)["budget"] >= 0
+    sched.update([info(0, True, 0, {}), info(1, False, 0, {})])
+    assert sched.ctrl(1, 4)["budget"] == -1
