@@ -13,6 +13,7 @@ import os
 import signal
 import subprocess
 import sys
+import time
 
 import numpy as np
 import pytest
@@ -471,3 +472,65 @@ def test_workers_run_the_compiled_kernels_without_numba(tmp_path):
         loaded = c.run(lambda: sorted(m for m in sys.modules if m.split(".")[0] in
                                       ("numba", "llvmlite")))
         assert all(not mods for mods in loaded.values()), loaded
+
+
+@pytest.mark.cli
+@pytest.mark.slow
+def test_the_documented_cluster_recipe(tmp_path):
+    """docs/distributed.md, "Cluster of machines", on this machine: a
+    scheduler and two workers started by Dask's own commands, the kernels
+    check, then synthesize and simulate through the scheduler file.  The
+    results equal the in-process runs, and the cluster, which symctl did
+    not start, is still up afterwards."""
+    dask_cmd = os.path.join(os.path.dirname(sys.executable), "dask")
+    sched = tmp_path / "sched.json"
+    env = dict(os.environ, NUMBA_NUM_THREADS="1")
+    procs = []
+    try:
+        procs.append(subprocess.Popen(
+            [dask_cmd, "scheduler", "--port", "0", "--dashboard-address", ":0",
+             "--scheduler-file", str(sched)], env=env, cwd=tmp_path,
+            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL))
+        for _ in range(600):
+            if sched.exists() and sched.stat().st_size:
+                break
+            assert procs[0].poll() is None, "dask scheduler exited"
+            time.sleep(0.1)
+        r = subprocess.run([sys.executable, "-m", "symctl.kernels.compiled"], env=env,
+                           capture_output=True, text=True)
+        if r.returncode != 0:
+            r = subprocess.run([sys.executable, "-m", "symctl.distributed", "--warm"], env=env,
+                               capture_output=True, text=True, timeout=TIMEOUT)
+        assert r.returncode == 0, r.stdout + r.stderr
+        procs.append(subprocess.Popen(
+            [dask_cmd, "worker", "--scheduler-file", str(sched), "--nworkers", "2",
+             "--nthreads", "1", "--memory-limit", "0"], env=env, cwd=tmp_path,
+            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL))
+        with distributed.Client(scheduler_file=str(sched), timeout=30) as c:
+            c.wait_for_workers(2, timeout=120)
+        out = tmp_path / "demo.h5"
+        r = _run("synthesize", "specs/tiny/demo.yaml", "-o", out, "--scheduler", sched,
+                 "--blocks", "4", "--json", "-q")
+        assert r.returncode == 0, r.stderr
+        d = json.loads(r.stdout)
+        assert d["workers"] == 2 and d["distributed"]["blocks"] == 4
+        spec = load_spec(os.path.join(ROOT, "specs", "tiny", "demo.yaml"))
+        art, _ = synthesize(spec)
+        _check_file(out, art)
+        args = ["simulate", out, "--runs", "40", "--seed", "2", "--batch-size", "15"]
+        a = _run(*args, "-o", tmp_path / "a.csv")
+        b = _run(*args, "--scheduler", sched, "-o", tmp_path / "b.csv")
+        assert a.returncode == 0 and b.returncode == 0, a.stderr + b.stderr
+        assert (tmp_path / "a.csv").read_text() == (tmp_path / "b.csv").read_text()
+        # symctl closed its clients and left the cluster running
+        assert all(p.poll() is None for p in procs)
+        with distributed.Client(scheduler_file=str(sched), timeout=30) as c:
+            assert len(c.scheduler_info()["workers"]) == 2
+    finally:
+        for p in reversed(procs):
+            p.terminate()
+        for p in reversed(procs):
+            try:
+                p.wait(timeout=30)
+            except subprocess.TimeoutExpired:
+                p.kill()
