@@ -93,6 +93,12 @@ def cluster(workers=None, scheduler=None, timeout=60.0, connect_timeout=10.0):
                     "start local workers") from None
             client = distributed.Client(cl)
         else:
+            scheduler = os.fspath(scheduler)
+            if ("://" not in scheduler and not os.path.isfile(scheduler)
+                    and (os.sep in scheduler or scheduler.endswith(".json"))):
+                raise InputError(f"--scheduler {scheduler}: no such scheduler file; give the "
+                                 "scheduler's address (tcp://HOST:PORT) or the file that "
+                                 "`dask scheduler --scheduler-file FILE` writes")
             try:
                 if os.path.isfile(scheduler):
                     client = distributed.Client(scheduler_file=scheduler, timeout=connect_timeout)

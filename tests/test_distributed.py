@@ -230,6 +230,11 @@ def test_cli_bad_distributed_options(tmp_path):
     assert r.returncode == 2 and "not both" in r.stderr
     r = _run("simulate", "x.h5", "--from", "1,1", "--workers", "2")
     assert r.returncode == 2 and "apply to --runs" in r.stderr
+    # a scheduler file that is not there is named as such (not as an address)
+    r = _run("synthesize", "specs/tiny/demo.yaml", "-o", tmp_path / "x.h5", "--scheduler",
+             tmp_path / "sched.json")
+    assert r.returncode == 2 and r.stderr.count("\n") == 1, r.stderr
+    assert "no such scheduler file" in r.stderr and "tcp://HOST:PORT" in r.stderr
     assert not list(tmp_path.iterdir())
 
 
