@@ -1205,6 +1205,13 @@ EARLY_ROUNDS = 3
 #: neighbour's (and at least DEPENDS_MIN cells).
 DEPENDS = 2.0
 DEPENDS_MIN = 16
+#: A round whose late pops (repairs of cells popped at a value that a halo
+#: value then lowered: work done too early) number at least LATE_MIN and
+#: more than LATE_RATIO times its first pops quarters the block's budget,
+#: down to MIN_BUDGET.
+LATE_RATIO = 1.0
+LATE_MIN = 64
+MIN_BUDGET = 1 << 15
 
 
 class Schedule:
@@ -1230,7 +1237,8 @@ class Schedule:
     form a cycle (waits once set are kept while the potentials change).
     Deadlock cannot occur anyway: from round 2 on, the block with the least
     value on its heap can always pop it.  A block whose senders have all finished
-    (nothing left, nothing sent, nothing sent to them) has no budget.  Any schedule gives the same
+    (nothing left, nothing sent, nothing sent to them) has no budget; a round
+    that was mostly repairs (late pops) quarters the block's budget.  Any schedule gives the same
     values: it decides only how much work is done twice and how long the
     workers wait.
     """
@@ -1250,6 +1258,7 @@ class Schedule:
         self.mode = wait
         self.free = False
         self.finished = [False] * self.B
+        self.prev = [(0, 0)] * self.B
         self.seen = 0
         self.window = [float(window)] * self.B
         # per block, per sender: "wait", "window" or "free"
@@ -1275,7 +1284,13 @@ class Schedule:
             # finished: nothing left, nothing sent, nothing on its way to it
             self.finished[b] = bool(i["idle"] and not i["sent"] and b not in fed)
             used = i["budget"]
+            late, pops = i["stats"][KC.ST_LATE], i["stats"][KC.ST_POPS]
+            late, pops, self.prev[b] = late - self.prev[b][0], pops - self.prev[b][1], (late, pops)
             if used is None or used < 0 or i["seconds"] <= 0:
+                continue
+            if late >= LATE_MIN and late > LATE_RATIO * pops:
+                # the block ran ahead on values that were lowered later
+                self.budget[b] = int(max(MIN_BUDGET, used // 4))
                 continue
             if i["work"] < used // 2 and not i["idle"] and i["theta"] < math.inf:
                 self.window[b] *= 2.0  # the window held too little work

@@ -351,10 +351,26 @@ def test_a_sender_with_values_on_the_way_has_not_finished():
     # their way to it wake it up, and what it then computes comes back)
     def info(b, idle, sent, sent_to):
         return {"b": b, "dep": {}, "idle": idle, "sent": sent, "sent_to": sent_to,
-                "budget": 1 << 21, "work": 0, "seconds": 0.0, "theta": math.inf}
+                "budget": 1 << 21, "work": 0, "seconds": 0.0, "theta": math.inf,
+                "stats": [0] * BL.KB_N_STATS}
 
     sched = BL.Schedule([[1], [0]])
     sched.update([info(0, True, 0, {}), info(1, False, 7, {0: 7})])
     assert sched.ctrl(1, 3)["budget"] >= 0
     sched.update([info(0, True, 0, {}), info(1, False, 0, {})])
     assert sched.ctrl(1, 4)["budget"] == -1
+
+
+def test_rounds_that_mostly_repair_get_smaller_budgets():
+    # SCOTS's maze cut across its periodic heading: values flow both ways
+    # across both borders, and a block with a large budget pops far ahead
+    # on halo values that the other block then lowers (each such cell is
+    # popped again).  With budgets that grow fourfold each round (as on a
+    # fast machine) the work stays within twice that of small fixed
+    # budgets; without the rule for rounds of repairs it was 2.6 times.
+    spec = load_spec(os.path.join(os.path.dirname(__file__), "specs", "scots-vehicle.yaml"))
+    cut = BL.parse_cut("x3:2", spec.state_names)
+    careful = block_solve(spec, 2, cut, schedule={"budget": 20000})[4]
+    rep = check_against_inprocess(spec, 2, cut, schedule={"seconds": math.inf})
+    assert rep.work["total"] <= 2.0 * careful.work["total"]
+    assert rep.work["late_pops"] > 0  # (the blocks still race)
