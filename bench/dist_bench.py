@@ -14,6 +14,8 @@ Registered by ``bench/run.py`` through :func:`register`.  Per spec:
   command: the largest of the client and its worker processes), the
   client's and every worker's own peak RSS (from the JSON summary), rounds,
   boundary cells, bytes exchanged, work;
+* on the 4-D vehicle also ``--cut x4=12.33`` (a cut by hand that splits
+  the blocks' work about evenly; no goal);
 * on the reduced vehicle and on SCOTS's DC-DC converter (a safety game;
   its winning domain, SCOTS's 593,089 cells, checked in every row), a table
   for 1, 2, 4 and 8 blocks on 2 workers.
@@ -31,6 +33,12 @@ import os
 
 #: SCOTS v0.2's winning domain of its DC-DC example (solve_invariance_game).
 DCDC_WINNING = 593089
+
+#: A cut by hand that splits the blocks' work about evenly (measured: CPU
+#: 10.1 s and 10.4 s at x4 = 12.33, speed row 37; the winning cells' median
+#: row is 35): an extra row of the table, without a goal, for what a
+#: balanced cut gives in the same run as the heuristic's.
+BALANCED = {"vehicle": "x4=12.33"}
 
 
 def register(run):
@@ -97,6 +105,9 @@ def register(run):
                 rec = record(name, "2 workers", r, d, base_r)
                 sec.records.append(rec)
                 B = rec["blocks"]
+                if name in BALANCED:
+                    r2, d2 = synth(ctx, path, "--workers", "2", "--cut", BALANCED[name])
+                    sec.records.append(record(name, "2 workers", r2, d2, base_r))
                 if heavy:
                     sec.checks.append(Check(subject=name, goal="2 workers: wall <= 0.65x in-process",
                                             measured=rec["wall_ratio"], limit=0.65, unit="x",

@@ -43,12 +43,27 @@ from .errors import ClusterError, InputError
 LOCAL_CONFIG = {"distributed.comm.timeouts.connect": "5s"}
 
 
+class _DropAllExit(logging.Filter):
+    """Drop asyncio's "Task exception was never retrieved" reports of
+    ``distributed.client.AllExit``: a gather still pending when its client
+    closes (after Ctrl-C or a lost cluster) ends that way, and nobody is
+    left to retrieve it; the caller has its own error already."""
+
+    def filter(self, record):
+        exc = record.exc_info[1] if record.exc_info else None
+        return not (exc is not None and type(exc).__name__ == "AllExit")
+
+
+_DROP_ALL_EXIT = _DropAllExit()
+
+
 def _import_distributed():
     try:
         import distributed  # noqa: F401
     except ImportError:
         raise InputError("the distributed options (--workers, --scheduler) need dask.distributed: "
                          "pip install 'symctl[distributed]'") from None
+    logging.getLogger("asyncio").addFilter(_DROP_ALL_EXIT)  # (once: a set of filters)
     return distributed
 
 

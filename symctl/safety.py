@@ -25,6 +25,8 @@ from functools import cached_property
 
 import numpy as np
 
+from .background import progress_array, run_kernel
+
 
 #: Up to this many inputs the row reductions below go column by column.
 _COLUMNS = 16
@@ -261,28 +263,8 @@ def prepare(arr, ctrl):
 
 
 def _run(run, allowed, seeds, win, progress, total):
-    prog = np.zeros(1, dtype=np.int64)
-    if progress is None:
-        return run(allowed, seeds, win, prog)
-    import threading
-
-    out, err = [], []
-
-    def work():
-        try:
-            out.append(run(allowed, seeds, win, prog))
-        except BaseException as e:  # pragma: no cover - re-raised below
-            err.append(e)
-
-    th = threading.Thread(target=work, daemon=True)
-    th.start()
-    while th.is_alive():
-        progress(int(prog[0]), total)
-        th.join(0.2)
-    if err:
-        raise err[0]
-    progress(total, total)
-    return out[0]
+    prog = progress_array()
+    return run_kernel(lambda: run(allowed, seeds, win, prog), prog, total, progress)
 
 
 def solve_safety(arr, safe, progress=None):

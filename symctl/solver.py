@@ -29,6 +29,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .background import progress_array, run_kernel
+
 # The kernel modules import numba: they are imported where they run, so that
 # reading a controller file (``symctl info``) never loads numba.
 
@@ -395,7 +397,7 @@ def solve(arr, target, obstacle, progress=None, engine="auto"):
     N = tgt.shape[0]
     free = ~tgt & ~obstacle
     n_free = int(np.count_nonzero(free))  # (the progress total)
-    prog = np.zeros(1, dtype=np.int64)
+    prog = progress_array()
     if engine == "auto" and isinstance(arr, BoxArrays):
         from .kernels.compiled import get
 
@@ -410,9 +412,9 @@ def solve(arr, target, obstacle, progress=None, engine="auto"):
         ccls_i = arr.cost_classes_internal()
         Vi = np.empty(N)
         cnt = np.empty(N * vol.shape[1], dtype=_counter_dtype(int(vol.max(initial=0))))
-        _run(lambda: dijkstra_box(arr.counts, arr.periodic, dep, trans, off_n, ext_n, vol,
-                                  inv_ptr, inv_k, ccls_i, arr.cost, state_i, Vi, cnt, prog),
-             prog, n_free, progress)
+        run_kernel(lambda: dijkstra_box(arr.counts, arr.periodic, dep, trans, off_n, ext_n, vol,
+                                        inv_ptr, inv_k, ccls_i, arr.cost, state_i, Vi, cnt, prog),
+                   prog, n_free, progress)
         del cnt
         V = arr.from_internal(Vi)
     else:
@@ -430,8 +432,8 @@ def solve(arr, target, obstacle, progress=None, engine="auto"):
         if final_list.size == 0 or final_list.size > cells.size:
             final_list = _I64
         S = arr.system()
-        _run(lambda: dijkstra(S, cells, final, final_list, V, inp, False, _I32, prog),
-             prog, cells.size, progress)
+        run_kernel(lambda: dijkstra(S, cells, final, final_list, V, inp, False, _I32, prog),
+                   prog, cells.size, progress)
     return Policy(V, canonical_inputs(arr, V, tgt, obstacle))
 
 
@@ -441,31 +443,6 @@ def _counter_dtype(vmax):
         if vmax <= np.iinfo(dt).max:
             return dt
     return np.int64
-
-
-def _run(work, prog, total, progress):
-    """Run ``work()``; with ``progress``, in a thread while reporting ``prog[0]``."""
-    if progress is None:
-        work()
-        return
-    import threading
-
-    err = []
-
-    def target():
-        try:
-            work()
-        except BaseException as e:  # pragma: no cover - re-raised below
-            err.append(e)
-
-    th = threading.Thread(target=target, daemon=True)
-    th.start()
-    while th.is_alive():
-        progress(int(prog[0]), int(total))
-        th.join(0.2)
-    if err:
-        raise err[0]
-    progress(int(total), int(total))
 
 
 def canonical_inputs(arr, V, target, obstacle):

@@ -370,3 +370,60 @@ class kernel_backend:
         if exc[0] is None:
             assert self.compiled.CALLS["aot"] > self.before, "no compiled kernel ran"
         return False
+
+
+def interrupt_run(args, busy_cpu=1.0, children=0, timeout=600):
+    """Run the command ``args`` (a list), send it SIGINT (Ctrl-C) once it is
+    busy, and return ``(returncode, stderr, seconds from SIGINT to exit,
+    pids of its process tree still alive afterwards)``.
+
+    *Busy*: its own CPU time has passed ``busy_cpu`` seconds (past the
+    imports, inside the work), and at least ``children`` processes of its
+    tree exist.  SIGINT is restored to its default for the command (a
+    background job's shell ignores it, and Python then never raises
+    KeyboardInterrupt).  The tree is found by an environment marker."""
+    import signal
+    import subprocess
+    import time
+    import uuid
+
+    mark = uuid.uuid4().hex
+    env = dict(os.environ, SYMCTL_TEST_MARK=mark)
+
+    def tree():
+        out = []
+        for d in os.listdir("/proc"):
+            if not d.isdigit():
+                continue
+            try:
+                with open(f"/proc/{d}/environ", "rb") as f:
+                    if f"SYMCTL_TEST_MARK={mark}".encode() in f.read().split(b"\0"):
+                        out.append(int(d))
+            except OSError:
+                pass
+        return out
+
+    def cpu(pid):
+        with open(f"/proc/{pid}/stat") as f:
+            fields = f.read().rsplit(")", 1)[1].split()
+        return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+    p = subprocess.Popen(args, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
+                         text=True, preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
+    t_end = time.monotonic() + timeout
+    while time.monotonic() < t_end and p.poll() is None:
+        if cpu(p.pid) >= busy_cpu and len(tree()) >= 1 + children:
+            break
+        time.sleep(0.02)
+    assert p.poll() is None, "the command ended before it could be interrupted"
+    p.send_signal(signal.SIGINT)
+    t0 = time.monotonic()
+    _, err = p.communicate(timeout=timeout)
+    took = time.monotonic() - t0
+    left = []
+    for _ in range(100):  # (a LocalCluster's processes take a moment to go)
+        left = [q for q in tree() if q != p.pid]
+        if not left:
+            break
+        time.sleep(0.05)
+    return p.returncode, err, took, left

@@ -576,3 +576,21 @@ def test_info_directory(tmp_path):
     r = symctl("info", tmp_path)
     assert r.returncode == 2
     assert "Traceback" not in r.stderr
+
+
+@pytest.mark.slow
+def test_ctrl_c_stops_a_long_synthesis_at_once(tmp_path):
+    # the 4-D vehicle solves for about 20 s in one compiled kernel; Ctrl-C
+    # inside it ends the command at once (the kernel runs in a thread and is
+    # asked to stop), exit 130, one line, and the old output untouched
+    from conftest import interrupt_run
+
+    out = tmp_path / "v.h5"
+    out.write_bytes(b"the old controller")
+    rc, err, took, left = interrupt_run(
+        [SYMCTL, "synthesize", "specs/vehicle.yaml", "-o", str(out), "-q"], busy_cpu=1.5)
+    assert rc == 130 and err == "symctl: interrupted\n", err
+    assert took < 5.0  # (it was the rest of the solve, about 15 s, before)
+    assert out.read_bytes() == b"the old controller"
+    assert [p.name for p in tmp_path.iterdir()] == ["v.h5"]
+    assert not left

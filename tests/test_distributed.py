@@ -539,3 +539,21 @@ def test_the_documented_cluster_recipe(tmp_path):
                 p.wait(timeout=30)
             except subprocess.TimeoutExpired:
                 p.kill()
+
+
+@pytest.mark.cli
+def test_ctrl_c_on_a_local_cluster(tmp_path):
+    # Ctrl-C while the blocks run: exit 130 with one line (no report of
+    # Dask's pending gathers), the old output untouched, and no worker
+    # process left behind
+    from conftest import interrupt_run
+
+    out = tmp_path / "r.h5"
+    out.write_bytes(b"the old controller")
+    rc, err, took, left = interrupt_run(
+        [SYMCTL, "synthesize", "specs/vehicle.yaml", "-o", str(out), "--workers", "2", "-q"],
+        busy_cpu=1.0, children=2)
+    assert rc == 130 and err == "symctl: interrupted\n", err
+    assert out.read_bytes() == b"the old controller"
+    assert [p.name for p in tmp_path.iterdir()] == ["r.h5"]
+    assert not left, left

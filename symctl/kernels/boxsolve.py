@@ -435,8 +435,10 @@ def dijkstra_box(counts, periodic, dep, trans, off_n, ext_n, vol, inv_ptr, inv_k
     cnt : (N * nu,) uint8, uint16 or int32
         Scratch for the counters (``cnt[x * nu + u]``); its type must hold
         the largest ``vol``.
-    prog : (1,) int64
-        Cells finalized so far, updated while it runs (the GIL is released).
+    prog : (1,) or (2,) int64
+        Cells finalized so far, updated while it runs (the GIL is released);
+        a non-zero ``prog[1]`` stops the kernel at its next report (the
+        caller was interrupted: the values are then incomplete).
 
     Returns
     -------
@@ -517,6 +519,8 @@ def dijkstra_box(counts, periodic, dep, trans, off_n, ext_n, vol, inv_ptr, inv_k
         done += m
         if (done & 1023) < m:
             prog[0] = done
+            if prog.shape[0] > 1 and prog[1] != 0:
+                break  # the caller was interrupted (symctl.background)
         hv, hx = heap_room(hv, hx, n, m * room)
         tv, tx = heap_room(tv, tx, tn, m * room)
         n, tn = _expand(y, m, v, nu, T, nt, tcount, tper, ts, tof, tex, inv_ptr, inv_k, ccls, cost,

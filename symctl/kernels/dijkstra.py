@@ -62,9 +62,11 @@ def dijkstra(S, cells, final, final_list, V, inp, scan, fixed, prog):
     fixed : (N,) int32 or (0,)
         When given, only the pair (x, fixed[x]) of each cell is used: the
         closed-loop cost of a fixed controller (policy evaluation).
-    prog : (1,) int64
+    prog : (1,) or (2,) int64
         Progress: the number of cells finalized so far, updated as it runs
-        (the kernel releases the GIL, so another thread can report it).
+        (the kernel releases the GIL, so another thread can report it); a
+        non-zero ``prog[1]`` stops the kernel at its next report (the caller
+        was interrupted: the values are then incomplete).
 
     Returns
     -------
@@ -240,6 +242,8 @@ def dijkstra(S, cells, final, final_list, V, inp, scan, fixed, prog):
         done += 1
         if (done & 1023) == 0:
             prog[0] = done
+            if prog.shape[0] > 1 and prog[1] != 0:
+                break  # the caller was interrupted (symctl.background)
         if kind == BOX:
             decode(y, cellco, j)
             q = cls_of[y]

@@ -378,6 +378,8 @@ def invariance_corners(corner_ptr, corner_p, emax, counts, periodic, strides, ce
     head = 0
     while head < tail:
         y, head = _remove(queue, head, win, allowed, nu, prog)
+        if (head & 1023) == 0 and prog.shape[0] > 1 and prog[1] != 0:
+            break  # the caller was interrupted (symctl.background)
         if empty:
             continue
         for i in range(d):
@@ -429,6 +431,8 @@ def invariance_csr(pred_ptr, pred_x, nu, allowed, seeds, win, prog):
     head = 0
     while head < tail:
         y, head = _remove(queue, head, win, allowed, nu, prog)
+        if (head & 1023) == 0 and prog.shape[0] > 1 and prog[1] != 0:
+            break  # the caller was interrupted (symctl.background)
         for u in range(nu):
             q = y * nu + u
             for t in range(pred_ptr[q], pred_ptr[q + 1]):
@@ -464,8 +468,10 @@ def invariance(S, allowed, seeds, win, prog):
         for an insertion the newly forbidden cells.
     win : (N,) uint8, in/out
         1 for the cells still winning; the seeds are set to 0.
-    prog : (1,) int64
-        Cells removed so far (the kernel releases the GIL).
+    prog : (1,) or (2,) int64
+        Cells removed so far (the kernel releases the GIL); a non-zero
+        ``prog[1]`` stops the kernel (the caller was interrupted: the sets
+        are then incomplete).
 
     Returns
     -------
@@ -479,6 +485,8 @@ def invariance(S, allowed, seeds, win, prog):
     head = 0
     while head < tail:
         y, head = _remove(queue, head, win, allowed, nu, prog)
+        if (head & 1023) == 0 and prog.shape[0] > 1 and prog[1] != 0:
+            break  # the caller was interrupted (symctl.background)
         for u in range(nu):
             m = pred_cells(kind, nu, counts, periodic, strides, cls_of, cls_coords, dep_mask,
                            off_lo, ext, inv_ptr, inv_k, dptr, delta, ylo, yhi, pred_ptr, pred_x,
