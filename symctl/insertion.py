@@ -37,6 +37,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from .background import progress_array, run_kernel
 from .errors import ArtifactError, InputError
 from .solver import NO_INPUT, TARGET, BoxArrays, Policy, solve
 
@@ -691,7 +692,9 @@ def insert(art, new_mask, mode="stopgap", evaluate=False):
         else:
             forbidden = obstacle.astype(np.uint8)
             reach = system_arrays(art).reach() if S[0] == BOX else _NO_REACH
-            region = K.affected_region(S, H, V, inp, forbidden, *reach)
+            # (kernels of seconds on large grids: in a thread, so that Ctrl-C is
+            # answered at once)
+            region = run_kernel(lambda: K.affected_region(S, H, V, inp, forbidden, *reach))
         if (art.optimal and region.size > FULL_RESOLVE_FRACTION * V.shape[0]
                 and V.shape[0] * int(S[1]) >= FULL_RESOLVE_PAIRS):
             # most of the grid is affected: a full solve is faster, same result
@@ -704,16 +707,17 @@ def insert(art, new_mask, mode="stopgap", evaluate=False):
             V[H] = np.inf
             inp[H] = NO_INPUT
             V[region] = np.inf
-            prog = np.zeros(1, np.int64)
+            prog = progress_array()
             if S[0] == BOX:
                 # (the counters' summed-area table: at most 8 entries per pair)
-                get("repair").repair_box(S, region, V, *reach, 8 * region.size * int(S[1]),
-                                         prog)
+                run_kernel(lambda: get("repair").repair_box(
+                    S, region, V, *reach, 8 * region.size * int(S[1]), prog), prog)
             else:
                 inp[region] = NO_INPUT
                 final = np.ones(V.shape[0], dtype=np.uint8)
                 final[region] = 0
-                KD.dijkstra(S, region, final, _I64, V, inp, True, _I32, prog)
+                run_kernel(lambda: KD.dijkstra(S, region, final, _I64, V, inp, True, _I32, prog),
+                           prog)
             # the inputs by the synthesis's rule (the smallest input that
             # attains the value): a re-synthesis's controller, cell by cell
             # (elsewhere the old input still attains and no smaller one does:
