@@ -22,7 +22,13 @@ def progress_array():
     return np.zeros(2, dtype=np.int64)
 
 
-def run_kernel(work, prog=None, total=0, progress=None, poll=0.2):
+#: Below this many (cell, input) pairs a kernel runs in the calling thread
+#: when no progress is reported: it ends within about a second anyway, and a
+#: thread costs about 0.1 ms (a few per cent of a small insertion).
+THREAD_PAIRS = 1 << 23
+
+
+def run_kernel(work, prog=None, total=0, progress=None, poll=0.2, pairs=None):
     """``work()`` in a daemon thread; returns its result.
 
     Parameters
@@ -38,12 +44,17 @@ def run_kernel(work, prog=None, total=0, progress=None, poll=0.2):
     progress : callable, optional
         ``progress(done, total)``, called every ``poll`` seconds and at the
         end.
+    pairs : int, optional
+        The problem's size: without ``progress`` and below
+        :data:`THREAD_PAIRS` pairs, ``work()`` runs in the calling thread.
 
     Raises
     ------
     Whatever ``work`` raised; ``KeyboardInterrupt`` (or any exception) of the
     waiting thread, after asking the kernel to stop.
     """
+    if progress is None and pairs is not None and pairs < THREAD_PAIRS:
+        return work()
     out, err = [], []
 
     def target():

@@ -694,7 +694,8 @@ def insert(art, new_mask, mode="stopgap", evaluate=False):
             reach = system_arrays(art).reach() if S[0] == BOX else _NO_REACH
             # (kernels of seconds on large grids: in a thread, so that Ctrl-C is
             # answered at once)
-            region = run_kernel(lambda: K.affected_region(S, H, V, inp, forbidden, *reach))
+            region = run_kernel(lambda: K.affected_region(S, H, V, inp, forbidden, *reach),
+                                pairs=V.shape[0] * int(S[1]))
         if (art.optimal and region.size > FULL_RESOLVE_FRACTION * V.shape[0]
                 and V.shape[0] * int(S[1]) >= FULL_RESOLVE_PAIRS):
             # most of the grid is affected: a full solve is faster, same result
@@ -711,13 +712,14 @@ def insert(art, new_mask, mode="stopgap", evaluate=False):
             if S[0] == BOX:
                 # (the counters' summed-area table: at most 8 entries per pair)
                 run_kernel(lambda: get("repair").repair_box(
-                    S, region, V, *reach, 8 * region.size * int(S[1]), prog), prog)
+                    S, region, V, *reach, 8 * region.size * int(S[1]), prog), prog,
+                    pairs=V.shape[0] * int(S[1]))
             else:
                 inp[region] = NO_INPUT
                 final = np.ones(V.shape[0], dtype=np.uint8)
                 final[region] = 0
                 run_kernel(lambda: KD.dijkstra(S, region, final, _I64, V, inp, True, _I32, prog),
-                           prog)
+                           prog, pairs=V.shape[0] * int(S[1]))
             # the inputs by the synthesis's rule (the smallest input that
             # attains the value): a re-synthesis's controller, cell by cell
             # (elsewhere the old input still attains and no smaller one does:

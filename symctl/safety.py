@@ -264,7 +264,8 @@ def prepare(arr, ctrl):
 
 def _run(run, allowed, seeds, win, progress, total):
     prog = progress_array()
-    return run_kernel(lambda: run(allowed, seeds, win, prog), prog, total, progress)
+    return run_kernel(lambda: run(allowed, seeds, win, prog), prog, total, progress,
+                      pairs=allowed.size)
 
 
 def solve_safety(arr, safe, progress=None):

@@ -414,7 +414,7 @@ def solve(arr, target, obstacle, progress=None, engine="auto"):
         cnt = np.empty(N * vol.shape[1], dtype=_counter_dtype(int(vol.max(initial=0))))
         run_kernel(lambda: dijkstra_box(arr.counts, arr.periodic, dep, trans, off_n, ext_n, vol,
                                         inv_ptr, inv_k, ccls_i, arr.cost, state_i, Vi, cnt, prog),
-                   prog, n_free, progress)
+                   prog, n_free, progress, pairs=N * vol.shape[1])
         del cnt
         V = arr.from_internal(Vi)
     else:
@@ -433,7 +433,7 @@ def solve(arr, target, obstacle, progress=None, engine="auto"):
             final_list = _I64
         S = arr.system()
         run_kernel(lambda: dijkstra(S, cells, final, final_list, V, inp, False, _I32, prog),
-                   prog, cells.size, progress)
+                   prog, cells.size, progress, pairs=N * nu)
     return Policy(V, canonical_inputs(arr, V, tgt, obstacle))
 
 

@@ -181,6 +181,10 @@ def affected_region(S, new, V, inp, forbidden, reach_lo, reach_hi, reach_tab):
         while h < nq:
             z = q[h]
             h += 1
+            if V[z] == INF:
+                # no cell's attaining input reaches a losing cell (its
+                # successors all have finite values): nothing to seed
+                continue
             hv, hx = heap_room(hv, hx, n, room)
             if kind == BOX:
                 decode(z, cellco, j)
