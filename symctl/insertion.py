@@ -685,6 +685,7 @@ def insert(art, new_mask, mode="stopgap", evaluate=False):
 
         t1 = time.perf_counter()
         touched = None  # (the cells whose input may differ, where known)
+        pairs = V.shape[0] * int(S[1])
         if not art.optimal:
             new_ctrl = solve(system_arrays(art), target, obstacle)
             rep.full_resolve = True
@@ -695,9 +696,9 @@ def insert(art, new_mask, mode="stopgap", evaluate=False):
             # (kernels of seconds on large grids: in a thread, so that Ctrl-C is
             # answered at once)
             region = run_kernel(lambda: K.affected_region(S, H, V, inp, forbidden, *reach),
-                                pairs=V.shape[0] * int(S[1]))
+                                pairs=pairs)
         if (art.optimal and region.size > FULL_RESOLVE_FRACTION * V.shape[0]
-                and V.shape[0] * int(S[1]) >= FULL_RESOLVE_PAIRS):
+                and pairs >= FULL_RESOLVE_PAIRS):
             # most of the grid is affected: a full solve is faster, same result
             new_ctrl = solve(system_arrays(art), target, obstacle)
             rep.full_resolve = True
@@ -712,14 +713,13 @@ def insert(art, new_mask, mode="stopgap", evaluate=False):
             if S[0] == BOX:
                 # (the counters' summed-area table: at most 8 entries per pair)
                 run_kernel(lambda: get("repair").repair_box(
-                    S, region, V, *reach, 8 * region.size * int(S[1]), prog), prog,
-                    pairs=V.shape[0] * int(S[1]))
+                    S, region, V, *reach, 8 * region.size * int(S[1]), prog), prog, pairs=pairs)
             else:
                 inp[region] = NO_INPUT
                 final = np.ones(V.shape[0], dtype=np.uint8)
                 final[region] = 0
                 run_kernel(lambda: KD.dijkstra(S, region, final, _I64, V, inp, True, _I32, prog),
-                           prog, pairs=V.shape[0] * int(S[1]))
+                           prog, pairs=pairs)
             # the inputs by the synthesis's rule (the smallest input that
             # attains the value): a re-synthesis's controller, cell by cell
             # (elsewhere the old input still attains and no smaller one does:
