@@ -42,6 +42,12 @@ from .errors import ClusterError, InputError
 #: is then recomputed from its lineage).
 LOCAL_CONFIG = {"distributed.comm.timeouts.connect": "5s"}
 
+#: The log level of the local clusters' own Dask loggers (scheduler, nannies,
+#: workers): symctl reports what fails itself, in one line; what Dask logs
+#: while a local cluster shuts down (a worker whose heartbeat meets a scheduler
+#: already closed logs a traceback at ERROR) is noise to the user.
+LOCAL_LOG_LEVEL = logging.CRITICAL
+
 
 class _DropAllExit(logging.Filter):
     """Drop asyncio's "Task exception was never retrieved" reports of
@@ -96,7 +102,7 @@ def cluster(workers=None, scheduler=None, timeout=60.0, connect_timeout=10.0):
                 with dask.config.set(LOCAL_CONFIG):
                     cl = distributed.LocalCluster(
                         n_workers=int(workers), threads_per_worker=1, processes=True,
-                        dashboard_address=":0", silence_logs=logging.ERROR, memory_limit=0,
+                        dashboard_address=":0", silence_logs=LOCAL_LOG_LEVEL, memory_limit=0,
                         env={"NUMBA_NUM_THREADS": "1", "OMP_NUM_THREADS": "1"})
             except RuntimeError as e:
                 if "failed to start" not in str(e):

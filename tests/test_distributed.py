@@ -162,6 +162,31 @@ def test_lost_cluster_leaves_the_output_untouched(tmp_path):
     assert [p.name for p in tmp_path.iterdir()] == ["demo.h5"]
 
 
+@pytest.mark.slow
+def test_local_cluster_logs_stay_off_the_terminal(tmp_path):
+    # Dask's own messages on a local cluster (e.g. the traceback of a
+    # worker's heartbeat that meets the scheduler already closed, logged at
+    # ERROR while the cluster shuts down) are not the user's business: the
+    # worker processes write to the command's stderr.
+    script = tmp_path / "logs.py"
+    script.write_text(
+        "import logging, sys\n"
+        "from symctl import distributed as SD\n"
+        "def shout():\n"
+        "    logging.getLogger('distributed.worker').error('MARKER-worker')\n"
+        "    logging.getLogger('distributed.nanny').error('MARKER-nanny')\n"
+        "if __name__ == '__main__':\n"
+        "    with SD.cluster(workers=1) as c:\n"
+        "        c.run(shout)\n"
+        "        logging.getLogger('distributed.scheduler').error('MARKER-scheduler')\n"
+        "    print('done')\n")
+    r = subprocess.run([sys.executable, str(script)], capture_output=True, text=True,
+                       timeout=TIMEOUT, cwd=tmp_path)
+    assert r.returncode == 0 and r.stdout.strip() == "done", r.stderr
+    assert "MARKER" not in r.stderr, r.stderr
+    assert "Traceback" not in r.stderr, r.stderr
+
+
 def test_unreachable_scheduler_is_a_clear_error():
     with pytest.raises(ClusterError, match="cannot reach the dask scheduler"):
         with SD.cluster(scheduler="tcp://127.0.0.1:9", connect_timeout=2):
