@@ -30,6 +30,7 @@ Two modes, both local to the neighbourhood of the new obstacle:
 from __future__ import annotations
 
 import datetime as _dt
+import math
 import os
 import threading
 import time
@@ -107,7 +108,8 @@ class InsertionReport:
     affected : int
         Stopgap: cells whose input changed (with ``evaluate``: the region
         whose closed-loop values were re-evaluated); optimal: the re-solved
-        region.
+        region, or, after a full re-solve (``full_resolve``), the cells
+        whose optimal value grew (``H`` aside).
     waves : int
         Waves of Alg. 1 run cell by cell (predecessor enumeration or
         summed-area-table queries).
@@ -118,8 +120,10 @@ class InsertionReport:
         Rounds of the bit-row fixpoint that finished the insertion (0 when it
         did not run).
     full_resolve : bool
-        The optimal mode had to re-solve everything (the file was not
-        optimal any more after a stopgap insertion).
+        The optimal mode re-solved everything: the file was not optimal any
+        more after a stopgap insertion, or the affected region was more than
+        :data:`FULL_RESOLVE_FRACTION` of a grid of at least
+        :data:`FULL_RESOLVE_PAIRS` pairs.
     pairs_removed : int
         Safety controllers: the (cell, input) pairs no longer allowed.
     seconds : dict
@@ -695,14 +699,20 @@ def insert(art, new_mask, mode="stopgap", evaluate=False):
             reach = system_arrays(art).reach() if S[0] == BOX else _NO_REACH
             # (kernels of seconds on large grids: in a thread, so that Ctrl-C is
             # answered at once)
-            region = run_kernel(lambda: K.affected_region(S, H, V, inp, forbidden, *reach),
-                                pairs=pairs)
-        if (art.optimal and region.size > FULL_RESOLVE_FRACTION * V.shape[0]
-                and pairs >= FULL_RESOLVE_PAIRS):
+            # (stops once the region is large enough for a full solve: the
+            # region of a large obstacle near the target costs seconds)
+            limit = (math.floor(FULL_RESOLVE_FRACTION * V.shape[0])
+                     if pairs >= FULL_RESOLVE_PAIRS else V.shape[0])
+            region = run_kernel(
+                lambda: K.affected_region(S, H, V, inp, forbidden, *reach, limit), pairs=pairs)
+        if art.optimal and region.size > limit:
             # most of the grid is affected: a full solve is faster, same result
             new_ctrl = solve(system_arrays(art), target, obstacle)
             rep.full_resolve = True
-            rep.affected = int(region.size)
+            # (the cells whose optimal value increased, the new obstacle's aside)
+            grew = new_ctrl.value > old.value
+            grew[H] = False
+            rep.affected = int(np.count_nonzero(grew))
         elif art.optimal:
             # the cells outside the region that took another attaining input
             kept = np.flatnonzero(inp != old.input)

@@ -470,6 +470,52 @@ def test_full_resolve_fallback_is_the_exact_repair(case, seed):
     np.testing.assert_array_equal(local.controller.value, full.controller.value)
     np.testing.assert_array_equal(local.controller.input, full.controller.input)
     check_optimal(full, lists, cost, target & ~H, obstacle | H)
+    # the fallback reports the cells whose optimal value grew (the obstacle's
+    # own aside): the oracle's values before and after
+    ptr, succ = to_csr(lists)
+    v0 = value_iteration(ab.grid.size, ab.n_inputs, ptr, succ, cost, target, obstacle)
+    v1 = value_iteration(ab.grid.size, ab.n_inputs, ptr, succ, cost, target & ~H, obstacle | H)
+    grew = ~np.isclose(v0, v1, rtol=0, atol=1e-9) & (v1 > v0) & ~H
+    assert r_full.affected == np.count_nonzero(grew)
+
+
+@pytest.mark.property
+@pytest.mark.parametrize("backend", BACKENDS)
+@prop_settings(60)
+@given(case=box_abstractions(max_dims=3, max_count=6), seed=st.integers(0, 2**32 - 1))
+def test_affected_region_stops_past_its_limit(backend, case, seed):
+    """``affected_region`` with a ``limit`` (the optimal mode passes the size
+    from which a full re-solve is cheaper) decides ``size > limit`` exactly as
+    the whole region does, returns the first ``limit + 1`` cells of the whole
+    region's order when it stops, and the whole region when it does not."""
+    from symctl.kernels.compiled import get
+
+    ab, target, obstacle = case
+    N = ab.grid.size
+    rng = np.random.default_rng(seed)
+    art = box_artifact(ab, target, obstacle)
+    H = np.flatnonzero((rng.random(N) < rng.choice([0.05, 0.2, 0.5])) & ~obstacle)
+    forbidden = (obstacle | np.isin(np.arange(N), H)).astype(np.uint8)
+    arrays = BoxArrays.from_abstraction(ab)
+    S, reach = arrays.system(), arrays.reach()
+    V = art.controller.value
+
+    with kernel_backend(backend):
+        def region(limit):
+            inp = art.controller.input.copy()
+            return get("insertion").affected_region(S, H, V, inp, forbidden, *reach, limit), inp
+
+        whole, inp_whole = region(N)
+        for limit in {-1, 0, 1, whole.size - 1, whole.size, whole.size + 1,
+                      int(rng.integers(0, N + 1))}:
+            got, inp = region(limit)
+            assert (got.size > limit) == (whole.size > limit)
+            if whole.size > limit:
+                assert got.size == max(limit + 1, 0)
+                np.testing.assert_array_equal(got, whole[:got.size])
+            else:
+                np.testing.assert_array_equal(got, whole)
+                np.testing.assert_array_equal(inp, inp_whole)
 
 
 @pytest.mark.property

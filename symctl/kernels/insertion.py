@@ -123,7 +123,7 @@ def backward_closure(S, seeds, inp, mark):
 
 
 @njit(cache=True)
-def affected_region(S, new, V, inp, forbidden, reach_lo, reach_hi, reach_tab):
+def affected_region(S, new, V, inp, forbidden, reach_lo, reach_hi, reach_tab, limit):
     """Cells whose optimal value must increase when ``new`` becomes forbidden.
 
     With ``V`` the optimal values before, a cell keeps its value exactly when
@@ -145,8 +145,15 @@ def affected_region(S, new, V, inp, forbidden, reach_lo, reach_hi, reach_tab):
     reach an affected cell ``z`` are found in one walk of ``z - reach_hi ..
     z - reach_lo``, each cell's own input looked up in the table, instead of
     one predecessor walk per input.  Empty: the predecessor walks.
+    ``limit`` (int): stop as soon as more than ``limit`` cells are known to
+    be affected (the caller then re-solves everything; the region only
+    grows, so stopping decides ``size > limit`` exactly); the cells
+    examined so far keep what was written to ``inp``.
     Returns the affected cells other than ``new`` (int64); re-solving them
-    with the other values fixed gives the new optimum.
+    with the other values fixed gives the new optimum.  When more than
+    ``limit >= 0`` are affected: the first ``limit + 1`` found; with
+    ``limit < 0``: none (nothing is examined).  Either way ``size > limit``
+    exactly when the whole region is larger than ``limit``.
     """
     (kind, nu, N, counts, periodic, strides, cls_of, cls_coords, dep_mask, off_lo, ext,
      valid, inv_ptr, inv_k, dptr, delta, ylo, yhi, ccls_of, cost2d, succ_ptr, succ, pred_ptr,
@@ -178,6 +185,8 @@ def affected_region(S, new, V, inp, forbidden, reach_lo, reach_hi, reach_tab):
     nq = q.shape[0]
     h = 0
     while True:
+        if nres > limit:
+            break
         while h < nq:
             z = q[h]
             h += 1
