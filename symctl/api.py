@@ -947,6 +947,17 @@ def synthesize_files(specs, output, *, workers=None, scheduler=None, client=None
                 if s.kind != "ode":
                     raise InputError(f"{s.source or s.name}: --cut applies to grids (kind: ode)")
                 cuts[i] = parse_cut(cut, list(s.state_names))
+    # the cuts, planned before a cluster starts (a cut that cannot be made
+    # fails in a fraction of a second); with --scheduler and no --blocks the
+    # block count is the cluster's worker count, known once connected
+    plans = [None] * len(loaded)
+    n_plan = blocks if blocks is not None else workers if workers is not None else (
+        None if distributed else 1)
+    if blockwise and n_plan is not None:
+        from .blocks import plan_blocks
+
+        for i, s in enumerate(loaded):
+            plans[i] = plan_blocks(s, n_plan, cuts[i], exact=blocks is not None)
     reports = [None] * len(loaded)
 
     def finish(i, d):
@@ -980,7 +991,7 @@ def synthesize_files(specs, output, *, workers=None, scheduler=None, client=None
             for i, s in enumerate(loaded):
                 t1 = time.perf_counter()
                 d = synthesize_blocks(s, c, outs[i], n_blocks=blocks, cut=cuts[i],
-                                      progress=progress)
+                                      progress=progress, plan=plans[i])
                 d["seconds"]["process"] = time.perf_counter() - (t0 if len(loaded) == 1 else t1)
                 finish(i, d)
         else:

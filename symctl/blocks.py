@@ -220,7 +220,7 @@ def estimate_reach(spec, grid, sample=2048):
     return np.maximum(-np.minimum(lo, 0), np.maximum(hi, 0)).astype(np.int64)
 
 
-def plan_blocks(spec, n_blocks, cut=None):
+def plan_blocks(spec, n_blocks, cut=None, exact=False):
     """Choose how to cut a spec's grid into ``n_blocks`` blocks.
 
     The heuristic (``docs/distributed.md``): values grow away from the
@@ -241,6 +241,9 @@ def plan_blocks(spec, n_blocks, cut=None):
         ``{dim: pieces or None}`` (:func:`parse_cut`): only these dimensions
         are cut; given piece counts are kept, the others chosen to reach
         ``n_blocks`` (which is then the product).
+    exact : bool
+        ``n_blocks`` was asked for (``--blocks``), not a default: a ``cut``
+        whose pieces are all given must make that many blocks.
 
     Returns
     -------
@@ -284,6 +287,10 @@ def plan_blocks(spec, n_blocks, cut=None):
         free = [i for i in allowed if i not in fixed]
         prod = int(np.prod(pieces))
         if not free:
+            if exact and n_blocks != prod:
+                raise InputError(f"--blocks {n_blocks} disagrees with --cut, whose pieces make "
+                                 f"{prod} blocks; drop --blocks, or name a dimension without "
+                                 "pieces (e.g. x1 instead of x1:2) for --blocks to fill")
             n_blocks = prod
         elif n_blocks % prod:
             raise InputError(f"--blocks {n_blocks} is not a multiple of the {prod} pieces "

@@ -221,7 +221,8 @@ def _is_cluster_failure(e):
                          "TimeoutError", "OSError"})
 
 
-def synthesize_blocks(spec, client, output, n_blocks=None, cut=None, progress=None, ex=None):
+def synthesize_blocks(spec, client, output, n_blocks=None, cut=None, progress=None, ex=None,
+                      plan=None):
     """Block-decomposed synthesis of ``spec`` into the controller file
     ``output`` (written piece by piece to a temp file, renamed at the end).
 
@@ -236,6 +237,9 @@ def synthesize_blocks(spec, client, output, n_blocks=None, cut=None, progress=No
         :func:`symctl.blocks.parse_cut`.
     progress : callable, optional
         ``progress(phase, done, total)``.
+    plan : BlockPlan, optional
+        The cut, planned beforehand (:func:`symctl.blocks.plan_blocks`; then
+        ``n_blocks`` and ``cut`` are not read).
 
     Returns
     -------
@@ -249,8 +253,8 @@ def synthesize_blocks(spec, client, output, n_blocks=None, cut=None, progress=No
     if ex is None:
         ex = client if client is not None else BL.LocalExecutor()
     workers = n_workers(client) if client is not None else 1
-    B = n_blocks or workers
-    plan = BL.plan_blocks(spec, B, cut)
+    if plan is None:
+        plan = BL.plan_blocks(spec, n_blocks or workers, cut, exact=n_blocks is not None)
     kw = None
     if client is not None:
         client.run(worker_kernels)

@@ -235,6 +235,11 @@ def test_cut_override_and_errors():
     assert plan.pieces[0] == 4 and plan.n_blocks == 4
     plan = BL.plan_blocks(spec, 1, BL.parse_cut("px:2,pz:2", spec.state_names))
     assert plan.n_blocks == 4 and plan.describe() == "px:2,pz:2"
+    # a block count that was asked for (--blocks) must agree with given pieces
+    assert BL.plan_blocks(spec, 4, BL.parse_cut("px:2,pz:2", spec.state_names),
+                          exact=True).n_blocks == 4
+    with pytest.raises(InputError, match="--blocks 3 disagrees with --cut"):
+        BL.plan_blocks(spec, 3, BL.parse_cut("px:2,pz:2", spec.state_names), exact=True)
     with pytest.raises(InputError, match="unknown state 'q'"):
         BL.parse_cut("q", spec.state_names)
     with pytest.raises(InputError, match="cannot cut"):

@@ -260,6 +260,18 @@ def test_cli_bad_distributed_options(tmp_path):
              tmp_path / "sched.json")
     assert r.returncode == 2 and r.stderr.count("\n") == 1, r.stderr
     assert "no such scheduler file" in r.stderr and "tcp://HOST:PORT" in r.stderr
+    # a cut that cannot be made is an input error before any worker starts
+    # (PYTHONPROFILEIMPORTTIME: the command never imports distributed), and
+    # --blocks that disagrees with the pieces of --cut is named, not ignored
+    for args, msg in [(("--blocks", "100000"), "cannot cut the grid"),
+                      (("--cut", "x1=99"), "does not cut the grid"),
+                      (("--blocks", "8", "--cut", "x1:3"), "--blocks 8 disagrees with --cut"),
+                      (("--blocks", "2", "--cut", "x1=2/4"), "--blocks 2 disagrees")]:
+        r = _run("synthesize", "specs/tiny/demo.yaml", "-o", tmp_path / "x.h5", "--workers", "2",
+                 *args, env={"PYTHONPROFILEIMPORTTIME": "1"})
+        lines = [ln for ln in r.stderr.splitlines() if not ln.startswith("import time:")]
+        assert r.returncode == 2 and len(lines) == 1 and msg in lines[0], r.stderr[-2000:]
+        assert "distributed" not in _imported(r.stderr)
     assert not list(tmp_path.iterdir())
 
 

@@ -28,7 +28,8 @@ from .main import EXIT_CODES, cli, handle_errors
                    "run one after another in this process).")
 @click.option("--cut", metavar="DIMS",
               help="The state dimensions to cut, e.g. x3,x4 or x3:2,x4:4 (pieces) or x4=13 "
-                   "(at these values, x4=9/13 for two cuts); default: chosen by the "
+                   "(at these values, x4=9/13 for two cuts); pieces for every named state "
+                   "set the block count (--blocks must agree); default: chosen by the "
                    "heuristic of docs/distributed.md.")
 @click.option("-q", "--quiet", is_flag=True, help="No progress bars or log lines on stderr.")
 @click.option("--json", "as_json", is_flag=True,
