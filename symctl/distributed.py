@@ -63,6 +63,24 @@ class _DropAllExit(logging.Filter):
 _DROP_ALL_EXIT = _DropAllExit()
 
 
+@contextlib.contextmanager
+def _quiet_dask_logs(level=LOCAL_LOG_LEVEL):
+    """Raise the level of the stream handlers that Dask's logging
+    configuration gives its ``distributed`` logger in this process (its child
+    loggers, e.g. ``distributed.client``, have levels of their own and log
+    through these handlers), and restore them afterwards."""
+    handlers = [h for h in logging.getLogger("distributed").handlers
+                if isinstance(h, logging.StreamHandler) and h.level < level]
+    old = [h.level for h in handlers]
+    for h in handlers:
+        h.setLevel(level)
+    try:
+        yield
+    finally:
+        for h, lv in zip(handlers, old):
+            h.setLevel(lv)
+
+
 def _import_distributed():
     try:
         import distributed  # noqa: F401
@@ -80,7 +98,10 @@ def cluster(workers=None, scheduler=None, timeout=60.0, connect_timeout=10.0):
     on the scheduler at ``scheduler`` (an address such as
     ``tcp://host:8786``, or the path of a scheduler file written by
     ``dask scheduler --scheduler-file``).  Closes the client (and the
-    cluster it started; never a cluster it did not start).
+    cluster it started; never a cluster it did not start).  While it is
+    open, Dask's loggers in this process log nothing below CRITICAL
+    (:data:`LOCAL_LOG_LEVEL`; a local cluster's processes likewise): symctl
+    reports a failure itself, as a :class:`ClusterError`.
 
     Raises
     ------
@@ -94,6 +115,7 @@ def cluster(workers=None, scheduler=None, timeout=60.0, connect_timeout=10.0):
     if (workers is None) == (scheduler is None):
         raise InputError("give exactly one of --workers N and --scheduler ADDRESS")
     cl = None
+    quiet = contextlib.ExitStack()
     try:
         if workers is not None:
             if workers < 1:
@@ -120,6 +142,10 @@ def cluster(workers=None, scheduler=None, timeout=60.0, connect_timeout=10.0):
                 raise InputError(f"--scheduler {scheduler}: no such scheduler file; give the "
                                  "scheduler's address (tcp://HOST:PORT) or the file that "
                                  "`dask scheduler --scheduler-file FILE` writes")
+            # this process's Dask loggers (its client's): what a lost scheduler
+            # makes the client log ("Failed to reconnect ...", tracebacks of its
+            # pending calls) would precede symctl's own one-line error
+            quiet.enter_context(_quiet_dask_logs())
             try:
                 if os.path.isfile(scheduler):
                     client = distributed.Client(scheduler_file=scheduler, timeout=connect_timeout)
@@ -137,6 +163,7 @@ def cluster(workers=None, scheduler=None, timeout=60.0, connect_timeout=10.0):
     except BaseException:
         if cl is not None:
             cl.close()
+        quiet.close()
         raise
     try:
         yield client
@@ -146,6 +173,7 @@ def cluster(workers=None, scheduler=None, timeout=60.0, connect_timeout=10.0):
         if cl is not None:
             with contextlib.suppress(Exception):
                 cl.close()
+        quiet.close()
 
 
 def n_workers(client):
@@ -212,6 +240,9 @@ def _cluster_error(e, what):
     if name == "KilledWorker":
         return ClusterError(f"{what}: workers died while running a task, more often than "
                             f"distributed.scheduler.allowed-failures permits ({msg})")
+    if "scheduler-connection-lost" in msg:
+        return ClusterError(f"{what}: lost the connection to the Dask scheduler (it stopped, "
+                            "or the network between it and this process failed)")
     return ClusterError(f"{what}: the cluster failed ({name}: {msg})")
 
 

@@ -568,6 +568,30 @@ def test_the_documented_cluster_recipe(tmp_path):
         assert all(p.poll() is None for p in procs)
         with distributed.Client(scheduler_file=str(sched), timeout=30) as c:
             assert len(c.scheduler_info()["workers"]) == 2
+        # the scheduler lost in the middle of the rounds: one clear error, no
+        # log lines or tracebacks of Dask's client before it, nothing written
+        script = tmp_path / "lose.py"
+        script.write_text(
+            "import os, signal, sys\n"
+            "import symctl\n"
+            "from symctl.errors import ClusterError\n"
+            "def progress(phase, done, total):\n"
+            "    if phase == 'rounds' and done == 2:\n"
+            "        os.kill(int(sys.argv[1]), signal.SIGKILL)\n"
+            "try:\n"
+            "    symctl.synthesize_files(['specs/tiny/demo.yaml'], sys.argv[3], blocks=4,\n"
+            "                            scheduler=sys.argv[2], progress=progress)\n"
+            "except ClusterError as e:\n"
+            "    print('ClusterError:', e)\n")
+        lost = tmp_path / "lost" / "demo.h5"
+        lost.parent.mkdir()
+        r = subprocess.run([sys.executable, str(script), str(procs[0].pid), str(sched),
+                            str(lost)], capture_output=True, text=True, timeout=TIMEOUT,
+                           cwd=ROOT, env=env)
+        assert r.returncode == 0, r.stderr
+        assert "lost the connection to the Dask scheduler" in r.stdout, r.stdout + r.stderr
+        assert "Traceback" not in r.stderr and "ERROR" not in r.stderr, r.stderr
+        assert not list(lost.parent.iterdir())
     finally:
         for p in reversed(procs):
             p.terminate()
