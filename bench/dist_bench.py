@@ -16,6 +16,13 @@ Registered by ``bench/run.py`` through :func:`register`.  Per spec:
   boundary cells, bytes exchanged, work;
 * on the 4-D vehicle also ``--cut x4=12.33`` (a cut by hand that splits
   the blocks' work about evenly; no goal);
+* on the reach-avoid problems of ``--full`` cut once along one dimension,
+  the *pipeline model* of the cut (:func:`pipeline_model`, a note under the
+  table): from the controller's values, how much of the blocks' work any
+  schedule that respects the direction of the values must do one block
+  after the other, at the heuristic's cut and at the best cut along the
+  same dimension, and the wall-time ratio that the best cut would give
+  with this run's fixed costs;
 * on the reduced vehicle and on SCOTS's DC-DC converter (a safety game;
   its winning domain, SCOTS's 593,089 cells, checked in every row), a table
   for 1, 2, 4 and 8 blocks on 2 workers.
@@ -39,6 +46,54 @@ DCDC_WINNING = 593089
 #: row is 35): an extra row of the table, without a goal, for what a
 #: balanced cut gives in the same run as the heuristic's.
 BALANCED = {"vehicle": "x4=12.33"}
+
+
+def pipeline_model(path, dim, at, upstream_high):
+    """The pipeline model of cuts along one dimension of a solved grid.
+
+    Work is counted as the cells a solve finalizes (finite values, targets
+    aside: those start final), each at its value.  With two blocks, the
+    cells below index ``k`` along ``dim`` and the others, and the values
+    flowing from the *upstream* block to the other (the other waits for it,
+    as the rounds' waits measured), the other block can process its cells of
+    value ``v`` only once the upstream block has passed ``v``; so the two
+    blocks' time is at least ``max_v [W_up(<= v) + W_down(>= v)]`` (and at
+    least each block's total).  Returns, as fractions of all the work:
+    ``{"at": (k, T), "best": (k, T), "balanced": (k, T)}`` for the cut at
+    index ``at``, the cut that minimizes ``T``, and the cut that splits the
+    work most evenly.
+    """
+    import numpy as np
+
+    import symctl
+
+    c = symctl.open_controller(path)
+    V = np.asarray(c.as_grid(c.value))
+    d = list(c.state_names).index(dim)
+    live = np.isfinite(V) & (V > 0)
+    idx = np.broadcast_to(np.arange(V.shape[d]).reshape([-1 if i == d else 1
+                                                          for i in range(V.ndim)]), V.shape)
+    v, k = V[live], idx[live]
+    order = np.argsort(v, kind="stable")
+    v, k = v[order], k[order]
+    tot = max(v.size, 1)
+    out = {}
+    best = bal = None
+    for cut in range(1, V.shape[d]):
+        up = (k >= cut) if upstream_high else (k < cut)
+        cu = np.cumsum(up)                       # upstream work of value <= v_i
+        down = ~up
+        cd = down.sum() - np.concatenate([[0], np.cumsum(down)[:-1]])  # downstream >= v_i
+        T = float(max(np.max(cu + cd), up.sum(), down.sum())) / tot
+        split = abs(up.sum() - down.sum())
+        if best is None or T < best[1]:
+            best = (cut, T)
+        if bal is None or split < bal[2]:
+            bal = (cut, T, split)
+        if cut == at:
+            out["at"] = (cut, T)
+    out["best"], out["balanced"] = best, bal[:2]
+    return out
 
 
 def register(run):
@@ -76,6 +131,46 @@ def register(run):
             rec["wall_ratio"] = r.wall_s / base.wall_s
         return rec
 
+    def _pipeline_note(ctx, name, base_r, r, d):
+        """The pipeline model (:func:`pipeline_model`) of a 2-block cut
+        along one dimension of a reach-avoid run (the file it wrote equals
+        the in-process controller), as a line of text, or None."""
+        dist = d.get("distributed") or {}
+        cut, waits = dist.get("cut", ""), dist.get("waits")
+        if d.get("objective") == "safety" or dist.get("blocks") != 2 or "," in cut or not waits:
+            return None
+        dim = cut.split(":")[0]
+        if [list(w) for w in waits] == [[1], []]:
+            high = True    # the block of the higher indices is upstream
+        elif [list(w) for w in waits] == [[], [0]]:
+            high = False
+        else:
+            return None    # no wait, or both ways: no pipeline to model
+        import numpy as np
+
+        plan_at = cut.split("@")[1].split("/")[0] if "@" in cut else None
+        n = None
+        try:
+            import symctl
+
+            c = symctl.open_controller(os.path.join(ctx.out_dir, "bench-distributed.h5"))
+            n = c.as_grid(c.value).shape[list(c.state_names).index(dim)]
+        except Exception as e:  # pragma: no cover - reported, not fatal
+            return f"{name}: pipeline model not computed ({e})"
+        at = int(plan_at) if plan_at else int(round(n / 2))  # (blocks._even_bounds)
+        m = pipeline_model(os.path.join(ctx.out_dir, "bench-distributed.h5"), dim, at, high)
+        work = dist.get("work", {})
+        cpu = float(np.sum(work.get("block_cpu_seconds") or [0.0]))
+        fixed = r.wall_s - float(work.get("rounds_seconds", 0.0))
+        best_k, best_t = m["best"]
+        proj = (best_t * cpu + fixed) / base_r.wall_s
+        return (f"{name}: pipeline model along {dim} (the {'upper' if high else 'lower'} block "
+                f"upstream, as the waits measured): the blocks' time >= {m['at'][1]:.2f} of their "
+                f"work at the heuristic's cut (index {m['at'][0]}), {best_t:.2f} at the best cut "
+                f"(index {best_k}), {m['balanced'][1]:.2f} at the balanced one (index "
+                f"{m['balanced'][0]}); the best cut with this run's block CPU ({cpu:.1f} s) and "
+                f"fixed costs ({fixed:.1f} s) projects to {proj:.2f}x in-process")
+
     @run.benchmark("distributed")
     def bench_distributed(ctx) -> Section:
         """block-decomposed synthesis on 2 local Dask workers vs. the in-process solve"""
@@ -105,6 +200,9 @@ def register(run):
                 rec = record(name, "2 workers", r, d, base_r)
                 sec.records.append(rec)
                 B = rec["blocks"]
+                note = _pipeline_note(ctx, name, base_r, r, d)
+                if note:
+                    sec.notes.append(note)
                 if name in BALANCED:
                     r2, d2 = synth(ctx, path, "--workers", "2", "--cut", BALANCED[name])
                     sec.records.append(record(name, "2 workers", r2, d2, base_r))

@@ -253,6 +253,7 @@ class Section:
     records: list
     checks: list = field(default_factory=list)
     errors: list = field(default_factory=list)
+    notes: list = field(default_factory=list)  # (lines printed after the goals)
 
 
 #: The benchmarks, in order.  Each is ``fn(ctx) -> Section``.
@@ -895,6 +896,10 @@ def main(argv=None):
         if sec.checks:
             print("\ngoals:")
             print(render_checks(sec.checks))
+        if sec.notes:
+            print("\nnotes:")
+            for n in sec.notes:
+                print(f"  {n}")
         for e in sec.errors:
             print(f"\nbench: error: {e}", file=sys.stderr)
 
@@ -907,7 +912,8 @@ def main(argv=None):
         "warmup": ctx.warmup,
         "benchmarks": {
             sec.name: {"title": sec.title, "records": sec.records,
-                       "checks": [asdict(c) for c in sec.checks], "errors": sec.errors}
+                       "checks": [asdict(c) for c in sec.checks], "errors": sec.errors,
+                       "notes": sec.notes}
             for sec in sections
         },
     }
