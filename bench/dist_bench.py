@@ -22,7 +22,9 @@ Registered by ``bench/run.py`` through :func:`register`.  Per spec:
   schedule that respects the direction of the values must do one block
   after the other, at the heuristic's cut and at the best cut along the
   same dimension, and the wall-time ratio that the best cut would give
-  with this run's fixed costs;
+  with this run's fixed costs; and, for a chain of 2, 4, 8 and 16 pieces
+  along that dimension with a worker each (:func:`chain_projection`), the
+  speed-up that the value dependencies alone allow;
 * on the reduced vehicle and on SCOTS's DC-DC converter (a safety game;
   its winning domain, SCOTS's 593,089 cells, checked in every row), a table
   for 1, 2, 4 and 8 blocks on 2 workers.
@@ -93,6 +95,54 @@ def pipeline_model(path, dim, at, upstream_high):
         if cut == at:
             out["at"] = (cut, T)
     out["best"], out["balanced"] = best, bal[:2]
+    out["chain"] = chain_projection(k, v, V.shape[d], upstream_high)
+    return out
+
+
+def chain_projection(k, v, n, upstream_high, blocks=(2, 4, 8, 16), levels=4000):
+    """The pipeline model for ``B`` pieces along the dimension, each block on
+    a worker of its own and waiting for its upstream neighbour (a chain, as
+    the rounds' waits form along the vehicle's speeds): with the values in
+    ``levels`` quantile bins, block ``i`` finishes bin ``l`` at
+    ``C[i, l] = max(C[i, l - 1], C[i + 1, l]) + w[i, l]`` (``i + 1`` its
+    upstream neighbour), and the blocks take ``max_i C[i, last]`` of the
+    work (no round costs, no halo work, no late pops: a bound on what the
+    value dependencies allow).  ``k``, ``v``: the dimension's index and the
+    value of each cell a solve finalizes, sorted by value.  Returns
+    ``{B: (equal pieces' T, speed-up bound, balanced pieces' T, bound)}``.
+    """
+    import numpy as np
+
+    if v.size == 0:
+        return {}
+    edges = np.unique(np.quantile(v, np.linspace(0.0, 1.0, levels + 1)))
+    lev = np.clip(np.searchsorted(edges, v, side="right") - 1, 0, max(edges.size - 2, 0))
+    nl = max(edges.size - 1, 1)
+    cum = np.cumsum(np.bincount(k, minlength=n)) / v.size
+
+    def time(bounds):
+        B = len(bounds) - 1
+        blk = np.searchsorted(np.asarray(bounds[1:-1]), k, side="right")
+        if not upstream_high:
+            blk = B - 1 - blk          # (block B - 1 is the upstream end of the chain)
+        w = np.zeros((B, nl))
+        np.add.at(w, (blk, lev), 1.0)
+        C = np.zeros(B)
+        for l in range(nl):
+            prev = 0.0
+            for i in range(B - 1, -1, -1):
+                C[i] = max(C[i], prev) + w[i, l]
+                prev = C[i]
+        return float(C.max()) / v.size
+
+    out = {}
+    for B in blocks:
+        if B > n:
+            continue
+        eq = [int(round(n * j / B)) for j in range(B + 1)]
+        bal = sorted({0, n, *(int(np.searchsorted(cum, j / B)) + 1 for j in range(1, B))})
+        te, tb = time(eq), time(bal)
+        out[B] = (te, 1.0 / te, tb, 1.0 / tb)
     return out
 
 
@@ -169,7 +219,10 @@ def register(run):
                 f"work at the heuristic's cut (index {m['at'][0]}), {best_t:.2f} at the best cut "
                 f"(index {best_k}), {m['balanced'][1]:.2f} at the balanced one (index "
                 f"{m['balanced'][0]}); the best cut with this run's block CPU ({cpu:.1f} s) and "
-                f"fixed costs ({fixed:.1f} s) projects to {proj:.2f}x in-process")
+                f"fixed costs ({fixed:.1f} s) projects to {proj:.2f}x in-process; a chain of "
+                f"B blocks along {dim}, one worker each, no round costs: speed-up <= "
+                + ", ".join(f"{B}: {c[1]:.2f} (balanced {c[3]:.2f})"
+                            for B, c in m["chain"].items()))
 
     @run.benchmark("distributed")
     def bench_distributed(ctx) -> Section:
