@@ -372,18 +372,25 @@ class kernel_backend:
         return False
 
 
-def interrupt_run(args, busy_cpu=1.0, children=0, timeout=600):
-    """Run the command ``args`` (a list), send it SIGINT (Ctrl-C) once it is
-    busy, and return ``(returncode, stderr, seconds from SIGINT to exit,
-    pids of its process tree still alive afterwards)``.
+def interrupt_run(args, busy_cpu=1.0, children=0, children_cpu=0.0, timeout=600):
+    """Run the command ``args`` (a list) in a process group of its own, press
+    Ctrl-C once it is busy (SIGINT to the whole group, as a terminal sends
+    it to its foreground job: the command and every process it started),
+    and return ``(returncode, stderr, seconds from SIGINT to exit, pids of
+    its process tree still alive afterwards)``.
 
-    *Busy*: its own CPU time has passed ``busy_cpu`` seconds (past the
-    imports, inside the work), and at least ``children`` processes of its
-    tree exist.  SIGINT is restored to its default for the command (a
-    background job's shell ignores it, and Python then never raises
-    KeyboardInterrupt).  The tree is found by an environment marker."""
+    *Busy*: the command's own CPU time has passed ``busy_cpu`` seconds (past
+    the imports, inside the work), at least ``children`` processes of its
+    tree exist and their CPU time adds up to ``children_cpu`` seconds.  It
+    fails if the command is not busy within ``timeout`` seconds or ends
+    first.  SIGINT is restored to its default for the command (a background
+    job's shell ignores it, and Python then never raises KeyboardInterrupt)
+    by a small exec wrapper.  The tree is found by an environment marker;
+    whatever of it is left at the end is killed."""
     import signal
     import subprocess
+    import sys
+    import tempfile
     import time
     import uuid
 
@@ -404,26 +411,47 @@ def interrupt_run(args, busy_cpu=1.0, children=0, timeout=600):
         return out
 
     def cpu(pid):
-        with open(f"/proc/{pid}/stat") as f:
-            fields = f.read().rsplit(")", 1)[1].split()
+        try:
+            with open(f"/proc/{pid}/stat") as f:
+                fields = f.read().rsplit(")", 1)[1].split()
+        except OSError:
+            return 0.0
         return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
 
-    p = subprocess.Popen(args, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
-                         text=True, preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
-    t_end = time.monotonic() + timeout
-    while time.monotonic() < t_end and p.poll() is None:
-        if cpu(p.pid) >= busy_cpu and len(tree()) >= 1 + children:
-            break
-        time.sleep(0.02)
-    assert p.poll() is None, "the command ended before it could be interrupted"
-    p.send_signal(signal.SIGINT)
-    t0 = time.monotonic()
-    _, err = p.communicate(timeout=timeout)
-    took = time.monotonic() - t0
-    left = []
-    for _ in range(100):  # (a LocalCluster's processes take a moment to go)
-        left = [q for q in tree() if q != p.pid]
-        if not left:
-            break
-        time.sleep(0.05)
+    wrap = ("import os, signal, sys; signal.signal(signal.SIGINT, signal.SIG_DFL); "
+            "os.execvp(sys.argv[1], sys.argv[1:])")
+    with tempfile.TemporaryFile("w+") as errf:
+        p = subprocess.Popen([sys.executable, "-c", wrap, *map(str, args)], env=env,
+                             stdout=subprocess.DEVNULL, stderr=errf, text=True,
+                             start_new_session=True)
+        try:
+            t_end = time.monotonic() + timeout
+            busy = False
+            while time.monotonic() < t_end and p.poll() is None:
+                kids = [q for q in tree() if q != p.pid]
+                if (cpu(p.pid) >= busy_cpu and len(kids) >= children
+                        and sum(cpu(q) for q in kids) >= children_cpu):
+                    busy = True
+                    break
+                time.sleep(0.02)
+            assert p.poll() is None, "the command ended before it could be interrupted"
+            assert busy, f"the command was not busy within {timeout} s"
+            os.killpg(p.pid, signal.SIGINT)
+            t0 = time.monotonic()
+            p.wait(timeout=timeout)
+            took = time.monotonic() - t0
+            left = []
+            for _ in range(100):  # (a LocalCluster's processes take a moment to go)
+                left = [q for q in tree() if q != p.pid]
+                if not left:
+                    break
+                time.sleep(0.05)
+        finally:
+            for q in tree():
+                try:
+                    os.kill(q, signal.SIGKILL)
+                except OSError:
+                    pass
+        errf.seek(0)
+        err = errf.read()
     return p.returncode, err, took, left

@@ -604,17 +604,21 @@ def test_the_documented_cluster_recipe(tmp_path):
 
 @pytest.mark.cli
 def test_ctrl_c_on_a_local_cluster(tmp_path):
-    # Ctrl-C while the blocks run: exit 130 with one line (no report of
-    # Dask's pending gathers), the old output untouched, and no worker
-    # process left behind
+    # Ctrl-C while the blocks run (SIGINT to the whole process group, as a
+    # terminal sends it: the workers get it too): exit 130 within seconds
+    # with one line (no report of Dask's pending gathers, no worker's own
+    # KeyboardInterrupt traceback), the old output untouched, and no
+    # worker process left behind.  The workers' CPU time (their imports
+    # and block set-up take about 1.2 s each) says the rounds have begun.
     from conftest import interrupt_run
 
     out = tmp_path / "r.h5"
     out.write_bytes(b"the old controller")
     rc, err, took, left = interrupt_run(
         [SYMCTL, "synthesize", "specs/vehicle.yaml", "-o", str(out), "--workers", "2", "-q"],
-        busy_cpu=1.0, children=2)
+        busy_cpu=1.0, children=2, children_cpu=4.0)
     assert rc == 130 and err == "symctl: interrupted\n", err
+    assert took < 15.0
     assert out.read_bytes() == b"the old controller"
     assert [p.name for p in tmp_path.iterdir()] == ["r.h5"]
     assert not left, left
