@@ -310,9 +310,13 @@ def is_root():
 
 
 def planned(case):
-    """``(spec, plan)`` of a random block case ``(spec text, blocks)``, or
-    None when the grid is too small for that many blocks (a clear error that
-    tests/test_blocks.py checks on its own)."""
+    """``(spec, plan)`` of a random block case ``(spec text, blocks)``; a
+    case whose grid is too small for that many blocks is rejected
+    (``hypothesis.assume``: not counted as a passing example; the error
+    itself is checked in tests/test_blocks.py).  Any other input error is
+    raised."""
+    from hypothesis import assume
+
     from symctl import blocks as BL
     from symctl.errors import InputError
     from symctl.spec import load_spec
@@ -321,8 +325,10 @@ def planned(case):
     spec = load_spec(text)
     try:
         return spec, BL.plan_blocks(spec, nb)
-    except InputError:
-        return None
+    except InputError as e:
+        if "cannot cut the grid" not in str(e):
+            raise
+        assume(False)
 
 
 #: The kernel backends a solver test runs with: numba's JIT kernels and the

@@ -56,43 +56,54 @@ def test_results_and_errors_of_the_kernel_come_back():
 
 
 def _stopped(monkeypatch, module):
-    """The module's kernels get a progress array that asks them to stop."""
-    monkeypatch.setattr(module, "progress_array", lambda: np.array([0, 1], dtype=np.int64))
+    """The module's kernels get progress arrays that ask them to stop;
+    returns the list of the arrays handed out (``[done, stop]`` each)."""
+    made = []
+
+    def progress_array():
+        a = np.array([0, 1], dtype=np.int64)
+        made.append(a)
+        return a
+
+    monkeypatch.setattr(module, "progress_array", progress_array)
+    return made
 
 
 @pytest.mark.parametrize("engine", ["auto", "legacy"])
 def test_the_reach_avoid_kernels_stop_when_asked(monkeypatch, engine):
-    # asked to stop before they begin, they finalize about one batch of
-    # cells (1,024, where they report progress) instead of all
+    # asked to stop before they begin, they stop at their first progress
+    # report (after one batch of 1,024 cells) instead of solving all; what
+    # they had finalized by then is final (the full solve's values)
     spec = load_spec("specs/tiny/demo.yaml")
     ab = build_abstraction(spec)
     arr = BoxArrays.from_abstraction(ab)
     target = region_mask(ab.grid, spec.targets, inner=True)
     obstacle = region_mask(ab.grid, spec.obstacles, inner=False)
     full = solver.solve(arr, target, obstacle, engine=engine)
-    _stopped(monkeypatch, solver)
-    try:
-        part = solver.solve(arr, target, obstacle, engine=engine)
-        won = int(np.isfinite(part.value).sum())
-    except RuntimeError:  # (the inputs of incomplete values may not exist)
-        won = None
     n_full = int(np.isfinite(full.value).sum())
     assert n_full > 10_000 + int(target.sum())
-    assert won is None or won < n_full - 5_000
+    made = _stopped(monkeypatch, solver)
+    try:
+        part = solver.solve(arr, target, obstacle, engine=engine)
+    except RuntimeError:  # (the input rule may find a value without its input)
+        part = None
+    assert made and all(0 < a[0] <= 2 * 1024 for a in made), [a.tolist() for a in made]
+    if part is not None:
+        fin = np.isfinite(part.value)
+        assert fin.sum() < n_full
+        np.testing.assert_array_equal(part.value[fin], full.value[fin])
 
 
 def test_the_safety_kernels_stop_when_asked(monkeypatch):
-    # a stopped removal leaves more cells in the winning set than the
-    # greatest fixpoint has (SCOTS's converter: 46,111 cells removed)
+    # a removal stopped at its first progress report leaves a superset of the
+    # greatest fixpoint (SCOTS's converter), strictly larger
     spec = load_spec("specs/scots/dcdc.yaml")
     ab = build_abstraction(spec)
     arr = BoxArrays.from_abstraction(ab)
     safe = region_mask(ab.grid, spec.safe, inner=True)
     full = safety.solve_safety(arr, safe)
-    n_full = int(full.winning.sum())
-    _stopped(monkeypatch, safety)
+    made = _stopped(monkeypatch, safety)
     part = safety.solve_safety(arr, safe)
-    removed_full = int(safe.sum()) - n_full
-    removed_part = int(safe.sum()) - int(part.winning.sum())
-    assert removed_full > 40_000
-    assert removed_part < removed_full - 30_000
+    assert made and all(0 < a[0] <= 2 * 1024 for a in made), [a.tolist() for a in made]
+    assert (part.winning >= full.winning).all()
+    assert part.winning.sum() > full.winning.sum()

@@ -131,10 +131,7 @@ def ode_specs(draw):
 @prop_settings(60)
 @given(ode_specs())
 def test_random_ode_specs_equal_inprocess(case):
-    got = planned(case)
-    if got is None:
-        return  # the grid is too small for that many blocks
-    spec, plan = got
+    spec, plan = planned(case)
     check_against_inprocess(spec, plan.n_blocks)
 
 
@@ -144,10 +141,7 @@ def test_random_ode_specs_equal_inprocess(case):
 def test_block_pieces_of_any_range_equal_inprocess(case, data):
     # what write_blocks asks each block for: its cells among the global ids
     # a <= id < z (positions, values, inputs, sets), for any range
-    got = planned(case)
-    if got is None:
-        return  # the grid is too small for that many blocks
-    spec, plan = got
+    spec, plan = planned(case)
     art, _ = synthesize(spec)
     ex = BL.LocalExecutor()
     sts, _, _ = BL.run_rounds(spec.text, plan, ex)
@@ -283,10 +277,7 @@ def test_block_window_reach_covers_every_successor():
 def test_random_ode_specs_any_schedule(case, budget, wait):
     # tiny work budgets: many rounds, blocks far ahead of each other, halo
     # values that arrive late (the late path), waits: the same controller
-    got = planned(case)
-    if got is None:
-        return  # the grid is too small for that many blocks
-    spec, plan = got
+    spec, plan = planned(case)
     check_against_inprocess(spec, plan.n_blocks, schedule={"budget": budget, "wait": wait})
 
 

@@ -120,10 +120,7 @@ def ode_safety_specs(draw):
 @prop_settings(60)
 @given(ode_safety_specs())
 def test_random_ode_safety_specs_equal_inprocess(case):
-    got = planned(case)
-    if got is None:
-        return  # the grid is too small for that many blocks
-    spec, plan = got
+    spec, plan = planned(case)
     check_against_inprocess(spec, plan.n_blocks)
 
 
@@ -134,10 +131,7 @@ def test_both_predecessor_enumerations(case, engine):
     # the blocks enumerate predecessors as the in-process solver chooses
     # (explicit lists where every cell is its own class, the factored index
     # of the window otherwise); forced either way, the same controller
-    got = planned(case)
-    if got is None:
-        return  # the grid is too small for that many blocks
-    spec, plan = got
+    spec, plan = planned(case)
     SF.ENGINE = engine
     try:
         check_against_inprocess(spec, plan.n_blocks)

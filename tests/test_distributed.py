@@ -84,11 +84,20 @@ def test_scots_maze_equals_inprocess(client, tmp_path, nb):
     assert r["blocks"] == nb and r["rounds"] >= 1 and r["boundary_cells"] > 0
     assert r["bytes_exchanged"] > 0
     got = _check_file(out, art)
-    # insert-obstacle works on the distributed file, and verify passes after it
+    # insert-obstacle works on the distributed file as on the in-process
+    # controller (the same patched controller, cell by cell), and verify
+    # passes after it
+    import copy
+
     boxes = parse_boxes([{"x1": [5, 5.4], "x2": [5, 5.4]}], list(art.state_names))
     for mode in ("stopgap", "optimal"):
         a = artifact.load(out)
-        insert(a, obstacle_cells(a, boxes), mode)
+        rep = insert(a, obstacle_cells(a, boxes), mode)
+        ref = copy.deepcopy(art)
+        insert(ref, obstacle_cells(ref, boxes), mode)
+        assert rep.newly_forbidden > 0
+        np.testing.assert_array_equal(a.controller.value, ref.controller.value)
+        np.testing.assert_array_equal(a.controller.input, ref.controller.input)
         assert verify(a).ok
     assert got.n_cells == 91035
 
@@ -153,12 +162,29 @@ def test_lost_cluster_leaves_the_output_untouched(tmp_path):
         with SD.cluster(workers=2) as c:
             def progress(phase, done, total):
                 if phase == "rounds" and done == 2:
+                    # (while a round task runs: Dask recomputes the lost
+                    # states of idle workers from their lineage instead)
+                    t_end = time.monotonic() + 5
+                    while not any(c.processing().values()) and time.monotonic() < t_end:
+                        time.sleep(0.001)
                     for pid in c.run(os.getpid).values():
                         os.kill(pid, signal.SIGKILL)
 
-            with pytest.raises(ClusterError, match="workers died|cluster failed"):
+            try:
                 SD.synthesize_blocks(spec, c, str(out), n_blocks=4, progress=progress)
-    assert out.read_bytes() == b"the old controller"
+            except ClusterError as e:
+                assert "workers died" in str(e) or "cluster failed" in str(e), str(e)
+                failed = True
+            else:
+                failed = False
+    if failed:
+        # the clear message, and OUT as it was
+        assert out.read_bytes() == b"the old controller"
+    else:
+        # Dask recomputed what the workers held: then the controller is the
+        # in-process one
+        art, _ = synthesize(spec)
+        _check_file(str(out), art)
     assert [p.name for p in tmp_path.iterdir()] == ["demo.h5"]
 
 
@@ -514,6 +540,10 @@ def test_workers_run_the_compiled_kernels_without_numba(tmp_path):
         loaded = c.run(lambda: sorted(m for m in sys.modules if m.split(".")[0] in
                                       ("numba", "llvmlite")))
         assert all(not mods for mods in loaded.values()), loaded
+        # (and they did run block kernels: the compiled ones, on both workers)
+        calls = c.run(lambda: sys.modules["symctl.kernels.compiled"].CALLS["aot"]
+                      if "symctl.kernels.compiled" in sys.modules else 0)
+        assert len(calls) == 2 and all(n > 0 for n in calls.values()), calls
 
 
 @pytest.mark.cli

@@ -506,6 +506,16 @@ def test_affected_region_stops_past_its_limit(backend, case, seed):
             return get("insertion").affected_region(S, H, V, inp, forbidden, *reach, limit), inp
 
         whole, inp_whole = region(N)
+        # (the whole region against the definition: it holds every cell whose
+        # optimal value grows, by value iteration before and after)
+        lists, cost = brute_successors(ab), brute_costs(ab)
+        ptr, succ = to_csr(lists)
+        Hm = np.zeros(N, bool)
+        Hm[H] = True
+        v0 = value_iteration(N, ab.n_inputs, ptr, succ, cost, target, obstacle)
+        v1 = value_iteration(N, ab.n_inputs, ptr, succ, cost, target & ~Hm, obstacle | Hm)
+        grew = np.flatnonzero(~np.isclose(v0, v1, rtol=0, atol=1e-9) & (v1 > v0) & ~Hm)
+        assert np.isin(grew, whole).all()
         for limit in {-1, 0, 1, whole.size - 1, whole.size, whole.size + 1,
                       int(rng.integers(0, N + 1))}:
             got, inp = region(limit)
