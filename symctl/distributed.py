@@ -90,7 +90,9 @@ def _workers_ignore_ctrl_c():
     would print its own KeyboardInterrupt traceback while this process
     stops the cluster.  This process's own handler is restored as soon as
     the workers have started (a Ctrl-C in that second is lost); only from
-    the main thread, where signal handlers can be set."""
+    the main thread, where signal handlers can be set.  A worker that its
+    nanny restarts later ignores SIGINT by the workers' preload
+    (:mod:`symctl._local_worker`)."""
     import signal
 
     if threading.current_thread() is not threading.main_thread():
@@ -147,6 +149,7 @@ def cluster(workers=None, scheduler=None, timeout=60.0, connect_timeout=10.0):
                     cl = distributed.LocalCluster(
                         n_workers=int(workers), threads_per_worker=1, processes=True,
                         dashboard_address=":0", silence_logs=LOCAL_LOG_LEVEL, memory_limit=0,
+                        preload=["symctl._local_worker"],
                         env={"NUMBA_NUM_THREADS": "1", "OMP_NUM_THREADS": "1"})
             except RuntimeError as e:
                 if "failed to start" not in str(e):

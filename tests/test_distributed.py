@@ -213,6 +213,33 @@ def test_local_cluster_logs_stay_off_the_terminal(tmp_path):
     assert "Traceback" not in r.stderr, r.stderr
 
 
+@pytest.mark.slow
+def test_local_workers_ignore_ctrl_c_restarted_ones_too():
+    # a terminal's Ctrl-C reaches every process of the command: the local
+    # workers ignore it (the command stops them), also a worker that its
+    # nanny restarted after it died
+    def sigint():
+        import signal
+
+        return signal.getsignal(signal.SIGINT) == signal.SIG_IGN
+
+    with SD.cluster(workers=2) as c:
+        c.wait_for_workers(2, timeout=120)
+        assert list(c.run(sigint).values()) == [True, True]
+        for pid in c.run(os.getpid).values():
+            os.kill(pid, signal.SIGKILL)
+        t_end = time.monotonic() + 120
+        while time.monotonic() < t_end:
+            try:
+                got = c.run(sigint)
+            except Exception:  # (a worker that is going away)
+                got = {}
+            if len(got) == 2:
+                break
+            time.sleep(0.2)
+        assert list(got.values()) == [True, True], got
+
+
 def test_unreachable_scheduler_is_a_clear_error():
     with pytest.raises(ClusterError, match="cannot reach the dask scheduler"):
         with SD.cluster(scheduler="tcp://127.0.0.1:9", connect_timeout=2):
