@@ -1202,11 +1202,11 @@ class Simulation:
         if hasattr(file, "write"):
             self._write_csv(file)
             return None
-        try:
-            with open(file, "w") as fh:
-                self._write_csv(fh)
-        except OSError as e:
-            raise OutputError(f"cannot write {os.fspath(file)}: {e.strerror or e}") from None
+        from .outputs import open_atomic
+
+        # (whole or not at all: a failure leaves the file as it was)
+        with open_atomic(file) as fh:
+            self._write_csv(fh)
         return None
 
     def _write_csv(self, fh):
@@ -1670,21 +1670,29 @@ class MissionRun:
         """Write ``events.jsonl``, ``flown-<UAV>.csv``, ``predicted.json`` and
         ``summary.json`` into ``directory`` (created if missing), as
         ``symctl mission-run -o DIR`` does."""
+        from .outputs import write_all
+
         d = os.fspath(directory)
         try:
             os.makedirs(d, exist_ok=True)
-            with open(os.path.join(d, "events.jsonl"), "w") as f:
-                for e in self.events:
-                    f.write(json.dumps(e) + "\n")
-            for name, X in self.flown.items():
-                np.savetxt(os.path.join(d, f"flown-{name}.csv"), X, delimiter=",",
-                           header="x,y,z", comments="", fmt="%.6g")
-            with open(os.path.join(d, "predicted.json"), "w") as f:
-                json.dump(self.predicted, f)
-            with open(os.path.join(d, "summary.json"), "w") as f:
-                json.dump(self.summary, f, indent=2)
         except OSError as e:
             raise OutputError(f"cannot write into {d}: {e.strerror or e}") from None
+
+        def events(f):
+            for e in self.events:
+                f.write(json.dumps(e) + "\n")
+
+        def flown(X):
+            return lambda f: np.savetxt(f, X, delimiter=",", header="x,y,z", comments="",
+                                        fmt="%.6g")
+
+        # (each file whole, and all renamed only once all are written)
+        files = {os.path.join(d, "events.jsonl"): events}
+        for name, X in self.flown.items():
+            files[os.path.join(d, f"flown-{name}.csv")] = flown(X)
+        files[os.path.join(d, "predicted.json")] = lambda f: json.dump(self.predicted, f)
+        files[os.path.join(d, "summary.json")] = lambda f: json.dump(self.summary, f, indent=2)
+        write_all(files)
 
     def __repr__(self):
         s = self.summary

@@ -13,7 +13,6 @@ Proves:
   foreign HDF5 file, a newer major version, a missing or malformed dataset.
 """
 
-import contextlib
 import os
 import stat
 
@@ -258,13 +257,25 @@ def test_blocked_temporary_path(tmp_path, ode_artifact, finite_artifact):
     assert path.read_bytes() == before
 
 
-def test_non_os_error_while_writing_leaves_no_temporary(tmp_path, ode_artifact):
-    import copy
+@pytest.mark.parametrize("exc", [TypeError, KeyboardInterrupt])
+def test_non_os_error_while_writing_leaves_no_temporary(tmp_path, ode_artifact, monkeypatch, exc):
+    # the writer fails after part of the file is written (a bug, Ctrl-C):
+    # the old controller stays, and no temporary is left
+    path = tmp_path / "c.h5"
+    artifact.save(path, ode_artifact)
+    before = path.read_bytes()
+    real = artifact._write
 
-    a = copy.copy(ode_artifact)
-    a.history = [{"cells": np.int64(3)}]
-    with contextlib.suppress(Exception):
-        artifact.save(tmp_path / "c.h5", a)
+    def half(f, a):
+        real(f, a)
+        f.flush()
+        assert any(".tmp-" in n for n in os.listdir(tmp_path))  # (mid-write)
+        raise exc("while writing")
+
+    monkeypatch.setattr(artifact, "_write", half)
+    with pytest.raises(exc):
+        artifact.save(path, ode_artifact)
+    assert path.read_bytes() == before
     assert _tmp_leftovers(tmp_path) == []
 
 
