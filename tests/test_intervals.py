@@ -17,6 +17,7 @@ mpmath.
 from __future__ import annotations
 
 import math
+import zlib
 
 import mpmath as mp
 import numpy as np
@@ -169,7 +170,7 @@ def _check(tree, boxes, rng, kind, m=PER_BOX, predicate=False):
 @pytest.mark.property
 @pytest.mark.parametrize("text,kind", CASES, ids=[c[0] for c in CASES])
 def test_enclosure_contains_exact_values(text, kind):
-    rng = np.random.default_rng(abs(hash(text)) % 2**32)
+    rng = np.random.default_rng(zlib.crc32(text.encode()))  # (hash() differs per process)
     tree = compile_expr(text, NAMES).tree
     boxes = _case_boxes(rng, text, kind)
     n = _check(tree, boxes, rng, "trig" if kind == "trig" else kind)
@@ -229,11 +230,12 @@ def test_known_enclosures():
     assert lo == 0.0 and hi == pytest.approx(2.0) and not d
     lo, hi, d = ev("log(x)", 0, 1)
     assert lo == -math.inf and not d
-    # pi and 0.91 are enclosed, not rounded
+    # pi and 0.91 are enclosed, not rounded: the real numbers (the doubles
+    # nearest them are on one side), checked exactly
     lo, hi, _ = ev("pi + 0*x", 0, 0)
-    assert lo < math.pi < hi or (lo <= math.pi <= hi and lo < hi)
+    assert mp.mpf(lo) <= +mp.pi <= mp.mpf(hi) and lo < hi
     lo, hi, _ = ev("0.91 + 0*x", 0, 0)
-    assert lo < 0.91 < hi
+    assert mp.mpf(lo) <= mp.mpf("0.91") <= mp.mpf(hi) and lo < hi
 
 
 # -- random composite expressions (hypothesis) --------------------------------
