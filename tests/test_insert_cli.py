@@ -209,8 +209,9 @@ def test_two_concurrent_writers_serialize(ctrl):
 @pytest.mark.cli
 @pytest.mark.slow
 def test_kill_at_random_moments_leaves_old_or_new(ctrl, tmp_path):
-    """SIGKILL during a patch: the file opens, verifies and is exactly the old
-    or exactly the new controller."""
+    """SIGKILL at random moments of a patch (loading and locking included;
+    the points of the write itself: the test above): the file opens,
+    verifies and is exactly the old or exactly the new controller."""
     box = ["--box", "x1=2.4:2.6,x2=2.6:3.2", "--mode", "optimal"]
     old = artifact.load(ctrl)
     ref = tmp_path / "ref.h5"
@@ -245,7 +246,83 @@ def test_kill_at_random_moments_leaves_old_or_new(ctrl, tmp_path):
             # a later writer removes the killed writer's temp file and succeeds
             assert run("insert-obstacle", str(p), "--box", "x1=0.4:0.6", "-q").returncode == 0
             assert not [f for f in os.listdir(tmp_path) if f.startswith(f".k{i}.h5.tmp-")]
-    assert outcomes["old"] + outcomes["new"] == n
+
+
+#: Runs ``symctl`` with a SIGKILL of itself at one point of the patched
+#: file's writing (``KILL_AT``): while the datasets are laid out, before the
+#: compressed chunks are written, before the temp file's fsync, before the
+#: rename, right after the rename.
+_KILL_LAUNCHER = """
+import os, signal, sys
+import symctl.artifact as A
+
+def die(*_):
+    os.kill(os.getpid(), signal.SIGKILL)
+
+at = os.environ["KILL_AT"]
+if at == "datasets":
+    real_ds, n = A._ds, [0]
+    def ds(*a, **k):
+        n[0] += 1
+        if n[0] == 4:
+            die()
+        return real_ds(*a, **k)
+    A._ds = ds
+elif at == "chunks":
+    A.write_chunks = die
+elif at == "before-fsync":
+    os.fsync = die
+elif at == "before-replace":
+    os.replace = die
+elif at == "after-replace":
+    real_replace = os.replace
+    def rep(a, b):
+        real_replace(a, b)
+        die()
+    os.replace = rep
+from symctl.cli.main import main
+sys.argv[0] = "symctl"
+main()
+"""
+
+
+@pytest.mark.cli
+@pytest.mark.parametrize("at", ["datasets", "chunks", "before-fsync", "before-replace",
+                                "after-replace"])
+def test_kill_at_each_point_of_the_write_leaves_old_or_new(ctrl, tmp_path, at):
+    """SIGKILL at each point of a patch's write, deterministically: up to the
+    rename the file is the old controller, bit for bit, and the killed
+    writer's temp file lies beside it until the next writer removes it; from
+    the rename on it is the new controller (the one an uninterrupted run
+    writes), history included."""
+    box = ["--box", "x1=2.4:2.6,x2=2.6:3.2", "--mode", "optimal", "-q"]
+    before = sha(ctrl)
+    old = artifact.load(ctrl)
+    ref = tmp_path / "ref.h5"
+    shutil.copy(ctrl, ref)
+    assert run("insert-obstacle", str(ref), *box).returncode == 0
+    new = artifact.load(ref)
+    r = subprocess.run([sys.executable, "-c", _KILL_LAUNCHER, "insert-obstacle", str(ctrl), *box],
+                       capture_output=True, text=True, env=dict(os.environ, KILL_AT=at))
+    assert r.returncode == -signal.SIGKILL, (r.returncode, r.stderr)
+    temps = [f for f in os.listdir(ctrl.parent) if f.startswith(".c.h5.tmp-")]
+    a = artifact.load(ctrl)
+    assert verify(a).ok
+    if at == "after-replace":
+        assert not temps
+        assert np.array_equal(a.controller.input, new.controller.input)
+        assert np.array_equal(a.controller.value, new.controller.value)
+        assert np.array_equal(a.obstacle, new.obstacle)
+        assert len(a.history) == len(old.history) + 1 == len(new.history)
+    else:
+        assert sha(ctrl) == before and same_controller(ctrl, old)
+        assert len(temps) == 1, temps
+        # the next writer removes the killed writer's temp file and succeeds
+        assert run("insert-obstacle", str(ctrl), *box).returncode == 0
+        assert not [f for f in os.listdir(ctrl.parent) if f.startswith(".c.h5.tmp-")]
+        b = artifact.load(ctrl)
+        assert np.array_equal(b.controller.input, new.controller.input)
+        assert np.array_equal(b.controller.value, new.controller.value)
 
 
 def test_failed_write_leaves_the_old_file(ctrl, monkeypatch):
