@@ -305,6 +305,20 @@ def tiny_abstractions():
     return get
 
 
+def assert_one_line_error(r, code=2, *needles):
+    """A user mistake as the command line reports it: exit ``code``, exactly
+    one non-empty stderr line mentioning "error" and each needle, no
+    traceback, nothing on stdout (``r``: a ``subprocess.run`` result)."""
+    lines = [ln for ln in r.stderr.splitlines() if ln.strip()]
+    assert r.returncode == code, (r.returncode, r.stdout, r.stderr)
+    assert "Traceback" not in r.stderr, r.stderr
+    assert len(lines) == 1, f"expected one line on stderr, got:\n{r.stderr}"
+    assert "error" in lines[0].lower(), lines[0]
+    for n in needles:
+        assert n in lines[0], f"{n!r} not in {lines[0]!r}"
+    assert r.stdout == "", r.stdout
+
+
 def is_root():
     return hasattr(os, "geteuid") and os.geteuid() == 0
 

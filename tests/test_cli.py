@@ -22,6 +22,7 @@ import sys
 import h5py
 import numpy as np
 import pytest
+from conftest import assert_one_line_error
 
 from symctl import artifact
 
@@ -99,17 +100,6 @@ def symctl(*args, cwd=None, timeout=TIMEOUT, env=None):
                           timeout=timeout, cwd=cwd, env=e)
 
 
-def assert_one_line_error(r, code=2, *needles):
-    """Exit ``code``, exactly one non-empty stderr line mentioning "error" and
-    each needle, no traceback, nothing on stdout."""
-    lines = [ln for ln in r.stderr.splitlines() if ln.strip()]
-    assert r.returncode == code, (r.returncode, r.stdout, r.stderr)
-    assert "Traceback" not in r.stderr, r.stderr
-    assert len(lines) == 1, f"expected one line on stderr, got:\n{r.stderr}"
-    assert "error" in lines[0].lower(), lines[0]
-    for n in needles:
-        assert n in lines[0], f"{n!r} not in {lines[0]!r}"
-    assert r.stdout == "", r.stdout
 
 
 def tmp_leftovers(directory):
@@ -286,9 +276,7 @@ def test_output_not_writable(tmp_path):
 def test_output_is_a_directory(tmp_path):
     spec = write(tmp_path / "fig3.yaml", TINY_FINITE)
     r = symctl("synthesize", spec, "-o", tmp_path)
-    assert r.returncode == 2, r.stderr
-    assert "Traceback" not in r.stderr
-    assert r.stdout == ""
+    assert_one_line_error(r, 2, "directory")
 
 
 def test_output_required(tmp_path):
@@ -331,8 +319,7 @@ def test_version():
 
 def test_unknown_subcommand():
     r = symctl("synthesise")
-    assert r.returncode == 2
-    assert "Traceback" not in r.stderr
+    assert_one_line_error(r, 2, "synthesise")
 
 
 # ---------------------------------------------------------------- broken specs
@@ -470,8 +457,7 @@ def test_spec_file_not_found(tmp_path):
 def test_spec_is_a_directory(tmp_path):
     out = tmp_path / "out.h5"
     r = symctl("synthesize", tmp_path, "-o", out)
-    assert r.returncode == 2
-    assert "Traceback" not in r.stderr
+    assert_one_line_error(r, 2, "directory")
     assert not out.exists()
 
 
@@ -574,8 +560,7 @@ def test_info_truncated_file(good_artifact):
 
 def test_info_directory(tmp_path):
     r = symctl("info", tmp_path)
-    assert r.returncode == 2
-    assert "Traceback" not in r.stderr
+    assert_one_line_error(r, 2, "directory")
 
 
 @pytest.mark.slow

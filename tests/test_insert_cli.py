@@ -16,6 +16,7 @@ import time
 import h5py
 import numpy as np
 import pytest
+from conftest import assert_one_line_error
 
 from symctl import artifact
 from symctl.verification import verify
@@ -136,10 +137,7 @@ def test_dry_run_leaves_the_file_alone(ctrl):
 def test_bad_boxes_exit_2_and_leave_the_file_untouched(ctrl, args, needle):
     h = sha(ctrl)
     r = run("insert-obstacle", str(ctrl), *args)
-    assert r.returncode == 2, (r.stdout, r.stderr)
-    assert needle in r.stderr
-    assert "Traceback" not in r.stderr
-    assert len(r.stderr.strip().splitlines()) <= 3
+    assert_one_line_error(r, 2, needle)
     assert sha(ctrl) == h
 
 

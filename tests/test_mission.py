@@ -11,6 +11,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import assert_one_line_error
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
@@ -187,8 +188,7 @@ def test_recognize_bad_input(uav, tmp_path, csv_text, needle):
     f.write_text(csv_text)
     r = run("recognize", str(f), "--candidate", f"a1={paths['a1']}",
             "--candidate", f"a2={paths['a2']}")
-    assert r.returncode == 2, (r.stdout, r.stderr)
-    assert needle in r.stderr and "Traceback" not in r.stderr
+    assert_one_line_error(r, 2, needle)
 
 
 @pytest.mark.cli

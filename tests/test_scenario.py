@@ -10,6 +10,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import assert_one_line_error
 import yaml
 
 from symctl import artifact
@@ -211,10 +212,10 @@ def test_mission_run_bad_input(tmp_path):
     p.write_text("controllers: {A1: nowhere.h5, base: nowhere.h5}\ntargets: [A1]\n"
                  "uavs: [{name: U, start: [0, 0, 0.05], takeoff: 0}]\n")
     r = run("mission-run", str(p))
-    assert r.returncode == 2 and "does not exist" in r.stderr
+    assert_one_line_error(r, 2, "does not exist")
     p.write_text("controllers: {}\nbogus: 1\n")
     r = run("mission-run", str(p))
-    assert r.returncode == 2 and "unknown key" in r.stderr
+    assert_one_line_error(r, 2, "unknown key")
     for uav, msg in [("{name: U, start: [0, 0], takeoff: 1}", "uavs[0].start"),
                      ("{name: U, start: [0, 0, 0], takeoff: -1}", "uavs[0].takeoff"),
                      ("{name: U, start: [0, 0, 0], takeoff: 1, base: nope}", "uavs[0].base"),
@@ -222,8 +223,7 @@ def test_mission_run_bad_input(tmp_path):
                      ("{name: U, start: [0, 0, 0], takeoff: 1, pad: 2}", "unknown key(s) pad")]:
         p.write_text(f"controllers: {{A1: a.h5, base: b.h5}}\ntargets: [A1]\nuavs: [{uav}]\n")
         r = run("mission-run", str(p))
-        assert r.returncode == 2 and msg in r.stderr, (uav, r.stderr)
-        assert "Traceback" not in r.stderr
+        assert_one_line_error(r, 2, msg)
 
 
 def _untimed(d):

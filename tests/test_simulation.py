@@ -14,6 +14,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import assert_one_line_error
 
 from symctl import artifact
 from symctl.simulation import REACHED, Injection, simulate, summary, winning_starts
@@ -210,8 +211,7 @@ def test_inject_warms_up_before_step_0(uav):
 def test_bad_input_exit_2(vehicle, args, needle):
     path, _ = vehicle
     r = run("simulate", str(path), *args)
-    assert r.returncode == 2, (r.stdout, r.stderr)
-    assert needle in r.stderr and "Traceback" not in r.stderr
+    assert_one_line_error(r, 2, needle)
 
 
 @pytest.mark.cli
