@@ -211,7 +211,9 @@ def _grid_cells(spec, rng, n):
     return lo + (j + 0.5) * w, w
 
 
-def _rk4(f, x, u, w, tau, n):
+def _rk4(f, x, u, w, tau, n, path=None):
+    """RK4 with the disturbance ``w[k % len(w)]`` on substep ``k``; the
+    states after each substep appended to ``path`` when given."""
     h = tau / n
     for k in range(n):
         wk = w[k % w.shape[0]]
@@ -220,6 +222,8 @@ def _rk4(f, x, u, w, tau, n):
         k3 = f(x + 0.5 * h * k2, u) + wk
         k4 = f(x + h * k3, u) + wk
         x = x + (h / 6) * (k1 + 2 * k2 + 2 * k3 + k4)
+        if path is not None:
+            path.append(x)
     return x
 
 
@@ -262,26 +266,41 @@ def test_auto_growth_bound_is_sound_by_sampling(name):
                               **{n: u[:200, q] for q, n in enumerate(spec.input_names)}}), (200,))
             np.testing.assert_allclose(J, fd[i], rtol=1e-5, atol=1e-6 * (1 + np.abs(fd[i]).max()))
 
-    # 2. end to end: |phi(tau, x) - phi(tau, c)| <= r(tau), r0 = eta/2 + z
+    # 2. end to end: |phi(tau, x) - phi(tau, c)| <= r(tau), r0 = eta/2 + z.
+    #    Start points: a third at corners of the start box (where the
+    #    deviation is largest), the rest inside; disturbances: a third
+    #    random pieces, a third a constant corner of W, a third bang-bang
+    #    between opposite corners (where the growth bound's w-term is tight)
     c, width = _grid_cells(spec, rng, SAMPLES)
     z = spec.measurement_error
     r0 = width / 2 + z
     x0 = c + rng.uniform(-1, 1, (SAMPLES, d)) * r0
+    corner = rng.random(SAMPLES) < 1 / 3
+    x0[corner] = c[corner] + rng.choice([-1.0, 1.0], (int(corner.sum()), d)) * r0
     k = rng.integers(0, U.shape[0], SAMPLES)
     u = U[k]
     n_sub = 40
-    wpieces = rng.uniform(-1, 1, (8, d, SAMPLES)) * spec.disturbance[None, :, None]
+    wmax = spec.disturbance[None, :, None]
+    wpieces = rng.uniform(-1, 1, (8, d, SAMPLES)) * wmax
+    mode = rng.integers(0, 3, SAMPLES)
+    sign = rng.choice([-1.0, 1.0], (1, d, SAMPLES))
+    flip = np.where(np.arange(8) % 2 == 0, 1.0, -1.0)[:, None, None]
+    wpieces = np.where(mode == 1, sign * wmax, wpieces)
+    wpieces = np.where(mode == 2, sign * flip * wmax, wpieces)
+    path = []
     with np.errstate(all="ignore"):
-        xt = _rk4(spec.f, x0.T, u.T, wpieces, spec.tau, n_sub).T
+        xt = _rk4(spec.f, x0.T, u.T, wpieces, spec.tau, n_sub, path).T
         ct = _rk4(spec.f, c.T, u.T, np.zeros((1, d, 1)), spec.tau, n_sub).T
     radius = np.array([growth_radius(L[q], r0, spec.disturbance, spec.tau) for q in range(U.shape[0])])
     dev = np.abs(xt - ct)
-    ok = np.all(np.isfinite(dev), axis=1)
-    assert ok.mean() > 0.99
+    assert np.isfinite(dev).all()
     # (1e-9: the error of the fine RK4 solutions themselves)
-    assert np.all(dev[ok] <= radius[k[ok]] + 1e-9), np.max(dev[ok] - radius[k[ok]])
-    # every sampled trajectory end lies in the enclosure of its input
-    assert np.all((xt[ok] >= elo[k[ok]]) & (xt[ok] <= ehi[k[ok]]))
+    assert np.all(dev <= radius[k] + 1e-9), np.max(dev - radius[k])
+    # every sampled trajectory lies in the enclosure of its input at every
+    # substep of [0, tau], not only at its end
+    for xs in path:
+        xs = xs.T
+        assert np.all((xs >= elo[k]) & (xs <= ehi[k]))
 
 
 def test_aircraft_bound_resembles_scots_helper():
