@@ -9,8 +9,9 @@ insertion kernels: it expands successor boxes on its own and checks
 * for a file marked optimal, the Bellman equation of the reach-avoid problem:
   ``V = 0`` on targets, ``V(x) = g(x, mu(x)) + max V(F(x, mu(x)))`` on the
   other winning cells, ``V(x) <= g(x, u) + max V(F(x, u))`` for every input
-  (so ``mu`` is a minimizer), and every input of a losing cell fails or has a
-  losing successor.
+  (so ``mu`` is a minimizer), every input of a losing cell fails or has a
+  losing successor, and ``V`` is finite exactly on the targets and the cells
+  with a symbol.
 
 For a safety controller (``objective: safety``, :func:`verify_safety`), with
 ``W`` the cells with an allowed input and ``S`` the safe cells that are not
@@ -498,4 +499,9 @@ def verify(art, chunk=1 << 16, progress=None, engine="auto"):
         lose = np.flatnonzero(~win & (inp >= 0))
         if lose.size:
             rep.add("cell with a symbol but infinite value", lose, inp[lose])
+        # (the converse: a finite value claims the cell is won, which only a
+        # symbol can do; the checks above never look at such a cell's value)
+        claim = np.flatnonzero(win & (inp < 0) & ~target)
+        if claim.size:
+            rep.add("cell without a symbol but a finite value", claim, inp[claim])
     return rep

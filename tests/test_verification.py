@@ -22,8 +22,8 @@ import copy
 
 import numpy as np
 import pytest
-from conftest import (BACKENDS, box_abstractions, brute_successors, kernel_backend, make_grid,
-                      prop_settings, to_csr)
+from conftest import (BACKENDS, box_abstractions, brute_costs, brute_successors, kernel_backend,
+                      make_grid, prop_settings, to_csr)
 from hypothesis import given
 from hypothesis import strategies as st
 
@@ -150,6 +150,33 @@ def _damage(rng, ctrl, n, nu):
     return c
 
 
+def _optimal_verdict(ctrl, lists, cost, target, obstacle, nu):
+    """Whether a reach-avoid controller marked optimal is what ``verify``
+    must accept, from the definition: its values are the optimal ones (the
+    least fixpoint, by value iteration on the explicit successor sets) and
+    each winning cell's input attains its value through a pair that does not
+    fail (inputs: TARGET on targets)."""
+    from symctl.reference import value_iteration
+
+    n = len(lists) // nu
+    ptr, succ = to_csr(lists)
+    vstar = value_iteration(n, nu, ptr, succ, cost, target, obstacle)
+    V, inp = ctrl.value, ctrl.input
+    if not np.array_equal(np.isfinite(V), np.isfinite(vstar)):
+        return False
+    fin = np.isfinite(vstar)
+    if not np.allclose(V[fin], vstar[fin], rtol=1e-9, atol=1e-9):
+        return False
+    for x in np.flatnonzero(fin & ~(target & ~obstacle)):
+        u = int(inp[x])
+        if u < 0 or not lists[x * nu + u]:
+            return False
+        q = cost[x * nu + u] + max(vstar[y] for y in lists[x * nu + u])
+        if not np.isclose(q, vstar[x], rtol=1e-9, atol=1e-9):
+            return False
+    return True
+
+
 def _same_reports(art):
     chunk = int(art.n_cells // 3 + 1)  # several chunks (and rounds in chunks)
     a = VF.verify(art, engine="kernel", chunk=chunk)
@@ -168,7 +195,9 @@ def test_box_reports_agree(case, seed):
     ctrl = solve(BoxArrays.from_abstraction(ab), target, obstacle)
     assert _same_reports(_box_art(ab, target, obstacle, ctrl)).ok
     bad = _box_art(ab, target, obstacle, _damage(rng, ctrl, n, nu))
-    _same_reports(bad)
+    # the verdict on the damaged file is the definition's (value iteration)
+    assert _same_reports(bad).ok == _optimal_verdict(
+        bad.controller, brute_successors(ab), brute_costs(ab), target, obstacle, nu)
     bad.optimal = False
     _same_reports(bad)
     # safety games on the same abstraction, exact and damaged
@@ -193,7 +222,9 @@ def test_finite_reports_agree(sys, seed):
     arr = CsrArrays(n, nu, *to_csr(lists), cost)
     ctrl = solve(arr, target, obstacle)
     assert _same_reports(_csr_art(n, nu, lists, cost, target, obstacle, ctrl)).ok
-    _same_reports(_csr_art(n, nu, lists, cost, target, obstacle, _damage(rng, ctrl, n, nu)))
+    bad = _damage(rng, ctrl, n, nu)
+    assert _same_reports(_csr_art(n, nu, lists, cost, target, obstacle, bad)).ok == \
+        _optimal_verdict(bad, lists, cost, target, obstacle, nu)
     safe = ~obstacle
     sc = solve_safety(arr, safe)
     art = _csr_art(n, nu, lists, cost, ctrl=sc)
@@ -201,6 +232,21 @@ def test_finite_reports_agree(sys, seed):
     assert _same_reports(art).ok
     art.controller = SafetyPolicy(sc.allowed ^ (rng.random(sc.allowed.shape) < 0.15))
     _same_reports(art)
+
+
+def test_a_finite_value_without_a_symbol_is_found():
+    # one state with a self-loop: losing (V = inf); a file that claims a
+    # finite value there without an input passed every other check
+    n, nu, lists, cost = 1, 1, [frozenset({0})], np.array([0.5])
+    target = obstacle = np.zeros(1, bool)
+    ctrl = solve(CsrArrays(n, nu, *to_csr(lists), cost), target, obstacle)
+    assert np.isinf(ctrl.value[0]) and ctrl.input[0] < 0
+    bad = copy.deepcopy(ctrl)
+    bad.value[0] = 4.0
+    rep = _same_reports(_csr_art(n, nu, lists, cost, target, obstacle, bad))
+    assert not rep.ok
+    assert [v["kind"] for v in rep.as_dict()["violations"]] == [
+        "cell without a symbol but a finite value"]
 
 
 def test_damage_is_found_by_both_engines():
