@@ -44,20 +44,49 @@ def uav(tmp_path_factory):
     return controller(tmp_path_factory, rel)
 
 
-def check_guarantee(art, tr):
+def _in_region(entries, names, P):
+    """Which points of ``P`` (n, d) lie in a spec region (a union of closed
+    boxes, each with an optional condition, decided exactly)."""
+    import mp_oracle as O
+
+    out = np.zeros(len(P), bool)
+    for e in entries:
+        lo = np.array([a for a, _ in e.bounds])
+        hi = np.array([b for _, b in e.bounds])
+        inside = np.all((P >= lo) & (P <= hi), axis=1)
+        if e.where is not None:
+            for i in np.flatnonzero(inside):
+                inside[i] = O.truth(e.where.tree, dict(zip(names, map(float, P[i])))) is True
+        out |= inside
+    return out
+
+
+def check_guarantee(art, tr, spec):
     """Every run reaches the target, never hits an obstacle or leaves the
     domain, with the abstraction's cost at most V(initial cell), so within
-    V / min g steps."""
+    V / min g steps: judged on the true states against the spec's own
+    regions (not on the simulator's outcome codes), and on the values of the
+    visited cells, which decrease along every run."""
     s = summary(tr)
     assert s["obstacle_hits"] == 0 and s["domain_exits"] == 0, s
     assert s["reached"] == s["runs"], s
     assert s["cost_within_bound"], s
     gmin = art.abstraction.cost.min()
     assert np.all(tr.steps <= np.floor(tr.bound / gmin + 1e-9)), "more steps than V bounds"
-    # the visited cells' values decrease along every run (the closed-loop guarantee)
+    names = list(spec.state_names)
+    lower = np.array([st.lower for st in spec.states])
+    upper = np.array([st.upper for st in spec.states])
+    per = np.array([bool(st.periodic) for st in spec.states])
     V = art.controller.value
-    for r in range(0, tr.cells.shape[1], 37):
-        c = tr.cells[: tr.steps[r] + 1, r]
+    for r in range(tr.cells.shape[1]):
+        n = int(tr.steps[r])
+        X = tr.states[: n + 1, r]
+        assert np.isfinite(X).all()
+        assert np.all(per | ((X >= lower) & (X <= upper))), ("left the domain", r)
+        assert not _in_region(spec.obstacles, names, X).any(), ("entered an obstacle", r)
+        assert _in_region(spec.targets, names, X[-1:])[0], ("did not end in the target", r)
+        c = tr.cells[: n + 1, r]
+        assert (c >= 0).all()
         assert np.all(np.diff(V[c]) < 0)
 
 
@@ -69,7 +98,7 @@ def test_monte_carlo_vehicle(vehicle, disturbance):
     n = 1000 if disturbance == "random" else 300
     tr = simulate(art, spec, winning_starts(art, n, seed=1), steps=400,
                   disturbance=disturbance, seed=2)
-    check_guarantee(art, tr)
+    check_guarantee(art, tr, spec)
 
 
 @pytest.mark.slow
@@ -80,7 +109,7 @@ def test_monte_carlo_uav(uav, disturbance):
     n = 1000 if disturbance == "random" else 300
     tr = simulate(art, spec, winning_starts(art, n, seed=3), steps=600,
                   disturbance=disturbance, seed=4)
-    check_guarantee(art, tr)
+    check_guarantee(art, tr, spec)
 
 
 @pytest.mark.slow
