@@ -16,7 +16,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from symctl import artifact
-from symctl.mission import plan, plan_order
+from symctl.mission import plan_order
 from symctl.recognition import KAPPA, recognize
 from symctl.simulation import simulate, winning_starts
 from symctl.spec import load_spec
@@ -165,11 +165,36 @@ def test_mission_plan_command(uav):
     assert r.returncode == 0, r.stderr
     d = json.loads(r.stdout)
     assert sorted(d["order"][:-1]) == ["a1", "a2", "a3", "a4"] and d["order"][-1] == "base"
-    # equals the brute force over the four targets
-    best = min(plan(named, (0, 0, 0.05), list(p), "base").cost
-               for p in itertools.permutations(["a1", "a2", "a3", "a4"]))
-    assert d["cost"] == pytest.approx(best)
-    assert sum(leg["cost"] for leg in d["legs"]) == pytest.approx(d["cost"])
+
+    # the brute force over the 24 orders, with the costs from their
+    # definitions (docs/mission.md), computed here: a controller's value at
+    # the cell of a point (the cell by its index formula), a target's point
+    # the centroid of its target cells
+    def cell(a, p):
+        g = a.grid
+        j = np.floor((np.asarray(p, float) - g.lower) / g.width).astype(int)
+        return int(np.ravel_multi_index(tuple(j), tuple(int(c) for c in g.counts)))
+
+    def centroid(a):
+        g = a.grid
+        idx = np.array(np.unravel_index(np.flatnonzero(a.target & ~a.obstacle),
+                                        tuple(int(c) for c in g.counts)))
+        return (g.lower[:, None] + (idx + 0.5) * g.width[:, None]).mean(axis=1)
+
+    def V(name, p):
+        return float(named[name].controller.value[cell(named[name], p)])
+
+    start = (0.0, 0.0, 0.05)
+    pts = {t: centroid(named[t]) for t in ["a1", "a2", "a3", "a4"]}
+    best = None
+    for order in itertools.permutations(["a1", "a2", "a3", "a4"]):
+        legs = [V(order[0], start)] + [V(b, pts[a]) for a, b in zip(order, order[1:])]
+        legs.append(V("base", pts[order[-1]]))
+        if best is None or sum(legs) < best[0]:
+            best = (sum(legs), list(order) + ["base"], legs)
+    assert d["cost"] == pytest.approx(best[0], rel=1e-12)
+    assert d["order"] == best[1]
+    assert [leg["cost"] for leg in d["legs"]] == pytest.approx(best[2], rel=1e-12)
 
 
 @pytest.mark.cli
