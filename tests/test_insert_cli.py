@@ -192,15 +192,27 @@ def test_second_writer_fails_with_a_clear_message(ctrl):
 
 @pytest.mark.cli
 def test_two_concurrent_writers_serialize(ctrl):
-    """Both patches land, one after the other: the file records both."""
-    procs = [subprocess.Popen([SYMCTL, "insert-obstacle", str(ctrl), "--box", box],
-                              stdout=subprocess.PIPE, stderr=subprocess.PIPE)
-             for box in ("x1=2.4:2.6,x2=2.6:3.2", "x1=0.4:0.6,x2=0.4:0.6")]
+    """Both patches land, one after the other: the file records both and
+    holds both obstacles.  The two writers are made to contend: the test
+    holds the writer lock while they start, so both wait for it and go when
+    it is released."""
+    boxes = ("x1=2.4:2.6,x2=2.6:3.2", "x1=0.4:0.6,x2=0.4:0.6")
+    with artifact.locked(ctrl):
+        procs = [subprocess.Popen([SYMCTL, "insert-obstacle", str(ctrl), "--box", box],
+                                  stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+                 for box in boxes]
+        time.sleep(2.0)  # (past their start-up: both wait on the lock)
+        assert all(p.poll() is None for p in procs)
     for p in procs:
         p.wait(timeout=120)
         assert p.returncode == 0, p.stderr.read()
     a = artifact.load(ctrl)
     assert len(a.history) == 2
+    from symctl.insertion import obstacle_cells
+    from symctl.userinput import to_boxes
+
+    for box in boxes:
+        assert a.obstacle[obstacle_cells(a, to_boxes([box], a.state_names, "box"))].all()
     assert verify(a).ok
 
 
