@@ -18,7 +18,7 @@ import numpy as np
 import pytest
 from conftest import (BACKENDS, box_abstractions, brute_costs, brute_successors, kernel_backend,
                       make_grid, prop_settings, rule_inputs, to_csr)
-from hypothesis import given
+from hypothesis import assume, given
 from hypothesis import strategies as st
 
 from symctl import reference
@@ -46,7 +46,10 @@ def test_reach_table_holds_exactly_the_boxes(case):
     lo, hi, tab = arr.reach()
     if lo.size == 0:
         assert tab.size == 0
-        return
+    # (about two thirds of the drawn systems get no table: many classes, or a
+    # window that would cover a periodic dimension; those are not examples
+    # of the table)
+    assume(lo.size > 0)
     n = ab.grid.counts.astype(np.int64)
     per = ab.grid.periodic.astype(bool)
     shape = hi - lo + 1
@@ -122,6 +125,9 @@ def test_repair_box_is_the_least_fixpoint(backend, way, case):
     arr = BoxArrays.from_abstraction(ab)
     S = arr.system()
     reach = _NONE if way == "per-input" else arr.reach()
+    # (a way through the table needs a system that has one: else it would
+    # run the per-input walks again)
+    assume(way == "per-input" or reach[0].size > 0)
     sat_limit = 1 << 30 if way == "table+sat" else 0
     V = Vstar.copy()
     V[region] = np.inf
