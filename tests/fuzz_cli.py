@@ -3,7 +3,7 @@
 Usage: ``python tests/fuzz_cli.py JOBS.json``, where the file holds a list of
 ``{"id": ..., "args": [...], "stdin": optional text}``.  Each job runs the
 real click group in this process (``click.testing.CliRunner``) and prints one
-JSON line ``{"id", "code", "seconds", "out"}`` as soon as it ends (so that a
+JSON line ``{"id", "code", "seconds" (CPU), "out"}`` as soon as it ends (so that a
 crash or a hang names the job that caused it: the parent sees which job
 started last).  Not a test module (pytest collects ``test_*.py`` only).
 """
@@ -27,9 +27,11 @@ def main(path):
     runner = CliRunner()
     for job in jobs:
         print(json.dumps({"start": job["id"]}), flush=True)
-        t = time.perf_counter()
+        # (CPU time of this process, threads included: a loaded machine
+        # stretches wall time, not the work a command does)
+        t = time.process_time()
         r = runner.invoke(cli, job["args"], input=job.get("stdin"), catch_exceptions=True)
-        dt = time.perf_counter() - t
+        dt = time.process_time() - t
         code = r.exit_code
         if r.exception is not None and not isinstance(r.exception, SystemExit):
             code = 4  # an exception escaped the command's error handling

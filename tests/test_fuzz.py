@@ -266,8 +266,13 @@ def check(results, allowed=(0, 1, 2)):
     bad = {k: (v["code"], v["out"]) for k, v in results.items() if v["code"] not in allowed}
     assert not bad, f"{len(bad)} jobs exited with codes outside {allowed}: " + "; ".join(
         f"{k}: exit {c}: {o}" for k, (c, o) in list(bad.items())[:10])
+    # a refusal (exit 2) is symctl's one-line message, not something else
+    # that happened to exit with 2
+    odd = {k: v["out"] for k, v in results.items()
+           if v["code"] == 2 and not v["out"].startswith("symctl: error:")}
+    assert not odd, f"exit 2 without symctl's error line: {list(odd.items())[:10]}"
     slow = {k: round(v["seconds"], 2) for k, v in results.items() if v["seconds"] > LIMIT_S}
-    assert not slow, f"jobs over {LIMIT_S} s: {slow}"
+    assert not slow, f"jobs over {LIMIT_S} s of CPU: {slow}"
 
 
 def copies(paths, dst):
