@@ -84,7 +84,7 @@ transitions:
 safe: [0, 1, 2, 3, 5, 6]
 """
 
-#: Per command: seconds a job may take at most.
+#: Per command: CPU seconds a job may take at most (a hang or a runaway).
 LIMIT_S = 10.0
 
 #: Every mutant and every command family: the issue asks for >= 200 mutants.
