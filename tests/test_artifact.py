@@ -227,25 +227,6 @@ def test_failing_rename_leaves_target_untouched(tmp_path, ode_artifact, finite_a
     assert_same(finite_artifact, artifact.load(path))
 
 
-def test_failing_write_leaves_target_untouched(tmp_path, ode_artifact, finite_artifact,
-                                               monkeypatch):
-    """An I/O error in the middle of writing (disk full)."""
-    path = tmp_path / "c.h5"
-    artifact.save(path, finite_artifact)
-    before = path.read_bytes()
-    real = artifact._write
-
-    def half(f, a):
-        real(f, a)
-        raise OSError(28, "No space left on device")
-
-    monkeypatch.setattr(artifact, "_write", half)
-    with pytest.raises(ArtifactWriteError, match="No space left"):
-        artifact.save(path, ode_artifact)
-    assert path.read_bytes() == before
-    assert _tmp_leftovers(tmp_path) == []
-
-
 def test_blocked_temporary_path(tmp_path, ode_artifact, finite_artifact):
     path = tmp_path / "c.h5"
     artifact.save(path, finite_artifact)
@@ -257,12 +238,17 @@ def test_blocked_temporary_path(tmp_path, ode_artifact, finite_artifact):
     assert path.read_bytes() == before
 
 
-@pytest.mark.parametrize("exc", [TypeError, KeyboardInterrupt])
-def test_non_os_error_while_writing_leaves_no_temporary(tmp_path, ode_artifact, monkeypatch, exc):
-    # the writer fails after part of the file is written (a bug, Ctrl-C):
-    # the old controller stays, and no temporary is left
+@pytest.mark.parametrize("exc, raised", [
+    (lambda: OSError(28, "No space left on device"), ArtifactWriteError),  # (disk full)
+    (lambda: TypeError("while writing"), TypeError),  # (a bug)
+    (lambda: KeyboardInterrupt(), KeyboardInterrupt),  # (Ctrl-C)
+])
+def test_failing_write_leaves_target_untouched(tmp_path, ode_artifact, finite_artifact,
+                                               monkeypatch, exc, raised):
+    """The writer fails after part of the new file is written: the old
+    controller stays, bit for bit, and no temporary is left."""
     path = tmp_path / "c.h5"
-    artifact.save(path, ode_artifact)
+    artifact.save(path, finite_artifact)
     before = path.read_bytes()
     real = artifact._write
 
@@ -270,10 +256,10 @@ def test_non_os_error_while_writing_leaves_no_temporary(tmp_path, ode_artifact, 
         real(f, a)
         f.flush()
         assert any(".tmp-" in n for n in os.listdir(tmp_path))  # (mid-write)
-        raise exc("while writing")
+        raise exc()
 
     monkeypatch.setattr(artifact, "_write", half)
-    with pytest.raises(exc):
+    with pytest.raises(raised):
         artifact.save(path, ode_artifact)
     assert path.read_bytes() == before
     assert _tmp_leftovers(tmp_path) == []
