@@ -307,8 +307,9 @@ def test_help(args, flag):
 def test_group_lists_subcommands():
     r = symctl("--help")
     assert r.returncode == 0
-    for sub in ("synthesize", "info"):
-        assert sub in r.stdout
+    for sub in ("synthesize", "info", "verify", "insert-obstacle", "simulate", "recognize",
+                "mission-plan", "mission-run"):
+        assert f"\n  {sub} " in r.stdout, sub
 
 
 def test_version():

@@ -261,7 +261,8 @@ def test_kill_at_random_moments_leaves_old_or_new(ctrl, tmp_path):
 #: Runs ``symctl`` with a SIGKILL of itself at one point of the patched
 #: file's writing (``KILL_AT``): while the datasets are laid out, before the
 #: compressed chunks are written, before the temp file's fsync, before the
-#: rename, right after the rename.
+#: rename, right after the rename; or (``enospc``) with a full disk at the
+#: rename.
 _KILL_LAUNCHER = """
 import os, signal, sys
 import symctl.artifact as A
@@ -284,6 +285,10 @@ elif at == "before-fsync":
     os.fsync = die
 elif at == "before-replace":
     os.replace = die
+elif at == "enospc":
+    def full(*_):
+        raise OSError(28, "No space left on device")
+    os.replace = full
 elif at == "after-replace":
     real_replace = os.replace
     def rep(a, b):
@@ -333,6 +338,21 @@ def test_kill_at_each_point_of_the_write_leaves_old_or_new(ctrl, tmp_path, at):
         b = artifact.load(ctrl)
         assert np.array_equal(b.controller.input, new.controller.input)
         assert np.array_equal(b.controller.value, new.controller.value)
+
+
+@pytest.mark.cli
+def test_a_write_error_exits_3_and_leaves_the_file(ctrl):
+    # the disk fills at the rename: exit 3, one line, the old controller bit
+    # for bit and no temporary left
+    from conftest import assert_one_line_error
+
+    before = sha(ctrl)
+    r = subprocess.run([sys.executable, "-c", _KILL_LAUNCHER, "insert-obstacle", str(ctrl),
+                        "--box", "x1=2.4:2.6,x2=2.6:3.2"],
+                       capture_output=True, text=True, env=dict(os.environ, KILL_AT="enospc"))
+    assert_one_line_error(r, 3, "No space left on device")
+    assert sha(ctrl) == before
+    assert not [f for f in os.listdir(ctrl.parent) if ".tmp-" in f]
 
 
 def test_failed_write_leaves_the_old_file(ctrl, monkeypatch):

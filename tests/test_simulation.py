@@ -210,6 +210,17 @@ def test_injection_through_the_command_line(vehicle, tmp_path):
     step3 = [ln for ln in csv_out.splitlines() if ln.startswith("3,")][0]
     assert step3.endswith((",injected", ",lost-symbol"))
 
+    # the injection has teeth: without it the same run drives through the
+    # box; with it, no state after the injection is in the box
+    def in_box(text, after=-1):
+        rows = [r for r in csv.DictReader(io.StringIO(text)) if int(r["step"]) > after]
+        return any(20 <= float(r["x1"]) <= 40 and 0 <= float(r["x2"]) <= 4 for r in rows
+                   if r["x1"] not in ("", "nan"))
+
+    free = run("simulate", str(path), "--from", "2,2,0,10", "--seed", "1").stdout
+    assert in_box(free)
+    assert not in_box(csv_out, after=3)
+
 
 @pytest.mark.cli
 def test_inject_warms_up_before_step_0(uav):
