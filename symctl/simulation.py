@@ -231,11 +231,13 @@ def simulate(art, spec, x0, steps=300, disturbance="random", seed=None, injectio
             states, measured = grown(states, np.nan, cap), grown(measured, np.nan, cap)
             inputs, cells = grown(inputs, np.nan, cap), grown(cells, -1, cap)
         injected = False
+        new_cells = None
         while next_inj < len(inj) and inj[next_inj].step <= t:
             injected = True
             ij = inj[next_inj]
             t0 = time.perf_counter()
             mask = obstacle_cells(art, ij.boxes)
+            new_cells = mask if new_cells is None else new_cells | mask
             rep = insert(art, mask, ij.mode)
             ij.latency_s = time.perf_counter() - t0
             ij.report = rep.as_dict()
@@ -252,9 +254,12 @@ def simulate(art, spec, x0, steps=300, disturbance="random", seed=None, injectio
         cm = g.locate(Xm) if np.any(z) else c
         cm_safe = np.maximum(cm, 0)
         if injected:
-            # runs whose cell lost its symbol (or lies in the new obstacle):
-            # the patch gives them no guarantee; they are counted, not hidden
-            lost = active & (cm >= 0) & (inp[cm_safe] == NO_INPUT)
+            # runs whose cell lost its symbol, or whose true state lies in the
+            # new obstacle (it appeared on top of them; with a measurement
+            # error the measured cell can still have a symbol): the patch
+            # gives them no guarantee; they are counted, not hidden
+            lost = active & (((cm >= 0) & (inp[cm_safe] == NO_INPUT))
+                             | ((c >= 0) & new_cells[c_safe]))
             outcome[lost] = LOST
             active &= ~lost
         exited = active & (c < 0)

@@ -398,13 +398,27 @@ def test_injection_into_a_safety_controller(dcdc_small):
     from symctl.spec import Box
 
     art, spec = dcdc_small
-    box = Box(((1.36, 1.40), (5.64, 5.70)))
+    # (a box that leaves most of the winning set: 4,315 of its 4,351 cells;
+    # a larger one in the middle empties it, and then no run has a symbol)
+    box = Box(((1.25, 1.27), (5.70, 5.72)))
     a = copy.deepcopy(art)
     tr = simulate(a, spec, winning_starts(art, 200, seed=9), steps=30, seed=10,
                   injections=[Injection(step=5, boxes=(box,))])
     s = summary(tr)
     assert s["unsafe"] == s["obstacle_hits"] == s["domain_exits"] == 0
     assert s["stayed_safe"] + s["lost_symbol_at_injection"] == 200
+    assert s["stayed_safe"] > 0
+    # judged on the true states too: every run that kept a symbol stays in
+    # the spec's safe box and out of the inserted box, step by step
+    lo = np.array([a_ for a_, _ in spec.safe[0].bounds])
+    hi = np.array([b_ for _, b_ in spec.safe[0].bounds])
+    for r in range(200):
+        if tr.outcome[r] == "lost-symbol":
+            continue
+        X = tr.states[: int(tr.steps[r]) + 1, r]
+        assert np.all((X >= lo) & (X <= hi)), r
+        Xa = X[6:]  # (after the injection at step 5)
+        assert not np.any(np.all((Xa >= [1.25, 5.70]) & (Xa <= [1.27, 5.72]), axis=1)), r
     b = copy.deepcopy(art)
     rep = insert(b, obstacle_cells(b, [box]), "optimal")
     arr = BoxArrays.from_abstraction(art.abstraction)

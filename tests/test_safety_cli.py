@@ -133,11 +133,17 @@ def test_simulate_monte_carlo_with_injection(ctrl, tmp_path):
     assert j["objective"] == "safety" and j["stayed_safe"] == 300 and j["unsafe"] == 0
     p = _copy(out, tmp_path)
     r = symctl("simulate", p, "--runs", "200", "--steps", "30", "--seed", "3", "--json",
-               "--inject", "4:x1=1.36:1.4,x2=5.64:5.7", "--persist")
+               "--inject", "4:x1=1.25:1.27,x2=5.7:5.72", "--persist")
     assert r.returncode == 0, r.stderr
     j = json.loads(r.stdout)
     assert j["unsafe"] == j["obstacle_hits"] == j["domain_exits"] == 0
     assert j["stayed_safe"] + j["lost_symbol_at_injection"] == 200
+    # (a box that leaves most of the winning set: the runs that keep their
+    # symbol are there to stay safe; a box that empties it left none.  With
+    # this seed one run's true state lies in the new obstacle's cells at the
+    # injection while its measured cell keeps a symbol: it is lost, not an
+    # obstacle hit, which it was counted as before)
+    assert j["stayed_safe"] > 0 and j["lost_symbol_at_injection"] > 0
     assert j["insertions"][0]["obstacle_cells"] > 0
     assert symctl("verify", p, "-q").returncode == 0  # the persisted patch
 
