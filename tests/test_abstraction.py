@@ -21,6 +21,8 @@ Proves:
 
 import math
 
+import zlib
+
 import numpy as np
 import pytest
 from hypothesis import given
@@ -430,3 +432,8 @@ def test_affine_kernel_equals_the_numpy_path(backend, text):
         A.AFFINE_KERNEL = old
     for k in ("off_lo", "ext", "valid", "radius"):
         np.testing.assert_array_equal(getattr(got, k), getattr(ref, k), err_msg=k)
+    # and both sound against the real ODE: sampled trajectories (cell
+    # corners, bang-bang and constant disturbances) end in their boxes
+    if got.valid.any():
+        viol, _, n, *_ = check_sound(spec, got, 2000, seed=zlib.crc32(text.encode()))
+        assert viol == 0, f"{viol} of {n} sampled end states leave their successor boxes"
