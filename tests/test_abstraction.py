@@ -20,7 +20,6 @@ Proves:
 """
 
 import math
-
 import zlib
 
 import numpy as np
