@@ -128,7 +128,10 @@ def _case_boxes(rng, text, kind):
 
 def _check(tree, boxes, rng, kind, m=PER_BOX, predicate=False):
     """Evaluate the tree over the boxes and check sampled points exactly.
-    Returns the number of points checked."""
+    Returns the number of points whose value was decided: inside the
+    interval by a float margin, or compared with the exact value (points
+    where the function is undefined or the oracle has no value are not
+    counted)."""
     env = {n: I.box(lo, hi) for n, (lo, hi) in boxes.items()}
     iv = I.evaluate(tree, env)
     B = next(iter(boxes.values()))[0].size
@@ -146,6 +149,7 @@ def _check(tree, boxes, rng, kind, m=PER_BOX, predicate=False):
         settled &= p != 0
     settled &= rng.random(settled.shape) >= 0.02
     bad = []
+    decided = int(settled.sum())
     for b, j in zip(*np.nonzero(~settled)):
         env_p = {n: float(p[b, j]) for n, p in pts.items()}
         ex = O.value(tree, env_p)
@@ -158,13 +162,14 @@ def _check(tree, boxes, rng, kind, m=PER_BOX, predicate=False):
             # (it stands for it by inf), e.g. sin(exp(exp(20))): a real number
             # whose exact value it cannot give; nothing to compare
             continue
+        decided += 1
         if not (mp.mpf(float(lo[b])) <= ex <= mp.mpf(float(hi[b]))):
             bad.append((f"exact {mp.nstr(ex, 20)} outside [{lo[b]!r}, {hi[b]!r}]", b, env_p,
                         {n: (float(a[b]), float(c[b])) for n, (a, c) in boxes.items()}))
         if len(bad) > 5:
             break
     assert not bad, bad
-    return B * m
+    return decided
 
 
 @pytest.mark.property
@@ -174,7 +179,9 @@ def test_enclosure_contains_exact_values(text, kind):
     tree = compile_expr(text, NAMES).tree
     boxes = _case_boxes(rng, text, kind)
     n = _check(tree, boxes, rng, "trig" if kind == "trig" else kind)
-    assert n >= POINTS
+    # (a "pos" box reaches below 0 about half the time, to test the domain
+    # marks: about half of its points are undefined there)
+    assert n >= POINTS // 4, f"only {n} of {POINTS} points decided"
 
 
 def test_every_function_is_covered():
