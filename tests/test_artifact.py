@@ -17,6 +17,8 @@ import os
 import stat
 
 import h5py
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -149,12 +151,27 @@ def test_roundtrip_history_and_flags(tmp_path, ode_artifact):
     assert back.history == a.history and back.optimal is False
 
 
-def test_save_replaces_atomically(tmp_path, ode_artifact, finite_artifact):
+def test_save_replaces_atomically(tmp_path, ode_artifact, finite_artifact, monkeypatch):
+    # the new file is written whole to a temporary beside the target and
+    # renamed over it: at the rename the temporary is a complete controller
+    # and the target still the old one
     path = tmp_path / "c.h5"
     artifact.save(path, finite_artifact)
-    inode = os.stat(path).st_ino
+    old_bytes = path.read_bytes()
+    seen = []
+    real = os.replace
+
+    def spy(src, dst):
+        seen.append((os.fspath(src), os.fspath(dst), Path(dst).read_bytes() == old_bytes,
+                     artifact.load(src).kind))
+        return real(src, dst)
+
+    monkeypatch.setattr(os, "replace", spy)
     artifact.save(path, ode_artifact)
-    assert os.stat(path).st_ino != inode, "expected a new file renamed over the old one"
+    assert len(seen) == 1
+    src, dst, target_was_old, kind = seen[0]
+    assert dst == str(path) and target_was_old and kind == "ode"
+    assert os.path.dirname(src) == str(tmp_path) and os.path.basename(src).startswith(".c.h5.tmp-")
     assert artifact.load(path).kind == "ode"
     assert sorted(os.listdir(tmp_path)) == ["c.h5"]
 
