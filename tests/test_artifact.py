@@ -483,14 +483,15 @@ def test_wide_box_in_a_non_periodic_dimension_opens_and_fails_everywhere(
     assert rep.checked_cells > 0
 
 
-def test_dep_dims_must_be_sorted_and_distinct(tmp_path, ode_artifact):
+@pytest.mark.parametrize("key", ["dep_dims", "cost_dims"])
+@pytest.mark.parametrize("bad", [[0, 0], [1, 0]])
+def test_dim_lists_must_be_sorted_and_distinct(tmp_path, ode_artifact, key, bad):
+    # a repeated or unsorted list of dimensions (the class tables' layout
+    # depends on their order) is a damaged file, named by its dataset
     path = _saved(tmp_path, ode_artifact)
-    with h5py.File(path, "r+") as f:
-        n_class = f["transitions/off_lo"].shape[0]
-    _replace(path, "transitions/cost_dims", np.array([0, 0], dtype=np.int64))
+    _replace(path, f"transitions/{key}", np.array(bad, dtype=np.int64))
     msg = _load_error(path)
-    assert "/transitions/cost_dims" in msg and "sorted and distinct" in msg
-    assert n_class == 8
+    assert f"/transitions/{key}" in msg and "sorted and distinct" in msg
 
 
 def test_shapes_must_match_the_grid(tmp_path, ode_artifact):
