@@ -165,6 +165,12 @@ def test_csv_schema_pipeline_and_seed(uav, tmp_path):
     assert p.returncode == 0, p.stderr
     d = json.loads(p.stdout)
     assert d["outcome"] == REACHED
+    # (the chained run starts at that row's state)
+    last = rows[len(rows) // 2 - 1]
+    chained = run("simulate", str(path), "--from", "-", "--seed", "1", stdin=mid).stdout
+    first_row = next(csv.DictReader(io.StringIO(chained)))
+    for n in art.state_names:
+        assert float(first_row[n]) == pytest.approx(float(last[n]), abs=1e-9)
     # a plain line of coordinates on stdin
     p = run("simulate", str(path), "--from", "-", "--json", stdin=start.replace(",", " ") + "\n")
     assert p.returncode == 0 and json.loads(p.stdout)["outcome"] == REACHED
