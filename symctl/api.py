@@ -1202,11 +1202,10 @@ class Simulation:
         if hasattr(file, "write"):
             self._write_csv(file)
             return None
-        from .outputs import open_atomic
+        from .outputs import write_all
 
         # (whole or not at all: a failure leaves the file as it was)
-        with open_atomic(file) as fh:
-            self._write_csv(fh)
+        write_all({file: self._write_csv})
         return None
 
     def _write_csv(self, fh):

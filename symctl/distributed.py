@@ -81,30 +81,6 @@ def _quiet_dask_logs(level=LOCAL_LOG_LEVEL):
             h.setLevel(lv)
 
 
-@contextlib.contextmanager
-def _workers_ignore_ctrl_c():
-    """Ignore SIGINT in this process while the local cluster starts its
-    worker processes, which inherit that (Python keeps an inherited
-    "ignore", and asyncio then installs no handler of its own): Ctrl-C in a
-    terminal reaches every process of the foreground group, and a worker
-    would print its own KeyboardInterrupt traceback while this process
-    stops the cluster.  This process's own handler is restored as soon as
-    the workers have started (a Ctrl-C in that second is lost); only from
-    the main thread, where signal handlers can be set.  A worker that its
-    nanny restarts later ignores SIGINT by the workers' preload
-    (:mod:`symctl._local_worker`)."""
-    import signal
-
-    if threading.current_thread() is not threading.main_thread():
-        yield
-        return
-    old = signal.signal(signal.SIGINT, signal.SIG_IGN)
-    try:
-        yield
-    finally:
-        signal.signal(signal.SIGINT, old)
-
-
 def _import_distributed():
     try:
         import distributed  # noqa: F401
@@ -145,10 +121,11 @@ def cluster(workers=None, scheduler=None, timeout=60.0, connect_timeout=10.0):
             if workers < 1:
                 raise InputError("--workers must be at least 1")
             try:
-                with dask.config.set(LOCAL_CONFIG), _workers_ignore_ctrl_c():
+                with dask.config.set(LOCAL_CONFIG):
                     cl = distributed.LocalCluster(
                         n_workers=int(workers), threads_per_worker=1, processes=True,
                         dashboard_address=":0", silence_logs=LOCAL_LOG_LEVEL, memory_limit=0,
+                        # (the workers ignore Ctrl-C: the command stops them)
                         preload=["symctl._local_worker"],
                         env={"NUMBA_NUM_THREADS": "1", "OMP_NUM_THREADS": "1"})
             except RuntimeError as e:

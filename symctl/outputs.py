@@ -21,38 +21,22 @@ def _tmp(path):
     return os.path.join(d, f".{name}.tmp-{os.getpid()}")
 
 
-@contextlib.contextmanager
-def open_atomic(path, mode="w"):
-    """Open a temporary beside ``path`` for writing; on a clean exit it is
-    renamed over ``path``, on any exception removed (and the exception
-    raised; an OSError as :class:`OutputError`)."""
-    path = os.fspath(path)
-    tmp = _tmp(path)
-    try:
-        with open(tmp, mode) as fh:
-            yield fh
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.replace(tmp, path)
-    except BaseException as e:
-        with contextlib.suppress(OSError):
-            os.unlink(tmp)
-        if isinstance(e, OSError):
-            raise OutputError(f"cannot write {path}: {e.strerror or e}") from None
-        raise
-
-
 def write_all(files):
-    """Write several files, each whole: ``files`` maps a path to a callable
-    ``write(fh)``.  Every file is first written to its temporary; the
-    temporaries are renamed only once all are complete, so a failure while
-    writing leaves every target as it was (a failure of a rename itself, as
-    rare as a failing rename, can leave the ones before it renamed)."""
+    """Write one or several text files, each whole: ``files`` maps a path to
+    a callable ``write(fh)``.  Every file is first written to its temporary
+    (flushed, fsynced); the temporaries are renamed only once all are
+    complete, so a failure while writing (an exception, Ctrl-C) leaves every
+    target as it was and removes the temporaries (a failure of a rename
+    itself, as rare as a failing rename, can leave the ones before it
+    renamed).  An OSError is raised as :class:`OutputError` naming the
+    target."""
     tmps = []
+    path = None
     try:
         for path, write in files.items():
+            path = os.fspath(path)
             tmp = _tmp(path)
-            tmps.append((tmp, os.fspath(path)))
+            tmps.append((tmp, path))
             with open(tmp, "w") as fh:
                 write(fh)
                 fh.flush()
@@ -64,6 +48,5 @@ def write_all(files):
             with contextlib.suppress(OSError):
                 os.unlink(tmp)
         if isinstance(e, OSError):
-            raise OutputError(f"cannot write {e.filename or 'an output'}: {e.strerror or e}"
-                              ) from None
+            raise OutputError(f"cannot write {path}: {e.strerror or e}") from None
         raise

@@ -16,7 +16,7 @@ import pytest
 
 import symctl
 from symctl.errors import OutputError
-from symctl.outputs import open_atomic, write_all
+from symctl.outputs import write_all
 
 ROOT = Path(__file__).resolve().parent.parent
 SYMCTL = os.path.join(os.path.dirname(sys.executable), "symctl")
@@ -30,27 +30,27 @@ def _listing(d):
     return sorted(p.name for p in Path(d).iterdir())
 
 
-def test_open_atomic_keeps_the_old_file_on_any_failure(tmp_path):
+def test_a_file_failing_midway_keeps_the_old_one(tmp_path):
     out = tmp_path / "run.csv"
     out.write_text("old\n")
     for exc in (Boom, KeyboardInterrupt):
+        def half(fh, exc=exc):
+            fh.write("new, half of it")
+            fh.flush()
+            raise exc()
+
         with pytest.raises(exc):
-            with open_atomic(out) as fh:
-                fh.write("new, half of it")
-                fh.flush()
-                raise exc()
+            write_all({out: half})
         assert out.read_text() == "old\n"
         assert _listing(tmp_path) == ["run.csv"]
-    with open_atomic(out) as fh:
-        fh.write("new\n")
+    write_all({out: lambda fh: fh.write("new\n")})
     assert out.read_text() == "new\n" and _listing(tmp_path) == ["run.csv"]
 
 
-def test_open_atomic_reports_an_os_error_as_output_error(tmp_path):
+def test_an_os_error_is_an_output_error_naming_the_target(tmp_path):
     (tmp_path / "d").mkdir()
-    with pytest.raises(OutputError, match="cannot write"):
-        with open_atomic(tmp_path / "d") as fh:  # (a directory cannot be replaced by a file)
-            fh.write("x")
+    with pytest.raises(OutputError, match=f"cannot write {tmp_path / 'd'}"):
+        write_all({tmp_path / "d": lambda fh: fh.write("x")})  # (a directory is not replaced)
     assert _listing(tmp_path) == ["d"] and _listing(tmp_path / "d") == []
 
 
