@@ -119,7 +119,9 @@ class Grid:
         ``ceil(a - m/w) - 1 <= j <= floor(b + m/w)``.  Faces within
         :data:`SNAP` cells of a grid face are snapped onto it, towards more
         cells: decimal input such as ``0.3`` on cells of width ``0.1`` is read
-        as the face it names.
+        as the face it names.  On a periodic dimension both sets are taken
+        on the circle (modulo the period): an interval of a period or more
+        is the whole circle, inside which every cell lies, inflated or not.
         """
         n = int(self.counts[i])
         if lo == -np.inf and hi == np.inf:
@@ -136,8 +138,10 @@ class Grid:
             j1 = np.floor(b + mz + SNAP) if np.isfinite(b) else np.inf
         if self.periodic[i]:
             if not (np.isfinite(j0) and np.isfinite(j1)) or \
-                    (mz > 0 and hi - lo >= self.upper[i] - self.lower[i]):
-                return np.arange(n)  # (an inflated cell lies in the whole circle)
+                    hi - lo >= self.upper[i] - self.lower[i]:
+                # a closed interval of a period or more covers the whole
+                # circle, so every (inflated) cell lies in it
+                return np.arange(n)
             j0, j1 = int(j0), int(j1)
             if j1 < j0:
                 return np.zeros(0, dtype=np.int64)

@@ -5,8 +5,11 @@ Proves against brute force over cell corners:
 * ``box_mask(box, inner=True)`` is the set of cells whose closed box lies in
   the closed target box; ``inner=False`` the cells whose closed box meets it
   (touching included);
-* periodic dimensions read boxes modulo the period, boxes longer than the
-  period cover every cell, unbounded dimensions cover every cell;
+* periodic dimensions read boxes modulo the period (as sets on the
+  circle): boxes a period long or longer cover every cell, unbounded
+  dimensions cover every cell;
+* a margin (the measurement error) only shrinks the inner set and grows
+  the outer one;
 * ``locate`` maps a point to the cell that contains it and to -1 outside.
 
 Grids in the property tests have dyadic widths and integer lower bounds, and
@@ -41,7 +44,8 @@ def brute_interval(g, i, lo, hi, inner):
     f = faces(g, i)
     P = g.upper[i] - g.lower[i]
     if g.periodic[i]:
-        if not (math.isfinite(lo) and math.isfinite(hi)):
+        # sets on the circle: a closed interval of a period or more is all of it
+        if not (math.isfinite(lo) and math.isfinite(hi)) or hi - lo >= P:
             return set(range(n))
         ks = range(int(math.floor((lo - g.upper[i]) / P)) - 2,
                    int(math.ceil((hi - g.lower[i]) / P)) + 3)
@@ -189,6 +193,26 @@ def test_masks_equal_brute_force_half_unbounded(case):
                                       brute_mask(g, bounds, inner))
 
 
+@pytest.mark.property
+@prop_settings(300)
+@given(grid_and_box(faces_allowed=True), st.data())
+def test_a_larger_margin_shrinks_the_inner_set_and_grows_the_outer(case, data):
+    """Inflating every cell by more (a larger measurement error) can only
+    take cells out of a box's inner set and put cells into its outer set;
+    with no margin the masks are those of the plain call."""
+    g, bounds = case
+    m1 = np.array([data.draw(st.integers(0, 12)) / 8.0 * g.width[i] for i in range(g.ndim)])
+    m2 = m1 + np.array([data.draw(st.integers(0, 12)) / 8.0 * g.width[i] for i in range(g.ndim)])
+    for inner in (True, False):
+        assert np.array_equal(g.box_mask(bounds, inner, np.zeros(g.ndim)),
+                              g.box_mask(bounds, inner))
+    i1, i2 = g.box_mask(bounds, True, m1), g.box_mask(bounds, True, m2)
+    o1, o2 = g.box_mask(bounds, False, m1), g.box_mask(bounds, False, m2)
+    assert not (i2 & ~i1).any(), "a larger margin added inner cells"
+    assert not (o1 & ~o2).any(), "a larger margin dropped outer cells"
+    assert not (i1 & ~o1).any()
+
+
 def test_half_unbounded_box_non_periodic():
     g = make_grid([0.0], [1.0], [4], [False])
     assert np.flatnonzero(g.box_mask([(0.5, INF)], inner=True)).tolist() == [2, 3]
@@ -238,6 +262,11 @@ def test_periodic_wrap_and_long_boxes():
             np.testing.assert_array_equal(a, b)
     # a box longer than the period (by more than a cell) holds every cell
     assert g.box_mask([(0.3, 0.3 + 2 * math.pi + 1.01 * w)], inner=True).all()
+    # so does a box exactly one period long, off the faces: on the circle it
+    # is the whole circle (it used to hold every cell but the one its ends
+    # fall in, and all of them once a margin inflated the cells)
+    assert g.box_mask([(0.3, 0.3 + 2 * math.pi)], inner=True).all()
+    assert g.box_mask([(0.3, 0.3 + 2 * math.pi)], inner=True, margin=[0.0]).all()
     assert g.box_mask([(0.3, 0.3 + 2 * math.pi)], inner=False).all()
     assert g.box_mask([(-INF, INF)], inner=True).all()
     assert g.box_mask([(-INF, -100.0)], inner=True).all()
@@ -288,35 +317,26 @@ def test_locate_equals_brute_force(case):
 @prop_settings(200)
 @given(dyadic_grids(), st.data())
 def test_locate_arbitrary_points_lie_in_their_cell(g, data):
-    """For arbitrary floats: the located cell's closed box contains the point
-    (modulo the period), and -1 exactly for points outside the domain."""
+    """A point drawn inside a known cell (anywhere but within 1e-6 cells of
+    its faces; on a periodic dimension shifted by whole periods) is located
+    in that cell, and a point beyond a non-periodic dimension's domain at -1.
+    Points on faces are covered exactly by test_locate_equals_brute_force."""
     d = g.ndim
-    pts = np.array([[data.draw(st.floats(float(g.lower[i]) - 3 * float(g.upper[i] - g.lower[i]),
-                                         float(g.upper[i]) + 3 * float(g.upper[i] - g.lower[i])))
-                     for i in range(d)] for _ in range(10)])
-    got = g.locate(pts)
     w = g.width
-    for p, c in zip(pts, got):
-        # stay clear of the faces (the domain's too) by far more than the
-        # rounding of (p - lower) / w; points on faces are covered exactly by
-        # test_locate_equals_brute_force
-        rel = (p - g.lower) / w
-        frac = rel - np.floor(rel)
-        if not np.all((frac > 1e-9) & (frac < 1 - 1e-9)):
-            continue
-        inside = all(g.periodic[i] or g.lower[i] <= p[i] <= g.upper[i] for i in range(d))
-        if not inside:
-            assert c == -1
-            continue
-        assert c >= 0
-        j = np.unravel_index(int(c), tuple(g.counts))
-        for i in range(d):
-            lo = g.lower[i] + j[i] * w[i]
-            x = p[i]
-            if g.periodic[i]:
-                P = g.upper[i] - g.lower[i]
-                x = lo + ((x - lo) % P)
-            assert lo <= x <= lo + w[i]
+    P = g.upper - g.lower
+    frac = st.floats(1e-6, 1 - 1e-6)
+    for _ in range(10):
+        j = [data.draw(st.integers(0, int(g.counts[i]) - 1)) for i in range(d)]
+        x = [g.lower[i] + (j[i] + data.draw(frac)) * w[i]
+             + (data.draw(st.integers(-3, 3)) * P[i] if g.periodic[i] else 0.0)
+             for i in range(d)]
+        assert int(g.locate(np.array([x]))[0]) == int(np.ravel_multi_index(j, tuple(g.counts)))
+        flat = [i for i in range(d) if not g.periodic[i]]
+        if flat:
+            i = data.draw(st.sampled_from(flat))
+            out = data.draw(st.floats(1e-6, 3.0)) * P[i]
+            x[i] = g.upper[i] + out if data.draw(st.booleans()) else g.lower[i] - out
+            assert int(g.locate(np.array([x]))[0]) == -1
 
 
 @pytest.mark.filterwarnings("ignore::RuntimeWarning")

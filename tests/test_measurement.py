@@ -75,14 +75,14 @@ def test_monte_carlo_with_measurement_noise(noisy, noise):
     X = winning_starts(art, 1000, seed=11)
     tr = simulate(art, spec, X, steps=200, seed=5, disturbance="worst-corner", measurement=noise)
     s = summary(tr)
-    assert s["runs"] == 1000
     assert s["obstacle_hits"] == 0 and s["domain_exits"] == 0, s
     assert s["reached"] == 1000 and s["cost_within_bound"], s
     # the noise was there: measured and true states differ by up to z, never more
     dev = np.abs(tr.measured - tr.states)
     z = spec.measurement_error
     ok = ~np.isnan(dev)
-    assert np.all(dev[ok].reshape(-1, 2) <= z * (1 + 1e-12) + 1e-12) if ok.any() else True
+    assert ok.any()
+    assert np.all(dev[ok].reshape(-1, 2) <= z * (1 + 1e-12) + 1e-12)
     assert np.nanmax(dev[..., 0]) > 0.5 * z[0]
     # the true state never lies in an obstacle cell, nor outside the domain
     c = tr.cells[tr.cells >= 0]
@@ -188,7 +188,7 @@ def test_box_masks_with_margin_match_brute_force(data):
             P = counts[i] * 0.5
             shifts = range(-100, 101) if per[i] else [0]
             if inner:
-                if per[i] and b - a >= P and margin[i] > 0:
+                if per[i] and b - a >= P:   # the whole circle
                     ok = np.ones(counts[i], bool)
                 elif per[i]:
                     ok = np.zeros(counts[i], bool)
@@ -313,7 +313,8 @@ target: [{{x0: [63, 75], x1: [-3*pi/180, 0], where: "x0*sin(x1) >= -0.91"}}]
     c_ub0 = X0 + eta[0] / 2 + z[0]
     scots = box_ok & (-0.91 <= X0 * np.sin(X1) - eta[0] / 2 - z[0] - c_ub0 * (eta[1] / 2 - z[1]))
     assert scots.sum() > 1000
-    assert not (scots & ~mine).any() or (scots & ~mine).sum() <= 0.001 * scots.sum()
+    miss = scots & ~mine
+    assert not miss.any(), f"{int(miss.sum())} cells SCOTS accepts are not in the target"
 
 
 def test_where_errors():
