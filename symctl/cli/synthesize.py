@@ -16,7 +16,7 @@ from .main import EXIT_CODES, cli, handle_errors
                 type=click.Path(dir_okay=False, path_type=str))
 @click.option("-o", "--output", "output", required=True, type=click.Path(path_type=str),
               help="Controller file to write (HDF5; replaced atomically); with several "
-                   "SPECs (or ending in /) a directory: DIR/<spec file name>.h5 each.")
+                   "SPECs (or ending in /) a directory: DIR/<spec file stem>.h5 each (a.yaml -> DIR/a.h5).")
 @click.option("--workers", type=click.IntRange(1), metavar="N",
               help="Run on a local Dask cluster of N worker processes (docs/distributed.md).")
 @click.option("--scheduler", metavar="ADDRESS|FILE",
