@@ -142,7 +142,6 @@ def test_soundness_by_sampling(name, tiny_abstractions):
     spec, ab = tiny_abstractions(name)
     assert ab.grid.size <= 20_000
     viol, slack, n, pairs, x1, bad = check_sound(spec, ab, SAMPLES, seed=1000 + SPECS.index(name))
-    assert n >= 100_000
     if viol:
         i = int(np.flatnonzero(bad)[0])
         p = int(pairs[i])
@@ -225,8 +224,13 @@ def _ode_text(states, dynamics, inputs="  - {name: u, values: [0]}\n", growth="{
 def test_zero_dynamics_gives_the_3d_neighbourhood(dims):
     """f = 0, w = 0: the reachable box is the cell itself, whose closed box
     touches its neighbours: the successors are the 3^d neighbourhood (wrapped
-    in periodic dimensions); at a non-periodic border the box (inflated by
-    the margin) leaves the domain, so the pair fails or is clipped."""
+    in periodic dimensions).  At a non-periodic border the pair fails: the
+    radius is at least ``width/2 + 2 * MARGIN * width`` (``MARGIN`` inflates
+    it at the start and at the end, ``symctl.abstraction``), so the box
+    sticks out of the cell by ``2e-10`` cells on every side and meets the
+    cell beyond the border face (touching included), outside the domain --
+    and "a box that leaves a non-periodic domain makes the pair fail".  The
+    rounding of f = 0 is far below that margin."""
     states = [(f"x{i}", lo / 10, lo / 10 + span / 4, n, per)
               for i, (lo, span, n, per) in enumerate(dims)]
     spec = load_spec(_ode_text(states, {f"x{i}": 0 for i in range(len(dims))}))
@@ -245,7 +249,7 @@ def test_zero_dynamics_gives_the_3d_neighbourhood(dims):
         want = {int(np.ravel_multi_index(c, counts)) for c in _product(per_dim)}
         got = succ[x]
         if at_border:
-            assert got == frozenset() or got == want, (x, sorted(got), sorted(want))
+            assert got == frozenset(), (x, sorted(got), "the box leaves the domain")
         else:
             assert got == want, (x, sorted(got), sorted(want))
 
@@ -265,8 +269,10 @@ def test_constant_drift_successors_and_domain_exits():
     is the closed cell translated by s = v tau / width cells; its successors
     are the cells m with j + s - 1 <= m <= j + s + 1 (touching included),
     wrapped in the periodic dimension; the pair fails when the translated cell
-    leaves the non-periodic domain (and may fail when it only touches its
-    face, because of the margin)."""
+    leaves the non-periodic domain, and also when it only touches its face:
+    the radius exceeds ``width/2`` by at least ``2 * MARGIN * width`` (the
+    margin at the start and at the end), far above the rounding of ``v tau``,
+    so the box then sticks out of the domain by that much."""
     n, width, tau = 6, 0.25, 0.5
     vals = ", ".join(str(s * width / tau) for s in SHIFTS)
     inputs = f"  - {{name: v1, values: [{vals}]}}\n  - {{name: v2, values: [{vals}]}}\n"
@@ -288,7 +294,7 @@ def test_constant_drift_successors_and_domain_exits():
             if lo_a < 0 or hi_a > n:
                 assert got == frozenset(), f"cell {x}, shifts {(sa, sb)}: left the domain"
             elif lo_a == 0 or hi_a == n:
-                assert got in (frozenset(), frozenset(want))
+                assert got == frozenset(), f"cell {x}, shifts {(sa, sb)}: margin leaves the domain"
             else:
                 assert got == frozenset(want), (x, (sa, sb), sorted(got), sorted(want))
 

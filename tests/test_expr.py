@@ -1,6 +1,7 @@
 """Tests of the whitelisted expression compiler (symctl.expr)."""
 
 import math
+import re
 
 import numpy as np
 import pytest
@@ -112,7 +113,11 @@ def test_random_trees_match_numpy(tree, rows):
         want = np.broadcast_to(ref(env), a.shape[1:])
     got = np.broadcast_to(ex(env), a.shape[1:])
     np.testing.assert_allclose(got, want, rtol=1e-9, atol=1e-9, equal_nan=True)
-    assert ex.names <= set(NAMES)
+    # the names read are those written: the identifiers of the text that are
+    # names (the others are function names: exp, max, clip, ...; constants
+    # are decimal literals)
+    written = set(re.findall(r"[A-Za-z_][A-Za-z_0-9]*", text)) & set(NAMES)
+    assert ex.names == written, (text, sorted(ex.names))
 
 
 @pytest.mark.property

@@ -22,7 +22,7 @@ import zlib
 import mpmath as mp
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import event, given, settings
 from hypothesis import strategies as st
 
 import mp_oracle as O
@@ -126,12 +126,13 @@ def _case_boxes(rng, text, kind):
     return out
 
 
-def _check(tree, boxes, rng, kind, m=PER_BOX, predicate=False):
+def _check(tree, boxes, rng, kind, m=PER_BOX, predicate=False, per_box=False):
     """Evaluate the tree over the boxes and check sampled points exactly.
     Returns the number of points whose value was decided: inside the
     interval by a float margin, or compared with the exact value (points
     where the function is undefined or the oracle has no value are not
-    counted)."""
+    counted).  With ``per_box``: ``(decided, defined)``, the number decided
+    per box and the boxes the evaluator marks defined, (B,) each."""
     env = {n: I.box(lo, hi) for n, (lo, hi) in boxes.items()}
     iv = I.evaluate(tree, env)
     B = next(iter(boxes.values()))[0].size
@@ -149,7 +150,7 @@ def _check(tree, boxes, rng, kind, m=PER_BOX, predicate=False):
         settled &= p != 0
     settled &= rng.random(settled.shape) >= 0.02
     bad = []
-    decided = int(settled.sum())
+    per = settled.sum(axis=1)
     for b, j in zip(*np.nonzero(~settled)):
         env_p = {n: float(p[b, j]) for n, p in pts.items()}
         ex = O.value(tree, env_p)
@@ -162,14 +163,16 @@ def _check(tree, boxes, rng, kind, m=PER_BOX, predicate=False):
             # (it stands for it by inf), e.g. sin(exp(exp(20))): a real number
             # whose exact value it cannot give; nothing to compare
             continue
-        decided += 1
+        per[b] += 1
         if not (mp.mpf(float(lo[b])) <= ex <= mp.mpf(float(hi[b]))):
             bad.append((f"exact {mp.nstr(ex, 20)} outside [{lo[b]!r}, {hi[b]!r}]", b, env_p,
                         {n: (float(a[b]), float(c[b])) for n, (a, c) in boxes.items()}))
         if len(bad) > 5:
             break
     assert not bad, bad
-    return decided
+    if per_box:
+        return per, np.array(dfn)
+    return int(per.sum())
 
 
 @pytest.mark.property
@@ -272,7 +275,22 @@ def test_random_expressions(text, seed):
     rng = np.random.default_rng(seed)
     tree = compile_expr(text, NAMES).tree
     boxes = {n: _boxes(rng, 40, "small") for n in NAMES}
-    _check(tree, boxes, rng, "small", m=20)
+    m = 20
+    per, dfn = _check(tree, boxes, rng, "small", m=m, per_box=True)
+    k = int(dfn.sum())
+    event("defined on " + ("no box" if k == 0 else "every box" if k == dfn.size else "some boxes"))
+    if k == 0:
+        # legitimately undefined (nearly) everywhere, e.g. log(-(0.5)),
+        # log(x - x), sqrt(-(x*x)): the points that have a value were still
+        # checked; there is no floor to require
+        return
+    # Every point of a box marked defined has a value, so it is decided unless
+    # the oracle has no number for it (an inner value beyond every double,
+    # sin(exp(exp(exp(x)))) for x > 1.9, say: even four nested exps under a
+    # cos leave more than half decided).  A quarter, as in the per-function
+    # test above.
+    n = int(per[dfn].sum())
+    assert n >= k * m // 4, f"only {n} of the {k * m} points of boxes marked defined decided"
 
 
 # -- predicates ---------------------------------------------------------------

@@ -98,26 +98,39 @@ def test_recognition_accuracy(uav):
     assert len(trajs) >= 50
     rng = np.random.default_rng(2)
     acc = {}
-    for frac in (0.2, 0.5, 0.8, 1.0):
-        for kind in ("prefix", "subset"):
-            hits = 0
-            for t, X in trajs:
-                n = max(2, int(round(frac * len(X))))
-                if kind == "prefix":
-                    obs = X[:n].copy()
-                else:  # a random subset of the observations, the rest are gaps
-                    obs = np.full_like(X, np.nan)
-                    keep = np.sort(rng.choice(len(X), size=n, replace=False))
-                    keep[0] = 0
-                    obs[keep] = X[keep]
-                hits += recognize(named, specs, obs).inferred == t
-            acc[(frac, kind)] = hits / len(trajs)
+    # (a random subset of 100 % keeps every index: it is the whole flight,
+    # the prefix of 100 %, so it is not run twice)
+    cases = [(f, k) for f in (0.2, 0.5, 0.8) for k in ("prefix", "subset")] + [(1.0, "prefix")]
+    for frac, kind in cases:
+        hits = 0
+        for t, X in trajs:
+            n = max(2, int(round(frac * len(X))))
+            if kind == "prefix":
+                obs = X[:n].copy()
+            else:  # a random subset of the observations, the rest are gaps
+                obs = np.full_like(X, np.nan)
+                keep = np.sort(rng.choice(len(X), size=n, replace=False))
+                keep[0] = 0
+                obs[keep] = X[keep]
+            hits += recognize(named, specs, obs).inferred == t
+        acc[(frac, kind)] = hits / len(trajs)
     print("recognition accuracy:", {f"{k[1]} {int(100 * k[0])}%": round(v, 3)
                                     for k, v in acc.items()})
     assert acc[(1.0, "prefix")] >= 0.95
-    assert acc[(1.0, "subset")] >= 0.95
     # more observations do not make it worse, roughly
     assert acc[(1.0, "prefix")] >= acc[(0.2, "prefix")]
+    # With gaps the recognition still beats guessing one of the candidates:
+    # at chance each flight is a hit with p = 1/5, and 4 standard deviations
+    # of the hit rate above it (a guesser reaches that with probability
+    # 1e-4 to 2e-4 for 50 to 60 flights: the binomial tail).
+    n = len(trajs)
+    p0 = 1 / len(TARGETS)
+    floor = p0 + 4 * np.sqrt(p0 * (1 - p0) / n)
+    for frac in (0.2, 0.5, 0.8):
+        assert acc[(frac, "subset")] >= floor, (frac, acc[(frac, "subset")], floor)
+    # 80 % kept is 20 % of the rows dropped: test_recognition_with_gaps_and_noise's
+    # setting without its noise, whose floor (0.9) applies all the more here.
+    assert acc[(0.8, "subset")] >= 0.9
 
 
 @pytest.mark.slow

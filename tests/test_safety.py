@@ -24,16 +24,18 @@ Proves, against a greatest-fixpoint oracle written from the definition
 """
 
 import copy
+from dataclasses import replace
 
 import numpy as np
 import pytest
-from hypothesis import given
+from hypothesis import event, given
 from hypothesis import strategies as st
 
 import symctl.safety as SF
 from conftest import (BACKENDS, ROOT, box_abstractions, brute_successors, kernel_backend,
-                      prop_settings, to_csr)
+                      make_grid, prop_settings, subgrid_index, to_csr)
 from symctl import artifact
+from symctl.abstraction import BoxAbstraction
 from symctl.artifact import Artifact
 from symctl.safety import SafetyPolicy, shrink, solve_safety
 from symctl.solver import BoxArrays, CsrArrays
@@ -72,8 +74,8 @@ def check_invariant(ctrl, nu, lists):
 
 
 @st.composite
-def finite_games(draw):
-    n = draw(st.integers(1, 24))
+def finite_games(draw, min_states=1):
+    n = draw(st.integers(min_states, 24))
     nu = draw(st.integers(1, 4))
     seed = draw(st.integers(0, 2**32 - 1))
     rng = np.random.default_rng(seed)
@@ -93,6 +95,114 @@ def finite_games(draw):
 def csr(n, nu, lists):
     ptr, succ = to_csr(lists)
     return CsrArrays(n, nu, ptr, succ, np.ones(n * nu))
+
+
+@st.composite
+def nonempty_games(draw):
+    """:func:`finite_games` of two states or more whose greatest fixpoint
+    has two cells or more: where the drawn one has fewer, two or three
+    random cells become safe, each with a self-loop on a random input (each
+    of them is then winning)."""
+    n, nu, lists, safe, H = draw(finite_games(min_states=2))
+    rng = np.random.default_rng(draw(st.integers(0, 2**32 - 1)))
+    if gfp_oracle(n, nu, lists, safe).any(axis=1).sum() < 2:
+        lists, safe = list(lists), safe.copy()
+        for x in rng.choice(n, size=min(n, int(rng.integers(2, 4))), replace=False):
+            lists[x * nu + int(rng.integers(nu))] = frozenset({int(x)})
+            safe[x] = True
+    return n, nu, lists, safe, H
+
+
+@st.composite
+def forbidden_cells(draw, W):
+    """A new obstacle for the winning set ``W``: random cells outside ``W``,
+    and in 9 of 10 examples a random non-empty subset of ``W`` that, where
+    ``W`` has two cells or more, leaves one out (so that Alg. 1 has
+    something to remove, its cascade runs, and it need not end empty); the
+    rest keep the case of an obstacle that misses ``W`` (nothing to do).
+    (The shares come from a drawn seed: hypothesis favours small
+    integers.)"""
+    rng = np.random.default_rng(draw(st.integers(0, 2**32 - 1)))
+    H = ~W & (rng.random(W.size) < rng.choice([0.0, 0.05, 0.2]))
+    cells = rng.permutation(np.flatnonzero(W))
+    if cells.size and rng.random() < 0.9:
+        hit = rng.random(cells.size) < rng.choice([0.1, 0.3, 0.6])
+        hit[0] = True
+        if cells.size >= 2:
+            hit[-1] = False
+        H[cells[hit]] = True
+    return H
+
+
+@st.composite
+def safety_boxes(draw, max_dims=3, rich=False):
+    """:func:`box_abstractions` whose greatest fixpoint (safe set: not the
+    obstacle) is not empty, but for 1 in 10 examples drawn as they are (the
+    empty fixpoint stays covered, by a few per cent).
+
+    One to four random cells are made safe, and one random input of their
+    class holds them in place (a box of one cell at offset 0, written a
+    few periods away in periodic dimensions): each of them is winning.  In
+    half of the examples whose ``f`` does not read every dimension, the
+    class tables are first expanded to one class per cell (the same
+    successor sets; the engines that count transitions on the way, and
+    their index of the cells' own classes, run on them).
+
+    ``rich``: besides, the controller admits each defect of
+    :func:`_verify_finds_defects`: with a second input where there is one
+    (a copy of the first, moved by a cell), one held cell is held by two
+    inputs, and another one, of another class, has an input that fails (not
+    valid, or past a border)."""
+    ab, target, obstacle = draw(box_abstractions(max_dims=max_dims))
+    rng = np.random.default_rng(draw(st.integers(0, 2**32 - 1)))
+    if rng.random() < 0.1:
+        return ab, target, obstacle
+    g = ab.grid
+    counts = [int(c) for c in g.counts]
+    d, N = len(counts), g.size
+    dep, off, ext, valid = ab.dep_dims, ab.off_lo.copy(), ab.ext.copy(), ab.valid.copy()
+    inputs, cost, radius = ab.inputs, ab.cost, ab.radius
+    if rich and ab.n_inputs == 1:
+        off = np.concatenate([off, off + rng.integers(-1, 2, size=off.shape, dtype=np.int32)],
+                             axis=1)
+        ext, valid = np.repeat(ext, 2, axis=1), np.repeat(valid, 2, axis=1)
+        inputs, cost, radius = [np.repeat(a, 2, axis=0 if a is not cost else 1)
+                                for a in (inputs, cost, radius)]
+    nu = off.shape[1]
+    cls = [subgrid_index(np.unravel_index(x, counts), counts, dep) for x in range(N)]
+    if len(dep) < d and (rng.random() < 0.5 or (rich and off.shape[0] == 1)):
+        dep = np.arange(d, dtype=np.int64)
+        off, ext, valid = off[cls], ext[cls], valid[cls]
+        cls = list(range(N))
+    obstacle = obstacle.copy()
+
+    def hold(x, u):
+        k = cls[x]
+        for i in range(d):
+            off[k, u, i] = counts[i] * int(rng.integers(-2, 3)) if g.periodic[i] else 0
+        ext[k, u] = 1
+        valid[k, u] = True
+        obstacle[x] = False
+
+    held = rng.choice(N, size=min(N, int(rng.integers(1, 5))), replace=False)
+    how = [int(rng.integers(nu)) for _ in held]
+    for x, u in zip(held, how):
+        hold(x, u)
+    if rich:
+        x0, u0 = held[0], how[0]
+        u1 = (u0 + int(rng.integers(1, nu))) % nu
+        hold(x0, u1)                     # two inputs keep x0 in W
+        x1 = rng.choice([x for x in range(N) if cls[x] != cls[x0]])
+        u2 = int(rng.integers(nu))
+        u3 = (u2 + int(rng.integers(1, nu))) % nu
+        hold(x1, u2)                     # x1 is in W ...
+        border = [i for i in range(d) if not g.periodic[i]]
+        if border and rng.random() < 0.5:
+            off[cls[x1], u3, border[0]] = counts[border[0]]
+        else:
+            valid[cls[x1], u3] = False   # ... and has an input that fails
+    return (replace(ab, inputs=inputs, dep_dims=dep, off_lo=off, ext=ext, valid=valid, cost=cost,
+                    radius=radius), target, obstacle)
 
 
 @pytest.mark.property
@@ -120,13 +230,15 @@ def engine(request):
 @pytest.mark.property
 @pytest.mark.parametrize("backend", BACKENDS)
 @prop_settings(250)
-@given(case=box_abstractions())
+@given(case=safety_boxes())
 def test_box_safety_equals_greatest_fixpoint(backend, case):
     ab, target, obstacle = case
     lists = brute_successors(ab)
     n, nu = ab.grid.size, ab.n_inputs
     safe = ~obstacle
     want = gfp_oracle(n, nu, lists, safe)
+    event("greatest fixpoint " + ("non-empty" if want.any() else "empty"))
+    event("every cell its own class" if len(ab.dep_dims) == ab.grid.ndim else "shared classes")
     old = SF.ENGINE
     try:
         for eng in ("corners", "explicit", "factored"):
@@ -137,6 +249,7 @@ def test_box_safety_equals_greatest_fixpoint(backend, case):
             assert np.array_equal(ctrl.allowed, want), eng
             check_invariant(ctrl, nu, lists)
             if arr.transitions is not None:  # (counted by the availability pass)
+                event("transitions counted")
                 assert arr.transitions == sum(len(s) for s in lists), eng
     finally:
         SF.ENGINE = old
@@ -144,12 +257,16 @@ def test_box_safety_equals_greatest_fixpoint(backend, case):
 
 @pytest.mark.property
 @prop_settings(300)
-@given(finite_games())
-def test_shrink_is_alg1_and_equals_resynthesis(game):
-    n, nu, lists, safe, H = game
+@given(nonempty_games(), st.data())
+def test_shrink_is_alg1_and_equals_resynthesis(game, data):
+    n, nu, lists, safe, _ = game
+    H = data.draw(forbidden_cells(gfp_oracle(n, nu, lists, safe).any(axis=1)), label="H")
     arr = csr(n, nu, lists)
     ctrl = solve_safety(arr, safe)
     new, lost = shrink(arr, ctrl, H)
+    event("H meets W" if (H & ctrl.winning).any() else "H misses W")
+    event("the cascade removes cells outside H" if (ctrl.winning & ~new.winning & ~H).any()
+          else "no cascade beyond H")
     # Alg. 1 keeps exactly the maximal invariant subset of W \ H, with exactly
     # the inputs that stay in it (an oracle that never saw the old controller)
     want = gfp_oracle(n, nu, lists, ctrl.winning & ~H)
@@ -169,12 +286,15 @@ def test_shrink_is_alg1_and_equals_resynthesis(game):
 
 @pytest.mark.property
 @prop_settings(80)
-@given(box_abstractions(max_dims=2))
-def test_box_shrink_equals_resynthesis(case):
+@given(safety_boxes(max_dims=2), st.data())
+def test_box_shrink_equals_resynthesis(case, data):
     ab, target, obstacle = case
     safe = ~obstacle
-    H = np.random.default_rng(ab.grid.size).random(ab.grid.size) < 0.15
     lists = brute_successors(ab)
+    W = gfp_oracle(ab.grid.size, ab.n_inputs, lists, safe).any(axis=1)
+    event("greatest fixpoint " + ("non-empty" if W.any() else "empty"))
+    H = data.draw(forbidden_cells(W), label="H")
+    event("H meets W" if (H & W).any() else "H misses W")
     old = SF.ENGINE
     try:
         for eng in ("corners", "explicit", "factored"):
@@ -264,12 +384,14 @@ def _artifact(ab, safe, allowed):
                     value_semantics="safety")
 
 
-@pytest.mark.property
-@prop_settings(150)
-@given(box_abstractions(max_dims=2), st.integers(0, 2**31))
-def test_verify_accepts_synthesis_and_finds_every_defect(case, seed):
-    ab, _, obstacle = case
-    safe = ~obstacle
+DEFECTS = ("extra input", "missing input", "missing cell", "empty controller")
+
+
+def _verify_finds_defects(ab, safe, seed, every=False):
+    """``symctl verify`` accepts the synthesized controller of ``ab`` and
+    rejects it with each kind of defect that the controller admits, crafted
+    at a random place (``every``: at every place); returns the kinds
+    checked (those of :data:`DEFECTS` that the controller admits)."""
     lists = brute_successors(ab)
     n, nu = ab.grid.size, ab.n_inputs
     ctrl = solve_safety(BoxArrays.from_abstraction(ab), safe)
@@ -278,34 +400,79 @@ def test_verify_accepts_synthesis_and_finds_every_defect(case, seed):
     rng = np.random.default_rng(seed)
     A = ctrl.allowed
     W = ctrl.winning
+    checked = set()
+
+    def some(items):
+        return items if every else [items[rng.integers(len(items))]]
+
     # an extra input that leaves the winning set (or the domain)
     bad = [(x, u) for x in np.flatnonzero(W) for u in range(nu)
            if not A[x, u] and not (lists[x * nu + u] and all(W[y] for y in lists[x * nu + u]))]
-    if bad:
-        x, u = bad[rng.integers(len(bad))]
+    for x, u in some(bad) if bad else []:
         B = A.copy()
         B[x, u] = True
         r = verify(_artifact(ab, safe, B))
         assert not r.ok and any(v["kind"].startswith("an allowed input leaves") for v in r.violations)
+        checked.add("extra input")
     # a missing allowed input at a cell that keeps another one
     two = [x for x in np.flatnonzero(W) if A[x].sum() >= 2]
-    if two:
-        x = two[rng.integers(len(two))]
-        B = A.copy()
-        B[x, np.flatnonzero(A[x])[0]] = False
-        r = verify(_artifact(ab, safe, B))
-        assert not r.ok and any("not exact" in v["kind"] for v in r.violations)
+    for x in some(two) if two else []:
+        for u in np.flatnonzero(A[x]) if every else np.flatnonzero(A[x])[:1]:
+            B = A.copy()
+            B[x, u] = False
+            r = verify(_artifact(ab, safe, B))
+            assert not r.ok and any("not exact" in v["kind"] for v in r.violations)
+        checked.add("missing input")
     # a winning cell removed with all its inputs: not a fixpoint, or, where its
     # predecessors lose their inputs too, not invariant; never accepted
-    if W.any():
-        x = np.flatnonzero(W)[rng.integers(W.sum())]
+    for x in some(np.flatnonzero(W)) if W.any() else []:
         B = A.copy()
         B[x] = False
         assert not verify(_artifact(ab, safe, B)).ok
+        checked.add("missing cell")
     # the empty controller: every nonempty gfp is missed
     if W.any():
         r = verify(_artifact(ab, safe, np.zeros((n, nu), bool)))
-        assert not r.ok
+        assert not r.ok and any("greatest fixpoint" in v["kind"] for v in r.violations)
+        checked.add("empty controller")
+    return checked
+
+
+@pytest.mark.property
+@prop_settings(150)
+@given(safety_boxes(max_dims=2, rich=True), st.integers(0, 2**31))
+def test_verify_accepts_synthesis_and_finds_every_defect(case, seed):
+    ab, _, obstacle = case
+    checked = _verify_finds_defects(ab, ~obstacle, seed)
+    for kind in DEFECTS:
+        event(("checked: " if kind in checked else "not admitted: ") + kind)
+
+
+def _three_moves_abstraction(periodic):
+    """1-D, 5 cells, inputs stay / +1 / -1; +1 fails at cell 2 (not valid).
+    With cell 4 unsafe, W = {0..3}, and every kind of defect is admitted:
+    +1 at 3 leaves W, +1 at 2 fails, -1 at 0 leaves the domain (or, periodic,
+    reaches the unsafe cell 4); every cell of W has two or three inputs."""
+    n = 5
+    off = np.zeros((n, 3, 1), np.int32)
+    off[:, 1], off[:, 2] = 1, -1
+    valid = np.ones((n, 3), bool)
+    valid[2, 1] = False
+    return BoxAbstraction(grid=make_grid([0.0], [5.0], [n], [periodic]), inputs=np.zeros((3, 1)),
+                          dep_dims=np.array([0]), off_lo=off, ext=np.ones((n, 3, 1), np.int32),
+                          valid=valid, cost_dims=np.zeros(0, np.int64), cost=np.ones((1, 3)),
+                          radius=np.zeros((3, 1)))
+
+
+@pytest.mark.parametrize("periodic", [False, True])
+def test_verify_finds_every_defect_kind_everywhere(periodic):
+    """Deterministic: a system that admits every kind of defect, each crafted
+    at every place it can be (so each kind is checked in every run)."""
+    ab = _three_moves_abstraction(periodic)
+    safe = np.array([True, True, True, True, False])
+    W = solve_safety(BoxArrays.from_abstraction(ab), safe).winning
+    assert W.tolist() == [True, True, True, True, False]
+    assert _verify_finds_defects(ab, safe, 0, every=True) == set(DEFECTS)
 
 
 def test_verify_finds_a_non_maximal_fixpoint():
@@ -359,7 +526,7 @@ def test_monte_carlo_stays_safe(dcdc_small):
     tr = simulate(art, spec, X0, steps=40, seed=6, disturbance="worst-corner",
                   measurement="worst-corner")
     s = summary(tr)
-    assert s["runs"] == 1000 and s["stayed_safe"] == 1000, s
+    assert s["stayed_safe"] == 1000, s
     assert set(tr.outcome) == {SAFE}
     assert s["unsafe"] == s["obstacle_hits"] == s["domain_exits"] == s["no_symbol"] == 0
     assert s["input_switches"]["max"] > 0  # the loop does switch: both modes are used

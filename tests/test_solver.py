@@ -26,7 +26,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from hypothesis import given
+from hypothesis import assume, event, given
 from hypothesis import strategies as st
 
 from conftest import (BACKENDS, attractor, box_abstractions, brute_costs, brute_successors,
@@ -199,6 +199,29 @@ def _line_abstraction(offsets):
                           radius=np.zeros((1, 1)))
 
 
+def _wins_outside_target(case):
+    """Whether a case of :func:`box_abstractions` has a winning cell outside
+    the target (by the attractor oracle): else the closed-loop and Bellman
+    checks of :func:`check_controller` have no cell to look at."""
+    ab, target, obstacle = case
+    win = attractor(ab.grid.size, ab.n_inputs, brute_successors(ab), target, obstacle)
+    return bool((win & ~target).any())
+
+
+@st.composite
+def reach_boxes(draw, **kw):
+    """:func:`box_abstractions` (``kw``) with a winning cell outside the
+    target (the others are rejected: about half), but for 1 in 10 examples
+    drawn as they are (where nothing but the target may win: the
+    conventions alone)."""
+    raw = np.random.default_rng(draw(st.integers(0, 2**32 - 1))).random() < 0.1
+    case = draw(box_abstractions(**kw))
+    wins = _wins_outside_target(case)
+    assume(raw or wins)
+    event("wins outside the target" if wins else "wins only the target")
+    return case
+
+
 def _solve_boxes_checked(ab, target, obstacle):
     ctrl = solve_boxes(BoxArrays.from_abstraction(ab), target, obstacle)
     lists = brute_successors(ab)
@@ -209,7 +232,7 @@ def _solve_boxes_checked(ab, target, obstacle):
 @pytest.mark.property
 @pytest.mark.parametrize("backend", BACKENDS)
 @prop_settings(250)
-@given(case=box_abstractions())
+@given(case=reach_boxes())
 def test_solve_boxes_equals_value_iteration(backend, case):
     ab, target, obstacle = case
     g = ab.grid
@@ -225,7 +248,7 @@ def test_solve_boxes_equals_value_iteration(backend, case):
 
 @pytest.mark.property
 @prop_settings(40)
-@given(box_abstractions(max_dims=2, max_count=5))
+@given(reach_boxes(max_dims=2, max_count=5))
 def test_box_arrays_are_reusable(case):
     """Solving twice with the same BoxArrays (cached inverse) gives the same
     result, and the arrays of the abstraction are not modified."""
@@ -277,7 +300,7 @@ def _engines_agree(arr, n, nu, lists, cost, target, obstacle):
 @pytest.mark.property
 @pytest.mark.parametrize("backend", BACKENDS)
 @prop_settings(250)
-@given(case=box_abstractions())
+@given(case=reach_boxes())
 def test_box_engines_agree_bitwise_and_follow_the_rule(backend, case):
     ab, target, obstacle = case
     with kernel_backend(backend):
@@ -287,7 +310,7 @@ def test_box_engines_agree_bitwise_and_follow_the_rule(backend, case):
 
 @pytest.mark.property
 @prop_settings(60)
-@given(box_abstractions(max_dims=2, max_count=5, long_dim=True))
+@given(reach_boxes(max_dims=2, max_count=5, long_dim=True))
 def test_box_engines_agree_on_long_rows(case):
     """A dimension the dynamics do not read of 60-150 cells: runs of
     predecessors that span several words of the active bitmap."""

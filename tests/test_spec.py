@@ -333,11 +333,16 @@ def test_safety_objective_reads_safe_sets():
     text = VEHICLE.replace("kind: ode\n", "kind: ode\nobjective: safety\n")
     text = text.replace("target:", "safe:")
     s = load_spec(text)
-    assert s.objective == "safety" and s.targets == () and len(s.safe) >= 1
+    # the safe set is the text's one entry {x1: [9, 9.5], x2: [0, 0.5]} (the
+    # former target); x3, not given, is the whole line
+    assert s.objective == "safety" and s.targets == ()
+    assert s.safe == (Box(((9, 9.5), (0, 0.5), (-math.inf, math.inf))),)
     fin = FINITE.replace("kind: finite\n", "kind: finite\nobjective: safety\n")
     fin = fin.replace("targets:", "safe:").replace("cost: {0: {b: 2.5}}\n", "")
     f = load_spec(fin)
-    assert f.objective == "safety" and f.safe.any() and not f.targets.any()
+    # safe: [4] of the 5 states
+    assert f.objective == "safety" and not f.targets.any()
+    assert f.safe.tolist() == [False, False, False, False, True]
 
 
 @pytest.mark.parametrize("objective, key, needle", [
