@@ -260,15 +260,26 @@ def _window(grid, coords, reach):
 
 
 def _warm_rows():
-    """Call the bit-row kernel once on a tiny grid (loads it from the JIT
+    """Call the bit-row kernels once on a tiny grid (loads them from the JIT
     cache)."""
     from . import rowsets as R
 
     i64 = np.zeros(1, dtype=np.int64)
-    R.stopgap_rows(np.zeros(4, np.int32), np.zeros(4, np.uint8), np.zeros(0, np.int64),
-                   np.array([4], np.int64), np.zeros(1, np.uint8), np.ones(1, np.int64), 0, i64,
-                   np.zeros((1, 1, 1), np.int32), np.ones((1, 1, 1), np.int32),
-                   np.ones((1, 1), np.uint8), i64, i64)
+    counts, per = np.array([4], np.int64), np.zeros(1, np.uint8)
+    inp, forbidden = np.zeros(4, np.int32), np.zeros(4, np.uint8)
+    V = np.zeros((1, 1), np.uint64)
+    T, wit = V.copy(), np.zeros((1, R.NWIT), np.int32)
+    off_lo, ext, valid = np.zeros((1, 1, 1), np.int32), np.ones((1, 1, 1), np.int32), \
+        np.ones((1, 1), np.uint8)
+    R.rows_from_cells(inp, forbidden, 4, 1, V, T, wit)
+    changed = R.rows_of_cells(np.zeros(1, np.int64), 4, 1, 1)
+    todo = np.flatnonzero(R.rows_to_revisit(changed, counts, per, i64, 0, i64, i64))
+    R.fix_round(V, T, todo, changed, np.zeros((1, 1, 1), np.uint64), np.zeros(1, np.uint8),
+                wit, counts, per, i64, 0, i64, off_lo, ext, valid)
+    rows, chbits = np.zeros(1, np.int64), np.zeros((1, 1), np.uint64)
+    R.assign_inputs(V, V, T, rows, inp, forbidden, counts, per, np.ones(1, np.int64), i64, 0,
+                    i64, off_lo, ext, valid, chbits)
+    R.cells_of_bits(rows, chbits, 4, 1)
 
 
 def warm_up():
@@ -286,7 +297,7 @@ def warm_up():
     from . import rowsets as R
 
     try:
-        index = R.stopgap_rows._cache._cache_file._index_path
+        index = R.fix_round._cache._cache_file._index_path
         if not os.path.exists(index):
             return None
     except AttributeError:  # pragma: no cover - another numba layout
@@ -326,27 +337,122 @@ def _bit_dim(art, force):
     return pick_bit_dim(ab.grid.counts, ab.dep_dims, min_count=1 if force else 16)
 
 
-def _stopgap_rows(art, b, inp, forbidden, F):
+#: Inputs the row engine remembers per row as the first ones to try
+#: (``symctl.rowsets.NWIT``; the kernels read the count from the array).
+ROW_WITNESSES = 8
+
+#: Rows of a round from which :func:`_stopgap_rows` splits the round over
+#: threads (below, waking them costs more than they save).
+THREAD_ROWS = 2048
+
+
+def kernel_threads():
+    """Threads for the kernels that split their work in Python threads: the
+    ``NUMBA_NUM_THREADS`` environment variable where set (the workers of a
+    local Dask cluster have 1), else the CPUs this process may run on, at
+    most 8."""
+    env = os.environ.get("NUMBA_NUM_THREADS", "").strip()
+    if env.isdigit() and int(env) > 0:
+        return min(int(env), 8)
+    try:
+        n = len(os.sched_getaffinity(0))
+    except (AttributeError, OSError):  # pragma: no cover - not Linux
+        n = os.cpu_count() or 1
+    return max(1, min(n, 8))
+
+
+def _parts(n, threads):
+    """Bounds of about ``4 * threads`` slices of ``range(n)`` (a thread that
+    finishes early takes the next slice)."""
+    k = max(1, min(n, 4 * threads))
+    return [(i * n // k, (i + 1) * n // k) for i in range(k)]
+
+
+def _stopgap_rows(art, b, inp, forbidden, F, threads=None):
     """Finish Alg. 1 with the bit-row fixpoint (:mod:`symctl.rowsets`) from a
     consistent state: ``F`` are the cells forbidden last, whose predecessors
     have not been re-examined.  Returns (rounds, rewritten cells, the inputs
-    they had before)."""
+    they had before).
+
+    The greatest fixpoint ``S = nu Z. V0 ∩ (T ∪ {x : exists u, F(x, u) ⊆ Z})``
+    of the valid cells ``V0`` is computed in rounds: each round examines the
+    rows whose successor boxes meet a row that changed in the round before
+    (at first, the rows of ``F``) and drops the cells of those rows that are
+    no target and have no input whose successors all lie in the current
+    ``V``.  The current ``V`` always contains ``S`` (every removal is
+    justified by a superset of it), so the rows of a round may be examined
+    in any order, by ``threads`` threads at once (the kernels release the
+    GIL; a row read while another thread shrinks it is a superset of ``S``
+    either way).  A row is re-examined whenever a row its boxes meet lost
+    cells, so the rounds end at ``S`` itself, and the rows examined (every
+    row whose boxes meet a row of ``F`` or a row that lost cells) and the
+    inputs assigned from ``S`` do not depend on the threads."""
+    from concurrent.futures import ThreadPoolExecutor
+
     from .kernels.compiled import get
 
     R = get("rowsets")
-
     ab = art.abstraction
     g = ab.grid
     A, B = _reach(ab)
     before = inp.copy()  # (this engine is O(N) anyway)
-    rounds, cells, bad = R.stopgap_rows(
-        inp, forbidden, F.astype(np.int64), g.counts.astype(np.int64),
-        g.periodic.astype(np.uint8), g.strides.astype(np.int64), b,
-        ab.cls_stride.astype(np.int64), np.ascontiguousarray(ab.off_lo, dtype=np.int32),
-        np.ascontiguousarray(ab.ext, dtype=np.int32),
-        np.ascontiguousarray(ab.valid, dtype=np.uint8), A, B)
+    counts = g.counts.astype(np.int64)
+    periodic = g.periodic.astype(np.uint8)
+    strides = g.strides.astype(np.int64)
+    cls_stride = ab.cls_stride.astype(np.int64)
+    off_lo = np.ascontiguousarray(ab.off_lo, dtype=np.int32)
+    ext = np.ascontiguousarray(ab.ext, dtype=np.int32)
+    valid = np.ascontiguousarray(ab.valid, dtype=np.uint8)
+    d = counts.shape[0]
+    nb, sb = int(counts[b]), int(strides[b])
+    rstrides = np.zeros(d, dtype=np.int64)
+    acc = 1
+    for i in range(d - 1, -1, -1):
+        if i != b:
+            rstrides[i] = acc
+            acc *= int(counts[i])
+    nrows, W = acc, (nb + 63) // 64
+    nu = off_lo.shape[1]
+    V = np.empty((nrows, W), dtype=np.uint64)
+    T = np.empty((nrows, W), dtype=np.uint64)
+    wit = np.empty((nrows, ROW_WITNESSES), dtype=np.int32)
+    R.rows_from_cells(inp, forbidden, nb, sb, V, T, wit)
+    V0 = V.copy()
+    changed = R.rows_of_cells(F.astype(np.int64), nb, sb, nrows)
+    touched = np.zeros(nrows, dtype=np.uint8)
+    okc = np.empty((nrows, nu, W), dtype=np.uint64)  # pages touched only where used
+    threads = kernel_threads() if threads is None else max(1, int(threads))
+    pool = ThreadPoolExecutor(threads, thread_name_prefix="symctl-rows") \
+        if threads > 1 and nrows >= THREAD_ROWS else None
+
+    def split(n, work):
+        if pool is None or n < THREAD_ROWS:
+            return [work(0, n)]
+        return list(pool.map(lambda p: work(*p), _parts(n, threads)))
+
+    try:
+        rounds = 0
+        while True:
+            todo = np.flatnonzero(R.rows_to_revisit(changed, counts, periodic, rstrides, b, A, B))
+            if todo.shape[0] == 0:
+                break
+            rounds += 1
+            changed[:] = 0
+            split(todo.shape[0], lambda i, j: R.fix_round(
+                V, T, todo[i:j], changed, okc, touched, wit, counts, periodic, rstrides, b,
+                cls_stride, off_lo, ext, valid))
+            touched[todo] = 1
+        rows = np.flatnonzero(touched).astype(np.int64)
+        chbits = np.zeros((rows.shape[0], W), dtype=np.uint64)
+        bad = sum(split(rows.shape[0], lambda i, j: R.assign_inputs(
+            V0, V, T, rows[i:j], inp, forbidden, counts, periodic, strides, rstrides, b,
+            cls_stride, off_lo, ext, valid, chbits[i:j])))
+    finally:
+        if pool is not None:
+            pool.shutdown()
     if bad:  # pragma: no cover - V is a fixpoint by construction
         raise AssertionError(f"{bad} kept cells without a valid input")
+    cells = R.cells_of_bits(rows, chbits, nb, sb)
     return rounds, cells, before[cells]
 
 

@@ -15,14 +15,16 @@ dimensions, followed by an AND of that row shifted by ``o_b .. o_b + e_b - 1``
 along ``b`` (zero-filled where the box leaves a non-periodic ``b``, rotated in
 a periodic one): a few dozen word operations answer for 64 cells at once.
 
-:func:`stopgap_rows` computes Alg. 1's result in this form (see
-``algorithm-1.md``): the greatest fixpoint
+:func:`symctl.insertion._stopgap_rows` computes Alg. 1's result in this
+form with these kernels (see ``algorithm-1.md``): the greatest fixpoint
 
     S = nu Z. V0 ∩ ( T ∪ { x : exists u, F(x, u) ⊆ Z } )
 
 from the valid cells ``V0`` (not forbidden; a target, or a cell with a symbol),
-in rounds that re-examine only the rows whose boxes meet a row that changed,
-then the inputs: a kept cell keeps its input when that is still valid in
+in rounds that re-examine only the rows whose boxes meet a row that changed
+(:func:`rows_to_revisit`, :func:`fix_round`; a round's rows may be examined
+in any order and by several threads at once), then the inputs
+(:func:`assign_inputs`, also row by row): a kept cell keeps its input when that is still valid in
 ``S``, else takes the first input in index order whose successors all lie in
 ``S``.  That is exactly the output of Alg. 1 under the current-input reading,
 whatever the order of its waves: validity only shrinks, so the last time Alg. 1
@@ -191,11 +193,12 @@ def _cls(c, cls_stride):
     return k
 
 
-#: Inputs remembered per row as the first ones to try (see :func:`_fix_round`).
+#: Inputs remembered per row as the first ones to try (see :func:`fix_round`;
+#: the kernels read the count from the array, ``symctl.insertion`` sizes it).
 NWIT = 8
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def rows_from_cells(inp, forbidden, nb, sb, V, T, wit):
     """Bit rows of the valid cells ``V`` (not forbidden, ``inp >= 0`` or a
     target ``inp == -2``) and of the targets ``T`` among them: (R, W) uint64
@@ -237,7 +240,7 @@ def rows_from_cells(inp, forbidden, nb, sb, V, T, wit):
                     T[r, w] |= bit
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def rows_of_cells(cells, nb, sb, R):
     """Mask (R,) uint8 of the rows that hold ``cells`` (flat, int64)."""
     m = np.zeros(R, dtype=np.uint8)
@@ -248,7 +251,7 @@ def rows_of_cells(cells, nb, sb, R):
     return m
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _dilate_dim(src, dst, n, s, lo, hi, periodic):
     """``dst[r] = OR_{t = lo..hi} src[r + t * s]`` along one row dimension
     (count ``n``, row stride ``s``): wrapped when periodic, clipped else."""
@@ -276,7 +279,7 @@ def _dilate_dim(src, dst, n, s, lo, hi, periodic):
         dst[r] = v
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def rows_to_revisit(changed, counts, periodic, rstrides, b, reach_lo, reach_hi):
     """Rows whose successor boxes (under any input) may meet a row of
     ``changed`` (R,) uint8: row ``r`` with coordinates ``c`` is marked when a
@@ -291,8 +294,8 @@ def rows_to_revisit(changed, counts, periodic, rstrides, b, reach_lo, reach_hi):
     return src
 
 
-@njit(cache=True)
-def _fix_round(V, T, todo, changed, okc, seen, wit, counts, periodic, rstrides, b, cls_stride,
+@njit(cache=True, nogil=True)
+def fix_round(V, T, todo, changed, okc, seen, wit, counts, periodic, rstrides, b, cls_stride,
                off_lo, ext, valid):
     """One round: every row of ``todo`` drops the cells that are not targets
     and have no input whose successors all lie in ``V``; ``changed[r] = 1``
@@ -397,39 +400,7 @@ def _fix_round(V, T, todo, changed, okc, seen, wit, counts, periodic, rstrides, 
                 changed[r] = 1
 
 
-@njit(cache=True)
-def safety_fixpoint(V, T, wit, changed, counts, periodic, rstrides, b, cls_stride, off_lo, ext,
-                    valid, reach_lo, reach_hi):
-    """The greatest fixpoint
-
-        S = nu Z. V ∩ ( T ∪ { x : exists u, F(x, u) ⊆ Z } )
-
-    in place in ``V`` (R, W) uint64, starting from the rows ``changed`` (R,)
-    uint8 that lost cells since ``V`` was last a fixpoint; ``T`` (R, W) are
-    the targets; ``wit`` (R, NWIT) int32 the inputs to try first per row
-    (:func:`rows_from_cells`).  Returns the rows examined (R,) uint8 (every row whose
-    successor boxes meet a row that changed: the only rows whose cells may
-    need a new input) and the number of rounds."""
-    R, W = V.shape
-    nu = off_lo.shape[1]
-    touched = np.zeros(R, dtype=np.uint8)
-    okc = np.empty((R, nu, W), dtype=np.uint64)  # pages touched only where used
-    rounds = 0
-    while True:
-        mark = rows_to_revisit(changed, counts, periodic, rstrides, b, reach_lo, reach_hi)
-        todo = np.nonzero(mark)[0]
-        if todo.shape[0] == 0:
-            break
-        rounds += 1
-        changed[:] = 0
-        _fix_round(V, T, todo, changed, okc, touched, wit, counts, periodic, rstrides, b,
-                   cls_stride, off_lo, ext, valid)
-        for a in range(todo.shape[0]):
-            touched[todo[a]] = 1
-    return touched, rounds
-
-
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def assign_inputs(V0, V, T, rows, inp, forbidden, counts, periodic, strides, rstrides, b,
                   cls_stride, off_lo, ext, valid, chbits):
     """Alg. 1's inputs from the fixpoint ``V`` on the rows ``rows`` (int64):
@@ -504,7 +475,7 @@ def assign_inputs(V0, V, T, rows, inp, forbidden, counts, periodic, strides, rst
     return bad.sum()
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def cells_of_bits(rows, chbits, nb, sb):
     """Flat cells (int64) of the bits set in ``chbits`` (len(rows), W)."""
     M, W = chbits.shape
@@ -529,31 +500,3 @@ def cells_of_bits(rows, chbits, nb, sb):
                     out[n] = base + (64 * w + t) * sb
                     n += 1
     return out
-
-
-@njit(cache=True)
-def stopgap_rows(inp, forbidden, F, counts, periodic, strides, b, cls_stride, off_lo, ext, valid,
-                 reach_lo, reach_hi):
-    """Alg. 1 finished on bit rows, in place on ``inp`` (N,) int32 and
-    ``forbidden`` (N,) uint8, from a consistent state whose last forbidden
-    cells ``F`` (int64) have not had their predecessors re-examined: builds
-    the rows, runs :func:`safety_fixpoint`, assigns the inputs
-    (:func:`assign_inputs`).  One entry point, so that a fresh process loads
-    one compiled function.  Returns (rounds, rewritten cells int64, number
-    of kept cells left without a valid input: 0)."""
-    nb = counts[b]
-    sb = strides[b]
-    R, W, rstrides = row_geometry(counts, b)
-    V = np.empty((R, W), dtype=np.uint64)
-    T = np.empty((R, W), dtype=np.uint64)
-    wit = np.empty((R, NWIT), dtype=np.int32)
-    rows_from_cells(inp, forbidden, nb, sb, V, T, wit)
-    V0 = V.copy()
-    changed = rows_of_cells(F, nb, sb, R)
-    touched, rounds = safety_fixpoint(V, T, wit, changed, counts, periodic, rstrides, b,
-                                      cls_stride, off_lo, ext, valid, reach_lo, reach_hi)
-    rows = np.nonzero(touched)[0].astype(np.int64)
-    chbits = np.zeros((rows.shape[0], W), dtype=np.uint64)
-    bad = assign_inputs(V0, V, T, rows, inp, forbidden, counts, periodic, strides, rstrides, b,
-                        cls_stride, off_lo, ext, valid, chbits)
-    return rounds, cells_of_bits(rows, chbits, nb, sb), bad

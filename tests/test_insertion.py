@@ -305,14 +305,19 @@ def drifting_rows(draw):
 
 
 @pytest.mark.property
-@pytest.mark.parametrize("engine", ["numpy", "pred", "rows"])
+@pytest.mark.parametrize("engine", ["numpy", "pred", "rows", "rows-threads"])
 @prop_settings(40)
 @given(case=drifting_rows(), seed=st.integers(0, 2**32 - 1))
 def test_stopgap_on_long_rows(engine, case, seed):
     """Grids with a long dimension that ``f`` does not read (rows of several
     words, shifts across word boundaries, rotations in periodic ones): Theorem
-    III.1, the maximal controlled-invariant set and Alg. 1's inputs."""
+    III.1, the maximal controlled-invariant set and Alg. 1's inputs.
+    ``rows-threads``: the bit rows with every round and the inputs split
+    over three threads (slices of a row or more)."""
     import symctl.insertion as ins
+
+    split = engine == "rows-threads"
+    engine = engine[:4] if split else engine
 
     ab, target, obstacle = case
     rng = np.random.default_rng(seed)
@@ -323,13 +328,16 @@ def test_stopgap_on_long_rows(engine, case, seed):
     lo = int(rng.integers(ab.grid.counts[i]))
     H = ((j[i] >= lo) & (j[i] <= lo + int(rng.integers(0, 3)))) | (rng.random(N) < 0.01)
     lists = brute_successors(ab)
-    saved, ins.ENGINE = ins.ENGINE, engine
+    saved = ins.ENGINE, ins.THREAD_ROWS, ins.kernel_threads
+    ins.ENGINE = engine
+    if split:
+        ins.THREAD_ROWS, ins.kernel_threads = 1, (lambda: 3)
     try:
         a0 = box_artifact(ab, target, obstacle)
         a = box_artifact(ab, target, obstacle)
         rep = insert(a, H, "stopgap")
     finally:
-        ins.ENGINE = saved
+        ins.ENGINE, ins.THREAD_ROWS, ins.kernel_threads = saved
     check_stopgap(a0, a, lists, H)
     check_alg1_inputs(a0, a, lists)
     assert rep.newly_forbidden >= int((H & ~obstacle).sum())
@@ -426,19 +434,23 @@ def test_vehicle_h1_engines_agree(reduced_vehicle):
     box = Box(((20, 40), (0, 8), (-np.inf, np.inf), (12, 18)))
     results = {}
     saved = ins.ENGINE
+    threads = ins.kernel_threads
     try:
-        for engine in ("rows", "table", "numpy", "pred"):
-            ins.ENGINE = engine
+        for engine in ("rows", "rows-1", "table", "numpy", "pred"):
+            ins.ENGINE = engine[:4]
+            # the row engine on two threads (rounds of 2,048 rows or more),
+            # and on one
+            ins.kernel_threads = (lambda: 1) if engine == "rows-1" else (lambda: 2)
             art = copy.deepcopy(art0)
             rep = insert(art, ins.obstacle_cells(art, [box]), "stopgap")
             results[engine] = (art.controller.input.copy(), rep)
     finally:
-        ins.ENGINE = saved
+        ins.ENGINE, ins.kernel_threads = saved, threads
     ref, rep = results["rows"]
     assert rep.row_rounds > 0 and rep.switched > 1000
-    for engine in ("table", "numpy", "pred"):
+    for engine in ("rows-1", "table", "numpy", "pred"):
         inp, r = results[engine]
-        assert r.row_rounds == 0
+        assert (r.row_rounds > 0) == (engine == "rows-1")
         assert np.array_equal(inp, ref), f"{engine}: {np.count_nonzero(inp != ref)} cells differ"
         assert (r.newly_forbidden, r.switched, r.lost_symbol) == (
             rep.newly_forbidden, rep.switched, rep.lost_symbol)

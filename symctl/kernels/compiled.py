@@ -79,7 +79,8 @@ EXPORTS = {
     "safety": ("box_available", "box_available_corners", "box_corners", "box_predecessors",
                "invariance", "invariance_corners", "invariance_csr"),
     "verify": ("box_pairs", "csr_pairs"),
-    "rowsets": ("stopgap_rows",),
+    "rowsets": ("assign_inputs", "cells_of_bits", "fix_round", "rows_from_cells", "rows_of_cells",
+                "rows_to_revisit"),
 }
 
 #: Kernel modules outside :mod:`symctl.kernels` (by their short name).
