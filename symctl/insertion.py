@@ -596,6 +596,29 @@ def _first_values(cells, vals, N):
     return cells[idx], vals[idx]
 
 
+#: Candidates of a table-driven wave from which :func:`_wave_sat` splits it
+#: over threads.
+THREAD_CELLS = 50_000
+
+
+def _wave_sat(K, S, cand, *args):
+    """A table-driven wave (:func:`symctl.kernels.insertion.stopgap_wave_sat`)
+    with its candidates split in slices over :func:`kernel_threads` threads
+    when there are :data:`THREAD_CELLS` or more: each candidate's decision
+    reads only the table and writes only the candidate's own entries (its
+    input, its forbidden flag, its own words of ``dead``), so the slices'
+    results, concatenated in order, are the whole wave's."""
+    threads = kernel_threads()
+    if threads < 2 or cand.shape[0] < THREAD_CELLS:
+        return K.stopgap_wave_sat(S, cand, *args)
+    from concurrent.futures import ThreadPoolExecutor
+
+    with ThreadPoolExecutor(threads, thread_name_prefix="symctl-wave") as pool:
+        parts = list(pool.map(lambda p: K.stopgap_wave_sat(S, cand[p[0]:p[1]], *args),
+                              _parts(cand.shape[0], threads)))
+    return tuple(np.concatenate([p[i] for p in parts]) for i in range(3))
+
+
 def _stopgap(art, system, H, inp, forbidden):
     """Algorithm 1, wave by wave (see :func:`symctl.kernels.insertion.stopgap_wave`).
 
@@ -681,8 +704,8 @@ def _stopgap(art, system, H, inp, forbidden):
             near = np.argwhere(ok) + clo
             cand = (near * g.strides).sum(axis=1).astype(np.int64)
             _check_available(art, cand)
-            F, ch, w = K.stopgap_wave_sat(S, cand, inp, forbidden, dead, sat, sst,
-                                          wlo.astype(np.int64), wn.astype(np.int64))
+            F, ch, w = _wave_sat(K, S, cand, inp, forbidden, dead, sat, sst,
+                                 wlo.astype(np.int64), wn.astype(np.int64))
         else:
             F, ch, w = K.stopgap_wave(S, F, inp, forbidden, dead)
         rewritten.append(ch)

@@ -220,16 +220,22 @@ def test_insertion_on_random_finite_systems(backend, case):
 
 @pytest.mark.property
 @pytest.mark.parametrize("backend", BACKENDS)
-@pytest.mark.parametrize("tables", [None, "numpy", "pred", "table", "rows"])
+@pytest.mark.parametrize("tables", [None, "numpy", "pred", "table", "rows", "threads"])
 @prop_settings(60)
 @given(case=box_abstractions(max_dims=3, max_count=5), seed=st.integers(0, 2**32 - 1))
 def test_insertion_on_random_box_abstractions(backend, tables, case, seed):
     """Every way of running Alg. 1's waves on grids (numpy summed-area-table
     waves, predecessor enumeration, summed-area-table kernels, bit rows)
     satisfies every property, with numba's kernels and with the
-    ahead-of-time compiled ones."""
+    ahead-of-time compiled ones; ``threads``: the summed-area-table kernels
+    with every wave split over three threads in slices of one candidate or
+    more."""
     import symctl.insertion as ins
 
+    threads = ins.THREAD_CELLS, ins.kernel_threads
+    if tables == "threads":
+        ins.THREAD_CELLS, ins.kernel_threads = 1, (lambda: 3)
+        tables = "table"
     saved, ins.ENGINE = ins.ENGINE, tables
     ran, asked, np_waves = [], [], []
     rows, stopgap, npw = ins._stopgap_rows, ins._stopgap, ins._numpy_wave
@@ -253,6 +259,7 @@ def test_insertion_on_random_box_abstractions(backend, tables, case, seed):
             _box_case(case, seed)
     finally:
         ins.ENGINE = saved
+        ins.THREAD_CELLS, ins.kernel_threads = threads
         ins._stopgap_rows, ins._stopgap, ins._numpy_wave = rows, stopgap, npw
     ab = case[0]
     if tables == "rows" and len(ab.dep_dims) < ab.grid.ndim and any(asked):

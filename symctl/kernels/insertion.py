@@ -521,7 +521,7 @@ def stopgap_wave(S, F, inp, forbidden, dead):
     return Fn[:nn].copy(), changed[:nch].copy(), was[:nch].copy()
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def stopgap_wave_sat(S, cand, inp, forbidden, dead, sat, sst, wlo, wcounts):
     """The same wave by box-meets-set queries (box systems): every cell of
     ``cand`` (unique; a superset of the cells whose current box meets the
