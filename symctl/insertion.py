@@ -41,6 +41,7 @@ import numpy as np
 from .background import progress_array, run_kernel
 from .errors import ArtifactError, InputError
 from .solver import NO_INPUT, TARGET, BoxArrays, Policy, solve
+from .threads import kernel_threads, map_slices
 
 # The kernel modules (symctl.kernels.*, symctl.rowsets) import numba: they are
 # imported where they run, so that a small stopgap insertion, which runs on
@@ -346,28 +347,6 @@ ROW_WITNESSES = 8
 THREAD_ROWS = 2048
 
 
-def kernel_threads():
-    """Threads for the kernels that split their work in Python threads: the
-    ``NUMBA_NUM_THREADS`` environment variable where set (the workers of a
-    local Dask cluster have 1), else the CPUs this process may run on, at
-    most 8."""
-    env = os.environ.get("NUMBA_NUM_THREADS", "").strip()
-    if env.isdigit() and int(env) > 0:
-        return min(int(env), 8)
-    try:
-        n = len(os.sched_getaffinity(0))
-    except (AttributeError, OSError):  # pragma: no cover - not Linux
-        n = os.cpu_count() or 1
-    return max(1, min(n, 8))
-
-
-def _parts(n, threads):
-    """Bounds of about ``4 * threads`` slices of ``range(n)`` (a thread that
-    finishes early takes the next slice)."""
-    k = max(1, min(n, 4 * threads))
-    return [(i * n // k, (i + 1) * n // k) for i in range(k)]
-
-
 def _stopgap_rows(art, b, inp, forbidden, F, threads=None):
     """Finish Alg. 1 with the bit-row fixpoint (:mod:`symctl.rowsets`) from a
     consistent state: ``F`` are the cells forbidden last, whose predecessors
@@ -387,8 +366,6 @@ def _stopgap_rows(art, b, inp, forbidden, F, threads=None):
     cells, so the rounds end at ``S`` itself, and the rows examined (every
     row whose boxes meet a row of ``F`` or a row that lost cells) and the
     inputs assigned from ``S`` do not depend on the threads."""
-    from concurrent.futures import ThreadPoolExecutor
-
     from .kernels.compiled import get
 
     R = get("rowsets")
@@ -422,34 +399,26 @@ def _stopgap_rows(art, b, inp, forbidden, F, threads=None):
     touched = np.zeros(nrows, dtype=np.uint8)
     okc = np.empty((nrows, nu, W), dtype=np.uint64)  # pages touched only where used
     threads = kernel_threads() if threads is None else max(1, int(threads))
-    pool = ThreadPoolExecutor(threads, thread_name_prefix="symctl-rows") \
-        if threads > 1 and nrows >= THREAD_ROWS else None
 
     def split(n, work):
-        if pool is None or n < THREAD_ROWS:
-            return [work(0, n)]
-        return list(pool.map(lambda p: work(*p), _parts(n, threads)))
+        return map_slices(work, n, threads, THREAD_ROWS)
 
-    try:
-        rounds = 0
-        while True:
-            todo = np.flatnonzero(R.rows_to_revisit(changed, counts, periodic, rstrides, b, A, B))
-            if todo.shape[0] == 0:
-                break
-            rounds += 1
-            changed[:] = 0
-            split(todo.shape[0], lambda i, j: R.fix_round(
-                V, T, todo[i:j], changed, okc, touched, wit, counts, periodic, rstrides, b,
-                cls_stride, off_lo, ext, valid))
-            touched[todo] = 1
-        rows = np.flatnonzero(touched).astype(np.int64)
-        chbits = np.zeros((rows.shape[0], W), dtype=np.uint64)
-        bad = sum(split(rows.shape[0], lambda i, j: R.assign_inputs(
-            V0, V, T, rows[i:j], inp, forbidden, counts, periodic, strides, rstrides, b,
-            cls_stride, off_lo, ext, valid, chbits[i:j])))
-    finally:
-        if pool is not None:
-            pool.shutdown()
+    rounds = 0
+    while True:
+        todo = np.flatnonzero(R.rows_to_revisit(changed, counts, periodic, rstrides, b, A, B))
+        if todo.shape[0] == 0:
+            break
+        rounds += 1
+        changed[:] = 0
+        split(todo.shape[0], lambda i, j: R.fix_round(
+            V, T, todo[i:j], changed, okc, touched, wit, counts, periodic, rstrides, b,
+            cls_stride, off_lo, ext, valid))
+        touched[todo] = 1
+    rows = np.flatnonzero(touched).astype(np.int64)
+    chbits = np.zeros((rows.shape[0], W), dtype=np.uint64)
+    bad = sum(split(rows.shape[0], lambda i, j: R.assign_inputs(
+        V0, V, T, rows[i:j], inp, forbidden, counts, periodic, strides, rstrides, b,
+        cls_stride, off_lo, ext, valid, chbits[i:j])))
     if bad:  # pragma: no cover - V is a fixpoint by construction
         raise AssertionError(f"{bad} kept cells without a valid input")
     cells = R.cells_of_bits(rows, chbits, nb, sb)
@@ -608,14 +577,10 @@ def _wave_sat(K, S, cand, *args):
     reads only the table and writes only the candidate's own entries (its
     input, its forbidden flag, its own words of ``dead``), so the slices'
     results, concatenated in order, are the whole wave's."""
-    threads = kernel_threads()
-    if threads < 2 or cand.shape[0] < THREAD_CELLS:
-        return K.stopgap_wave_sat(S, cand, *args)
-    from concurrent.futures import ThreadPoolExecutor
-
-    with ThreadPoolExecutor(threads, thread_name_prefix="symctl-wave") as pool:
-        parts = list(pool.map(lambda p: K.stopgap_wave_sat(S, cand[p[0]:p[1]], *args),
-                              _parts(cand.shape[0], threads)))
+    parts = map_slices(lambda i, j: K.stopgap_wave_sat(S, cand[i:j], *args), cand.shape[0],
+                       kernel_threads(), THREAD_CELLS)
+    if len(parts) == 1:
+        return parts[0]
     return tuple(np.concatenate([p[i] for p in parts]) for i in range(3))
 
 

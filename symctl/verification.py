@@ -46,6 +46,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .errors import InputError
+from .threads import kernel_threads, map_slices
 
 TOL = 1e-9
 
@@ -59,6 +60,10 @@ ENGINES = ("auto", "kernel", "numpy")
 #: 1.3 s for the 11 million of specs/tiny/vehicle-small.yaml (the kernels
 #: 0.1 s).
 NUMPY_UP_TO = 8_000_000
+
+#: Pairs of one kernel call from which the kernels' checks are split over
+#: threads (:mod:`symctl.threads`).
+THREAD_PAIRS = 4096
 
 
 @dataclass
@@ -226,6 +231,21 @@ def _kernel_checks(art):
     def outputs(M):
         return np.empty(M, dtype=np.uint8), np.empty(M, dtype=np.float64), np.empty(M, np.uint8)
 
+    threads = kernel_threads()
+
+    def split(kernel, args, cells, inputs, values, ok):
+        """``kernel(*args, cells, inputs, values, ok, fail, mx, allok)`` on
+        slices of the pairs, over the threads (each pair is checked on its
+        own: a slice writes only its outputs)."""
+        cells = np.ascontiguousarray(cells, dtype=np.int64)
+        inputs = np.ascontiguousarray(inputs, dtype=np.int64)
+        values = np.ascontiguousarray(values, dtype=np.float64)
+        fail, mx, allok = outputs(cells.size)
+        map_slices(lambda i, j: kernel(*args, cells[i:j], inputs[i:j], values, ok, fail[i:j],
+                                       mx[i:j], allok[i:j]),
+                   cells.size, threads, THREAD_PAIRS)
+        return fail.view(bool), mx, allok.view(bool)
+
     if art.kind == "ode":
         ab = art.abstraction
         g = ab.grid
@@ -243,13 +263,8 @@ def _kernel_checks(art):
         N = g.size
 
         def run(cells, inputs, values, ok_mask=None):
-            fail, mx, allok = outputs(cells.size)
-            box_pairs(counts, periodic, strides, cls_stride, off_lo, ext, valid,
-                      np.ascontiguousarray(cells, dtype=np.int64),
-                      np.ascontiguousarray(inputs, dtype=np.int64),
-                      np.ascontiguousarray(values, dtype=np.float64), mask(ok_mask, N),
-                      fail, mx, allok)
-            return fail.view(bool), mx, allok.view(bool)
+            return split(box_pairs, (counts, periodic, strides, cls_stride, off_lo, ext, valid),
+                         cells, inputs, values, mask(ok_mask, N))
     else:
         sys = art.system
         ptr = np.ascontiguousarray(sys.succ_ptr, dtype=np.int64)
@@ -257,12 +272,7 @@ def _kernel_checks(art):
         nu, N = int(sys.n_inputs), int(sys.n_states)
 
         def run(cells, inputs, values, ok_mask=None):
-            fail, mx, allok = outputs(cells.size)
-            csr_pairs(nu, ptr, succ, np.ascontiguousarray(cells, dtype=np.int64),
-                      np.ascontiguousarray(inputs, dtype=np.int64),
-                      np.ascontiguousarray(values, dtype=np.float64), mask(ok_mask, N),
-                      fail, mx, allok)
-            return fail.view(bool), mx, allok.view(bool)
+            return split(csr_pairs, (nu, ptr, succ), cells, inputs, values, mask(ok_mask, N))
     return run
 
 

@@ -94,6 +94,14 @@ def _check_engines(art, lists, nu, cells, inputs, V, mask):
     ref = VF.successor_checks(art, "numpy")(cells, inputs, V, mask)
     _same(ker, ref)
     _same(ker, _oracle(lists, nu, cells, inputs, V, mask))
+    # the kernels' checks split over three threads in slices of a pair or more
+    saved = VF.THREAD_PAIRS, VF.kernel_threads
+    VF.THREAD_PAIRS, VF.kernel_threads = 1, (lambda: 3)
+    try:
+        split = VF.successor_checks(art, "kernel")(cells, inputs, V, mask)
+    finally:
+        VF.THREAD_PAIRS, VF.kernel_threads = saved
+    _same(split, ref)
 
 
 @pytest.mark.property
