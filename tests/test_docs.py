@@ -117,7 +117,8 @@ def test_readme_python_example_runs(tmp_path, monkeypatch):
 # transcript of the README and docs/ in a scratch directory (``specs/``
 # beside it, ``artifacts/`` with fresh controllers of the specs the docs
 # use) and compares what each command prints with the text, times (``12.3
-# ms``, ``0.4 s``) aside.  ``/tmp/`` in a command is the test's own
+# ms``, ``0.4 s``) aside; a command exits 0, or 2 where its text ends with
+# ``symctl: error: ...``.  ``/tmp/`` in a command is the test's own
 # directory.  ``make`` commands are the reader's set-up and are not run (a
 # block that shows a make target's output is marked as not run).  A block
 # preceded by ``<!-- transcript: not run (WHY) -->`` is skipped, with its
@@ -174,6 +175,12 @@ def transcripts(text):
     return out
 
 
+def expected_exit(want):
+    """The exit status a transcript's command must have: 2 when what it
+    shows ends with symctl's one-line error, else 0."""
+    return 2 if want and want[-1].startswith("symctl: error: ") else 0
+
+
 def _open_quote(cmd):
     """Whether a quoted string of ``cmd`` runs on to the next line."""
     import shlex
@@ -226,6 +233,8 @@ def test_the_transcript_parser():
                    (11, "needs X", [("d", [])])]
     assert _norm(["took 11.6 ms; 0.4 s, 3 cells", "", "verify:   0%|    | 0.00/1.24M"]) == \
         ["took <time>; <time>, 3 cells"]
+    assert expected_exit(["symctl: error: no such file"]) == 2
+    assert expected_exit(["{}", "symctl: stopgap: 3 cells"]) == expected_exit([]) == 0
 
 
 @pytest.fixture(scope="module")
@@ -245,7 +254,8 @@ def doc_artifacts(tmp_path_factory):
 @pytest.mark.cli
 def test_every_transcript_prints_what_it_shows(doc_artifacts, tmp_path):
     """Every shell transcript of the README and docs/ prints what it shows,
-    and every command exits 0.  A file's transcripts run in one shell, in
+    and every command exits 0, or 2 where what it shows ends with symctl's
+    error line.  A file's transcripts run in one shell, in
     order, on one copy of the controllers; the files run in order, and a
     later one may read what an earlier one wrote under /tmp/."""
     import shutil
@@ -273,10 +283,10 @@ def test_every_transcript_prints_what_it_shows(doc_artifacts, tmp_path):
             shutil.copy(f, cwd / "artifacts" / f.name)
         for line, cmd, want, printed, rc in run_transcripts(steps, cwd, shared, env):
             ran += 1
-            if rc != 0 or _norm(printed) != _norm(want):
+            if rc != expected_exit(want) or _norm(printed) != _norm(want):
                 problems.append(f"{rel}:{line}: $ {cmd}\n  exit {rc}; shows:\n    "
                                 + "\n    ".join(want) + "\n  prints:\n    "
                                 + "\n    ".join(_norm(printed)))
     assert not problems, f"{len(problems)} of {ran} commands differ:\n" + "\n".join(problems)
-    assert ran >= 40, ran
+    assert ran >= 60, ran
     print(f"{ran} commands; not run: {skipped}")
