@@ -68,4 +68,13 @@ def map_slices(work, n, threads, min_size=1):
     already running have finished)."""
     if threads < 2 or n < max(min_size, 2):
         return [work(0, n)]
-    return list(_executor(threads).map(lambda p: work(*p), parts(n, threads)))
+    ps = parts(n, threads)
+    futures = []
+    for i, j in ps:
+        try:
+            futures.append(_executor(threads).submit(work, i, j))
+        except RuntimeError:
+            # the interpreter is shutting down (a kernel thread outlived an
+            # interrupted command): this slice runs in the calling thread
+            futures.append(None)
+    return [f.result() if f is not None else work(i, j) for f, (i, j) in zip(futures, ps)]

@@ -65,3 +65,16 @@ def test_kernel_threads(monkeypatch):
     import os
 
     assert TH.kernel_threads() == max(1, min(len(os.sched_getaffinity(0)), TH.MAX_THREADS))
+
+
+def test_slices_still_run_when_the_pool_refuses_new_work(monkeypatch):
+    """At interpreter shutdown the pool refuses new slices (RuntimeError):
+    the slices then run in the calling thread, each once."""
+    class Refusing:
+        def submit(self, *a):
+            raise RuntimeError("cannot schedule new futures after interpreter shutdown")
+
+    monkeypatch.setattr(TH, "_executor", lambda threads: Refusing())
+    seen = []
+    out = TH.map_slices(lambda i, j: seen.extend(range(i, j)) or (i, j), 50, 2)
+    assert sorted(seen) == list(range(50)) and out == TH.parts(50, 2)
