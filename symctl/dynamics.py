@@ -68,9 +68,14 @@ def rk4(f, x0, u, tau, substeps):
     return x
 
 
-def _expm_upper_nonneg(B):
-    """Entrywise upper bound of ``exp(B)`` for an entrywise non-negative
-    square matrix ``B`` (float64)."""
+def _expm_upper_nonneg(B, shift=0.0):
+    """Entrywise upper bound of ``exp(B - shift I)`` for an entrywise
+    non-negative square matrix ``B`` (float64) and ``shift >= 0``: by scaling
+    and squaring, ``exp(B - shift I) = (exp(M) e^(-shift / 2^q))^(2^q)`` with
+    ``M = B / 2^q``; the factor ``e^(-shift / 2^q)`` is applied before the
+    squarings (an upper bound of a non-negative matrix squares to an upper
+    bound of its square), so a stiff matrix whose ``exp(B)`` alone would
+    overflow gets a finite bound when ``exp(B - shift I)`` is moderate."""
     n = B.shape[0]
     norm = float(np.abs(B).sum(axis=1).max()) if n else 0.0  # infinity norm
     squarings = max(0, int(math.ceil(math.log2(norm))) + 1) if norm > 0.5 else 0
@@ -86,6 +91,8 @@ def _expm_upper_nonneg(B):
     tail = mnorm ** (K + 1) / math.factorial(K + 1) * math.exp(mnorm)
     E = E + tail
     E = E * (1.0 + 1e-14)  # rounding of the sums
+    if shift:
+        E = E * (math.exp(-shift / 2.0 ** squarings) * (1.0 + 1e-15))
     for _ in range(squarings):
         E = (E @ E) * (1.0 + 1e-14)
     return E
@@ -115,9 +122,16 @@ def growth_radius(L, r0, w, tau):
         raise ValueError("growth bound has a negative off-diagonal entry")
     s = max(0.0, -float(np.diag(A).min()))
     B = tau * (A + s * np.eye(d + 1))
-    E = _expm_upper_nonneg(B) * math.exp(-s * tau) * (1.0 + 1e-14)
-    v = np.concatenate([np.asarray(r0, dtype=np.float64), [1.0]])
-    return (E @ v)[:d] + _underflow_slack(A[None], v[None])[0]
+    with np.errstate(over="ignore", invalid="ignore"):
+        E = _expm_upper_nonneg(B) * math.exp(-s * tau) * (1.0 + 1e-14)
+        if s > 0 and not np.all(np.isfinite(E)):
+            # exp(B) overflows although exp(L tau) may be moderate (a stiff
+            # L): the shift goes in before the squarings
+            E = _expm_upper_nonneg(B, s * tau) * (1.0 + 1e-14)
+        v = np.concatenate([np.asarray(r0, dtype=np.float64), [1.0]])
+        out = (E @ v)[:d] + _underflow_slack(A[None], v[None])[0]
+    # a bound beyond the doubles is no bound: +inf (never NaN, from inf * 0)
+    return np.where(np.isnan(out), np.inf, out)
 
 
 #: Added to an entry of a growth radius that the exact solution makes
@@ -145,7 +159,7 @@ def _underflow_slack(A, v):
     return np.where(reach[:, :n - 1], _TINY, 0.0)
 
 
-def _expm_upper_nonneg_batch(B):
+def _expm_upper_nonneg_batch(B, shift=None):
     """:func:`_expm_upper_nonneg` for a stack ``B`` (P, n, n) of entrywise
     non-negative matrices.  Each matrix gets the number of squarings its own
     norm asks for, so its bound does not depend on the other matrices of the
@@ -159,12 +173,14 @@ def _expm_upper_nonneg_batch(B):
     E = np.empty((P, n, n))
     for squarings in np.unique(sq):
         sel = np.flatnonzero(sq == squarings)
-        E[sel] = _expm_squarings(B[sel], norms[sel], int(squarings))
+        E[sel] = _expm_squarings(B[sel], norms[sel], int(squarings),
+                                 None if shift is None else shift[sel])
     return E
 
 
-def _expm_squarings(B, norms, squarings):
-    """The bound of :func:`_expm_upper_nonneg_batch` with a given number of squarings."""
+def _expm_squarings(B, norms, squarings, shift=None):
+    """The bound of :func:`_expm_upper_nonneg_batch` with a given number of
+    squarings (``shift`` (P,): as in :func:`_expm_upper_nonneg`)."""
     P, n, _ = B.shape
     M = B / (2.0 ** squarings)
     mnorm = norms / (2.0 ** squarings)
@@ -177,6 +193,8 @@ def _expm_squarings(B, norms, squarings):
     tail = mnorm ** (K + 1) / math.factorial(K + 1) * np.exp(mnorm)
     E = E + tail[:, None, None]
     E = E * (1.0 + 1e-14)
+    if shift is not None:
+        E = E * (np.exp(-shift / 2.0 ** squarings) * (1.0 + 1e-15))[:, None, None]
     for _ in range(squarings):
         E = np.matmul(E, E) * (1.0 + 1e-14)
     return E
@@ -209,13 +227,19 @@ def growth_radius_batch(L, r0, w, tau):
     diag = np.diagonal(A, axis1=1, axis2=2)
     s = np.maximum(0.0, -diag.min(axis=1))
     B = tau * (A + s[:, None, None] * np.eye(d + 1)[None])
-    E = _expm_upper_nonneg_batch(B) * np.exp(-s * tau)[:, None, None] * (1.0 + 1e-14)
+    with np.errstate(over="ignore", invalid="ignore"):
+        E = _expm_upper_nonneg_batch(B) * np.exp(-s * tau)[:, None, None] * (1.0 + 1e-14)
+        redo = np.flatnonzero((s > 0) & ~np.all(np.isfinite(E), axis=(1, 2)))
+        if redo.size:  # stiff matrices (see growth_radius)
+            E[redo] = _expm_upper_nonneg_batch(B[redo], s[redo] * tau) * (1.0 + 1e-14)
     v = np.concatenate([np.broadcast_to(np.asarray(r0, dtype=np.float64), (P, d)),
                         np.ones((P, 1))], axis=1)
     # E v, summed in one fixed order per row (elementwise operations only:
     # einsum's order depends on the stack's size, and a block of a decomposed
     # grid must compute the same bits as the whole grid)
-    out = E[:, :d, 0] * v[:, 0:1]
-    for j in range(1, d + 1):
-        out = out + E[:, :d, j] * v[:, j:j + 1]
-    return out + _underflow_slack(A, v)
+    with np.errstate(over="ignore", invalid="ignore"):
+        out = E[:, :d, 0] * v[:, 0:1]
+        for j in range(1, d + 1):
+            out = out + E[:, :d, j] * v[:, j:j + 1]
+        out = out + _underflow_slack(A, v)
+    return np.where(np.isnan(out), np.inf, out)

@@ -580,3 +580,29 @@ def test_ctrl_c_stops_a_long_synthesis_at_once(tmp_path):
     assert out.read_bytes() == b"the old controller"
     assert [p.name for p in tmp_path.iterdir()] == ["v.h5"]
     assert not left
+
+
+@pytest.mark.cli
+def test_a_stiff_spec_synthesizes_without_warnings(tmp_path):
+    """A stiff linear plant over a long sampling period: its growth bound's
+    shifted exponential overflows the doubles (e^1000) although the bound
+    itself is about 0.05.  It used to end in an internal error (exit 4) after
+    numpy's overflow warnings; now the abstraction is built and the pairs
+    whose integration blows up fail, as any non-finite successor does."""
+    spec = tmp_path / "stiff.yaml"
+    spec.write_text("""\
+symctl: 1
+name: stiff
+states:
+  - {name: x, lower: 0, upper: 1, cells: 10}
+  - {name: y, lower: 0, upper: 1, cells: 10}
+inputs: [{name: u, values: [0, 1]}]
+sampling_time: 10
+dynamics: {x: -100*x + 100*y, y: 100*x - 100*y + u}
+growth_bound: auto
+target: [{x: [0.8, 1], y: [0.8, 1]}]
+""")
+    r = symctl("synthesize", str(spec), "-o", str(tmp_path / "s.h5"), "--json", "-q")
+    assert r.returncode == 0, r.stderr
+    assert r.stderr == ""
+    assert json.loads(r.stdout)["cells"] == 100

@@ -215,3 +215,72 @@ def test_rk4_vectorized_over_columns_and_does_not_modify_x0():
     # a rotation keeps the norm (RK4 to its accuracy)
     np.testing.assert_allclose(np.linalg.norm(all_at_once, axis=0), np.linalg.norm(x0, axis=0),
                                rtol=1e-6)
+
+
+@st.composite
+def stiff_problems(draw):
+    """Metzler matrices whose entries reach 1e3, with sampling times up to
+    10 s: ``exp((L + s I) tau)`` of the shifted matrix overflows the doubles
+    although ``exp(L tau)`` may be moderate (fast decay and strong coupling)."""
+    d = draw(st.integers(1, 3))
+    scale = draw(st.sampled_from([1.0, 30.0, 300.0, 1000.0]))
+    rng = np.random.default_rng(draw(st.integers(0, 2**32 - 1)))
+    off = rng.uniform(0, scale, (d, d)) * (rng.random((d, d)) < 0.7)
+    np.fill_diagonal(off, 0.0)
+    # the diagonal: below minus the row's coupling (decay) or above (growth)
+    diag = -off.sum(axis=1) - rng.uniform(-0.5, 2.0, d) * scale * rng.random(d)
+    L = off + np.diag(diag)
+    tau = float(draw(st.sampled_from([0.01, 0.1, 1.0, 10.0])))
+    r0 = rng.uniform(0, 1, d)
+    w = rng.uniform(0, 1, d) * (rng.random(d) < 0.5)
+    return L, r0, w, tau
+
+
+def _exact_radius(L, r0, w, tau):
+    """r(tau) of r' = L r + w exactly (mpmath's expm of the augmented matrix
+    at 60 digits), as mpmath numbers."""
+    import mpmath as mp
+
+    d = L.shape[0]
+    with mp.workdps(60):
+        A = mp.zeros(d + 1, d + 1)
+        for i in range(d):
+            for j in range(d):
+                A[i, j] = mp.mpf(float(L[i, j]))
+            A[i, d] = mp.mpf(float(w[i]))
+        E = mp.expm(A * mp.mpf(tau))
+        v = [mp.mpf(float(x)) for x in r0] + [mp.mpf(1)]
+        return [mp.fsum(E[i, j] * v[j] for j in range(d + 1)) for i in range(d)]
+
+
+@pytest.mark.property
+@prop_settings(150)
+@given(problem=stiff_problems())
+def test_growth_radius_of_stiff_matrices_is_a_finite_upper_bound(problem):
+    """Never NaN; an upper bound of the exact solution; finite wherever the
+    exact solution is below 1e300 (a stiff L whose shifted exponential
+    overflows used to give NaN, from inf * 0, and a crash in the
+    abstraction); the batch version agrees."""
+    import mpmath as mp
+
+    from symctl.dynamics import growth_radius_batch
+
+    L, r0, w, tau = problem
+    r = growth_radius(L, r0, w, tau)
+    rb = growth_radius_batch(L[None], r0, w, tau)[0]
+    exact = _exact_radius(L, r0, w, tau)
+    for got in (r, rb):
+        assert not np.isnan(got).any()
+        for i, e in enumerate(exact):
+            assert mp.mpf(float(got[i])) >= e, (i, got[i], e)
+            if e < 1e300:
+                assert np.isfinite(got[i]), (i, e)
+
+
+def test_a_stiff_coupled_pair_has_a_finite_radius():
+    """x' = -100 x + 100 y, y' = 100 x - 100 y over 10 s: exp(L tau) is
+    about [[1/2, 1/2], [1/2, 1/2]], while the shifted exp((L + 100 I) tau)
+    is about e^1000."""
+    L = np.array([[-100.0, 100.0], [100.0, -100.0]])
+    r = growth_radius(L, np.array([0.05, 0.05]), np.zeros(2), 10.0)
+    assert np.all(np.isfinite(r)) and np.all(r >= 0.05) and np.all(r < 0.0501)
