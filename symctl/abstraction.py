@@ -78,6 +78,20 @@ AFFINE_KERNEL = True
 #: Relative inflation of the radius at the start and at the end (SCOTS: 1e-10).
 MARGIN = 1e-10
 
+#: The RK4 error estimate ``2 |x_n - x_2n|`` of the nominal successor (``n``
+#: the spec's substeps) presumes the asymptotic regime, where halving the
+#: step divides the error by 16 (by 4 where ``f`` has a kink): the
+#: abstraction also integrates with ``4 n`` substeps, and a pair fails (is
+#: not available at its cell, as one whose integration is not finite) where
+#: ``|x_n - x_2n| < RK4_MIN_RATIO * |x_2n - x_4n|`` (the estimate could be
+#: too small) in a coordinate where the larger change exceeds
+#: :data:`RK4_FLOOR` cell widths (below, a coordinate whose leading error
+#: term happens to cancel is not taken for a failure: what the estimate
+#: could then miss is below a millionth of a cell): a check of the
+#: estimate's premise, not a proof.
+RK4_MIN_RATIO = 4.0
+RK4_FLOOR = 1e-6
+
 
 #: (class, input) pairs per batch of :func:`class_boxes`: small enough that
 #: the batch's float64 temporaries (RK4 stages) stay in the cache and below
@@ -220,6 +234,21 @@ def input_grid(inputs):
     return np.stack([m.reshape(-1) for m in mesh], axis=1)
 
 
+def rk4_unreliable(x1, x2, x4, width):
+    """Pairs whose RK4 error estimate is outside its asymptotic regime
+    (:data:`RK4_MIN_RATIO`): ``x1``, ``x2``, ``x4`` (d, M) the nominal
+    successors with ``n``, ``2 n`` and ``4 n`` substeps; ``width`` (d,).
+    Returns (M,) bool: where some coordinate changes by less than
+    ``RK4_MIN_RATIO`` times as much from ``n`` to ``2 n`` substeps as from
+    ``2 n`` to ``4 n``, above the floor (:data:`RK4_FLOOR` cell widths plus
+    the doubles' noise)."""
+    d1 = np.abs(x1 - x2)
+    d2 = np.abs(x2 - x4)
+    floor = RK4_FLOOR * width[:, None] + 1e3 * np.finfo(np.float64).eps * np.abs(x4)
+    bad = (np.maximum(d1, d2) > floor) & (d1 < RK4_MIN_RATIO * d2)
+    return np.any(bad & np.isfinite(d1) & np.isfinite(d2), axis=0)
+
+
 def _box_offsets(disp, radius, width, counts, periodic):
     """Offsets and extents in cells of the closed boxes ``disp +- radius``
     relative to a cell centre.
@@ -294,21 +323,28 @@ def affine_maps(spec, U, centre, scale):
     -------
     (P1, c1, P2, c2, mag) : ndarray (nu, d, d), (nu, d), (nu, d, d), (nu, d), (nu, d)
         ``mag`` bounds the magnitude of the terms (``|phi_c| + |P| scale``),
-        for the rounding allowance.
+        for the rounding allowance.  ``None`` where the error estimate is
+        outside RK4's regime at one of the ``d + 1`` points
+        (:func:`rk4_unreliable`, with ``4 * substeps`` too): the caller then
+        integrates every pair, and checks each.
     """
     nu, d = U.shape[0], centre.shape[0]
     pts = np.repeat(centre[:, None], d + 1, axis=1)  # (d, d + 1)
     pts[np.arange(d), np.arange(1, d + 1)] += scale
     x0 = np.repeat(pts[None], nu, axis=0).transpose(1, 0, 2).reshape(d, nu * (d + 1))
     uu = np.repeat(U.T, d + 1, axis=1)
-    out = []
+    out, ends = [], []
     with np.errstate(all="ignore"):
-        for n in (spec.substeps, 2 * spec.substeps):
-            x1 = rk4(spec.f, x0, uu, spec.tau, n).reshape(d, nu, d + 1).transpose(1, 0, 2)
+        for n in (spec.substeps, 2 * spec.substeps, 4 * spec.substeps):
+            xe = rk4(spec.f, x0, uu, spec.tau, n)
+            ends.append(xe)
+            x1 = xe.reshape(d, nu, d + 1).transpose(1, 0, 2)
             phi_c = x1[:, :, 0]  # (nu, d)
             P = (x1[:, :, 1:] - phi_c[:, :, None]) / scale[None, None, :]
             out += [P, phi_c]
-    P1, c1, P2, c2 = out
+        if rk4_unreliable(*ends, scale).any():
+            return None
+    P1, c1, P2, c2 = out[:4]
     mag = np.abs(c1) + np.abs(c2) + (np.abs(P1) + np.abs(P2)) @ scale
     return P1, c1, P2, c2, mag
 
@@ -414,8 +450,9 @@ def class_boxes(spec, grid, U, radius, coords, progress=None, chunk=None):
     n_all = int(np.prod(grid.counts[sorted(spec.f_deps)])) * nu if spec.f_deps else nu
     if AFFINE and trees is not None and n_all > 64 and is_affine(trees, spec.state_names):
         mid = (grid.lower + grid.upper) / 2
-        affine = (mid,) + affine_maps(spec, U, mid, grid.upper - grid.lower)
-        if not all(np.all(np.isfinite(a)) for a in affine[1:]):
+        maps = affine_maps(spec, U, mid, grid.upper - grid.lower)
+        affine = None if maps is None else (mid,) + maps
+        if affine is not None and not all(np.all(np.isfinite(a)) for a in affine[1:]):
             affine = None  # (undefined for some input: integrate each pair)
     eps = np.finfo(np.float64).eps
     if affine is not None and not per_class and AFFINE_KERNEL and n_class:
@@ -454,12 +491,17 @@ def class_boxes(spec, grid, U, radius, coords, progress=None, chunk=None):
                 uu = np.tile(U, (nc, 1)).T
                 x1 = rk4(spec.f, x0, uu, spec.tau, spec.substeps)
                 x2 = rk4(spec.f, x0, uu, spec.tau, 2 * spec.substeps)
+                x4 = rk4(spec.f, x0, uu, spec.tau, 4 * spec.substeps)
+                unsure = rk4_unreliable(x1, x2, x4, width).reshape(nc, nu)
                 disp = (x1 - x0).T.reshape(nc, nu, d)
                 trunc = 2.0 * np.abs(x1 - x2).T.reshape(nc, nu, d)
             if affine is not None:  # (finite maps: finite everywhere)
                 ok = np.ones((nc, nu), dtype=bool)
             else:
-                ok = np.all(np.isfinite(disp), axis=2) & np.all(np.isfinite(trunc), axis=2)
+                # (a pair whose estimate is unreliable fails, as one whose
+                # integration is not finite: fewer transitions, never a wrong one)
+                ok = (np.all(np.isfinite(disp), axis=2) & np.all(np.isfinite(trunc), axis=2)
+                      & ~unsure)
             if not ok.all():
                 disp = np.where(ok[..., None], disp, 0.0)
                 trunc = np.where(ok[..., None], trunc, 0.0)
@@ -547,6 +589,17 @@ def build_abstraction(spec, progress=None, chunk=None):
     off_lo, ext, valid, radius = class_boxes(spec, grid, U, radius, coords, progress, chunk)
     if not valid.any():
         centres = grid.lower[None, :] + (coords + 0.5) * grid.width[None, :]
+        x0 = centres[:1].T
+        n = spec.substeps
+        with np.errstate(all="ignore"):
+            ends = [rk4(spec.f, x0, U[:1].T, spec.tau, k * n) for k in (1, 2, 4)]
+        if all(np.all(np.isfinite(e)) for e in ends):
+            raise SynthesisError(
+                f"no cell has an input whose RK4 error estimate is reliable (e.g. at state "
+                f"{centres[0].tolist()} and input {U[0].tolist()}: the successor changes by "
+                f"{float(np.abs(ends[0] - ends[1]).max()):.3g} from {n} to {2 * n} substeps "
+                f"and by {float(np.abs(ends[1] - ends[2]).max()):.3g} from {2 * n} to {4 * n}); "
+                f"raise integration.substeps (now {n}) or shorten sampling_time")
         raise SynthesisError(
             "the dynamics are not finite at any cell and input (e.g. at state "
             f"{centres[0].tolist()} and input {U[0].tolist()}): check the dynamics expressions")

@@ -442,3 +442,41 @@ def test_affine_kernel_equals_the_numpy_path(backend, text):
     if got.valid.any():
         viol, _, n, *_ = check_sound(spec, got, 2000, seed=zlib.crc32(text.encode()))
         assert viol == 0, f"{viol} of {n} sampled end states leave their successor boxes"
+
+
+SATURATED = """\
+symctl: 1
+name: saturated
+states:
+  - {name: x, lower: -2, upper: 2, cells: 4000}
+inputs:
+  - {name: u, values: [-0.3, 0, 0.3]}
+sampling_time: 0.5
+integration: {substeps: 1}
+dynamics:
+  x: -0.5*x + clip(3*x, -1, 1) + u
+growth_bound: auto
+target: {}
+"""
+
+
+@pytest.mark.slow
+def test_rk4_estimate_outside_its_regime_fails_the_pair(monkeypatch):
+    """A kink (``clip``) and one RK4 step of h L = 1.25: the error estimate
+    ``2 |x_n - x_2n|`` is 13 times too small at some pairs, and their boxes
+    missed the true successors by up to 1.6 cells (found by a soundness fuzz
+    of random specs).  Those pairs change by less than 4 times as much from
+    n to 2n substeps as from 2n to 4n (RK4_MIN_RATIO): they now fail, and
+    trajectories of the real ODE from every sampled pair end in its box.
+    With the check off the same sampling finds the misses."""
+    import symctl.abstraction as A
+
+    spec = load_spec(SATURATED)
+    ab = A.build_abstraction(spec)
+    viol, _, n, *_ = check_sound(spec, ab, 60_000, seed=5)
+    assert viol == 0, f"{viol} of {n} sampled end states leave their boxes"
+    monkeypatch.setattr(A, "RK4_MIN_RATIO", 0.0)
+    off = A.build_abstraction(spec)
+    assert off.valid.sum() > ab.valid.sum()      # the check dropped pairs
+    viol_off, *_ = check_sound(spec, off, 60_000, seed=5)
+    assert viol_off > 0
