@@ -388,7 +388,7 @@ def _initial_radius(grid, z):
     return grid.width / 2 + MARGIN * grid.width + z
 
 
-def class_boxes(spec, grid, U, radius, coords, progress=None, chunk=None):
+def class_boxes(spec, grid, U, radius, coords, progress=None, chunk=None, stats=None):
     """Successor boxes of the classes with the given cell coordinates.
 
     Every class is computed on its own (elementwise numpy, and the growth
@@ -493,6 +493,8 @@ def class_boxes(spec, grid, U, radius, coords, progress=None, chunk=None):
                 x2 = rk4(spec.f, x0, uu, spec.tau, 2 * spec.substeps)
                 x4 = rk4(spec.f, x0, uu, spec.tau, 4 * spec.substeps)
                 unsure = rk4_unreliable(x1, x2, x4, width).reshape(nc, nu)
+                if stats is not None:
+                    stats["rk4_unreliable"] = stats.get("rk4_unreliable", 0) + int(unsure.sum())
                 disp = (x1 - x0).T.reshape(nc, nu, d)
                 trunc = 2.0 * np.abs(x1 - x2).T.reshape(nc, nu, d)
             if affine is not None:  # (finite maps: finite everywhere)
@@ -586,7 +588,9 @@ def build_abstraction(spec, progress=None, chunk=None):
     dep = np.array(sorted(spec.f_deps), dtype=np.int64)
     coords = subgrid_coords(grid.counts, dep)
     radius = growth_radii(spec, grid, U)
-    off_lo, ext, valid, radius = class_boxes(spec, grid, U, radius, coords, progress, chunk)
+    stats = {}
+    off_lo, ext, valid, radius = class_boxes(spec, grid, U, radius, coords, progress, chunk,
+                                             stats)
     if not valid.any():
         centres = grid.lower[None, :] + (coords + 0.5) * grid.width[None, :]
         x0 = centres[:1].T
@@ -609,4 +613,8 @@ def build_abstraction(spec, progress=None, chunk=None):
                         valid=valid, cost_dims=cost_dims, cost=cost, radius=radius,
                         measurement_error=_measurement_error(spec, grid.ndim))
     ab.__dict__["cls_coords"] = coords  # (the cached property's value: computed once)
+    # (cell, input) pairs that fail because their RK4 error estimate is
+    # outside its regime (each class stands for the cells it factors)
+    per_class = grid.size // max(int(coords.shape[0]), 1)
+    ab.__dict__["rk4_unreliable_pairs"] = int(stats.get("rk4_unreliable", 0)) * per_class
     return ab

@@ -36,6 +36,10 @@ class SynthesisReport:
     objective: str = "reach-avoid"
     safe_cells: int = None
     allowed_pairs: int = None
+    #: (cell, input) pairs of a grid abstraction that fail because the RK4
+    #: error estimate of their nominal successor is outside its regime
+    #: (:func:`symctl.abstraction.rk4_unreliable`); None for finite systems
+    rk4_unreliable_pairs: int = None
 
     def as_dict(self):
         d = {"objective": self.objective, "cells": self.cells, "inputs": self.inputs,
@@ -44,6 +48,8 @@ class SynthesisReport:
              "obstacle_cells": self.obstacle_cells}
         if self.objective == "safety":
             d.update(safe_cells=self.safe_cells, allowed_pairs=self.allowed_pairs)
+        if self.rk4_unreliable_pairs is not None:
+            d["rk4_unreliable_pairs"] = self.rk4_unreliable_pairs
         d["seconds"] = {k: round(v, 6) for k, v in self.seconds.items()}
         return d
 
@@ -136,7 +142,9 @@ def synthesize(spec, progress=None):
                           winning_cells=int(np.isfinite(ctrl.value).sum()),
                           target_cells=int((target & ~obstacle).sum()),
                           obstacle_cells=int(obstacle.sum()), seconds=t,
-                          objective=art.objective)
+                          objective=art.objective,
+                          rk4_unreliable_pairs=None if ab is None else
+                          int(getattr(ab, "rk4_unreliable_pairs", 0)))
     if safety:
         rep.safe_cells = int((safe & ~obstacle).sum())
         rep.allowed_pairs = int(ctrl.allowed.sum())

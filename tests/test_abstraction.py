@@ -478,5 +478,8 @@ def test_rk4_estimate_outside_its_regime_fails_the_pair(monkeypatch):
     monkeypatch.setattr(A, "RK4_MIN_RATIO", 0.0)
     off = A.build_abstraction(spec)
     assert off.valid.sum() > ab.valid.sum()      # the check dropped pairs
+    # (each class is one cell here) and says how many
+    assert ab.rk4_unreliable_pairs == int(off.valid.sum() - ab.valid.sum())
+    assert off.rk4_unreliable_pairs == 0
     viol_off, *_ = check_sound(spec, off, 60_000, seed=5)
     assert viol_off > 0

@@ -606,3 +606,26 @@ target: [{x: [0.8, 1], y: [0.8, 1]}]
     assert r.returncode == 0, r.stderr
     assert r.stderr == ""
     assert json.loads(r.stdout)["cells"] == 100
+
+
+@pytest.mark.cli
+def test_pairs_outside_the_rk4_regime_are_counted_and_named(tmp_path):
+    """A kinked plant in one large RK4 step: the pairs whose error estimate
+    is outside its regime fail; the summary counts them, and the log says
+    what to do."""
+    from test_abstraction import SATURATED
+
+    spec = tmp_path / "sat.yaml"
+    spec.write_text(SATURATED)
+    r = symctl("synthesize", str(spec), "-o", str(tmp_path / "s.h5"), "--json")
+    assert r.returncode == 0, r.stderr
+    n = json.loads(r.stdout)["rk4_unreliable_pairs"]
+    assert n > 0
+    warn = [ln for ln in r.stderr.splitlines() if "warning" in ln]
+    assert len(warn) == 1 and f"{n} (cell, input) pairs fail" in warn[0]
+    assert "integration.substeps" in warn[0]
+    smooth = SATURATED.replace("substeps: 1", "substeps: 10")
+    spec.write_text(smooth.replace("-0.5*x + clip(3*x, -1, 1)", "-0.5*x"))
+    r = symctl("synthesize", str(spec), "-o", str(tmp_path / "s.h5"), "--json")
+    assert r.returncode == 0 and json.loads(r.stdout)["rk4_unreliable_pairs"] == 0
+    assert "warning" not in r.stderr

@@ -72,6 +72,11 @@ def synthesize_cmd(specs, output, workers, scheduler, blocks, cut, quiet, as_jso
                 r = d["distributed"]
                 extra = (f"; {r['blocks']} blocks ({r['cut']}), {r['rounds']} rounds, "
                          f"{r['bytes_exchanged']} bytes exchanged")
+            if d.get("rk4_unreliable_pairs"):
+                click.echo(f"symctl: warning: {d['spec']}: {d['rk4_unreliable_pairs']} (cell, "
+                           "input) pairs fail because the RK4 error estimate of their "
+                           "successor is outside its regime; raise integration.substeps to "
+                           "keep them (README, Soundness conventions)", err=True)
             click.echo(f"symctl: {d['spec']}: {d['cells']} cells, {d['inputs']} inputs, "
                        f"{d['transitions']} transitions, {d['winning_cells']} winning "
                        f"cells{extra}; wrote {d['output']} in {d['seconds']['process']:.2f} s",
