@@ -246,7 +246,10 @@ def rk4_unreliable(x1, x2, x4, width):
     d2 = np.abs(x2 - x4)
     floor = RK4_FLOOR * width[:, None] + 1e3 * np.finfo(np.float64).eps * np.abs(x4)
     bad = (np.maximum(d1, d2) > floor) & (d1 < RK4_MIN_RATIO * d2)
-    return np.any(bad & np.isfinite(d1) & np.isfinite(d2), axis=0)
+    bad &= np.isfinite(d1) & np.isfinite(d2)
+    # (finite with n and 2n substeps, not with 4n: no regime at all)
+    bad |= np.isfinite(d1) & ~np.isfinite(d2)
+    return np.any(bad, axis=0)
 
 
 def _box_offsets(disp, radius, width, counts, periodic):
@@ -307,7 +310,7 @@ def is_affine(trees, state_names):
     return True
 
 
-def affine_maps(spec, U, centre, scale):
+def affine_maps(spec, U, centre, scale, width=None):
     """The RK4 maps of an affine vector field, per input, for ``substeps``
     and ``2 * substeps``: ``phi(x) = phi_c + P (x - centre)``.
 
@@ -318,6 +321,8 @@ def affine_maps(spec, U, centre, scale):
     centre : ndarray (d,)
     scale : ndarray (d,)
         Step of the difference quotients per dimension (the domain's width).
+    width : ndarray (d,), optional
+        The cell widths, for the floor of the RK4 check (default ``scale``).
 
     Returns
     -------
@@ -342,7 +347,7 @@ def affine_maps(spec, U, centre, scale):
             phi_c = x1[:, :, 0]  # (nu, d)
             P = (x1[:, :, 1:] - phi_c[:, :, None]) / scale[None, None, :]
             out += [P, phi_c]
-        if rk4_unreliable(*ends, scale).any():
+        if rk4_unreliable(*ends, scale if width is None else width).any():
             return None
     P1, c1, P2, c2 = out[:4]
     mag = np.abs(c1) + np.abs(c2) + (np.abs(P1) + np.abs(P2)) @ scale
@@ -450,7 +455,7 @@ def class_boxes(spec, grid, U, radius, coords, progress=None, chunk=None, stats=
     n_all = int(np.prod(grid.counts[sorted(spec.f_deps)])) * nu if spec.f_deps else nu
     if AFFINE and trees is not None and n_all > 64 and is_affine(trees, spec.state_names):
         mid = (grid.lower + grid.upper) / 2
-        maps = affine_maps(spec, U, mid, grid.upper - grid.lower)
+        maps = affine_maps(spec, U, mid, grid.upper - grid.lower, grid.width)
         affine = None if maps is None else (mid,) + maps
         if affine is not None and not all(np.all(np.isfinite(a)) for a in affine[1:]):
             affine = None  # (undefined for some input: integrate each pair)
@@ -593,17 +598,14 @@ def build_abstraction(spec, progress=None, chunk=None):
                                              stats)
     if not valid.any():
         centres = grid.lower[None, :] + (coords + 0.5) * grid.width[None, :]
-        x0 = centres[:1].T
         n = spec.substeps
-        with np.errstate(all="ignore"):
-            ends = [rk4(spec.f, x0, U[:1].T, spec.tau, k * n) for k in (1, 2, 4)]
-        if all(np.all(np.isfinite(e)) for e in ends):
+        k, total = int(stats.get("rk4_unreliable", 0)), int(valid.size)
+        if k:
+            rest = "" if k == total else "; the others are not finite"
             raise SynthesisError(
-                f"no cell has an input whose RK4 error estimate is reliable (e.g. at state "
-                f"{centres[0].tolist()} and input {U[0].tolist()}: the successor changes by "
-                f"{float(np.abs(ends[0] - ends[1]).max()):.3g} from {n} to {2 * n} substeps "
-                f"and by {float(np.abs(ends[1] - ends[2]).max()):.3g} from {2 * n} to {4 * n}); "
-                f"raise integration.substeps (now {n}) or shorten sampling_time")
+                f"no (cell, input) pair has a reliable RK4 error estimate ({k} of the "
+                f"{total} pairs of the abstraction's classes fail the check{rest}): raise "
+                f"integration.substeps (now {n}) or shorten sampling_time")
         raise SynthesisError(
             "the dynamics are not finite at any cell and input (e.g. at state "
             f"{centres[0].tolist()} and input {U[0].tolist()}): check the dynamics expressions")

@@ -64,8 +64,9 @@ def map_slices(work, n, threads, min_size=1):
     """``[work(i, j) for (i, j) in parts(n, threads)]``, the slices run by
     ``threads`` threads at once; ``[work(0, n)]`` in the calling thread when
     ``threads < 2`` or ``n < min_size``.  ``work`` must only write what its
-    slice owns.  An exception of a slice is raised here (after the slices
-    already running have finished)."""
+    slice owns.  An exception of a slice (or a KeyboardInterrupt while
+    waiting) is raised here once no slice runs any more: the slices not yet
+    started are cancelled, the running ones finish."""
     if threads < 2 or n < max(min_size, 2):
         return [work(0, n)]
     ps = parts(n, threads)
@@ -77,4 +78,34 @@ def map_slices(work, n, threads, min_size=1):
             # the interpreter is shutting down (a kernel thread outlived an
             # interrupted command): this slice runs in the calling thread
             futures.append(None)
-    return [f.result() if f is not None else work(i, j) for f, (i, j) in zip(futures, ps)]
+    from concurrent.futures import wait
+
+    try:
+        out = [None if f is not None else work(i, j) for f, (i, j) in zip(futures, ps)]
+    except BaseException:
+        _settle(futures)
+        raise
+    try:
+        wait([f for f in futures if f is not None])
+    except BaseException:  # (Ctrl-C while waiting)
+        _settle(futures)
+        raise
+    # every slice has finished: now an error of one of them is raised
+    return [f.result() if f is not None else o for f, o in zip(futures, out)]
+
+
+def _settle(futures):
+    """Cancel the slices not started yet and wait for the running ones, so
+    that no slice still writes into the caller's arrays once the caller sees
+    an error."""
+    from concurrent.futures import wait
+
+    live = [f for f in futures if f is not None]
+    for f in live:
+        f.cancel()
+    while True:
+        try:
+            wait(live)
+            return
+        except KeyboardInterrupt:  # (a second Ctrl-C: the slices are short)
+            continue

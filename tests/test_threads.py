@@ -78,3 +78,28 @@ def test_slices_still_run_when_the_pool_refuses_new_work(monkeypatch):
     seen = []
     out = TH.map_slices(lambda i, j: seen.extend(range(i, j)) or (i, j), 50, 2)
     assert sorted(seen) == list(range(50)) and out == TH.parts(50, 2)
+
+
+def test_an_error_is_raised_once_no_slice_runs():
+    """A slice's error reaches the caller only when every other slice has
+    either finished or been cancelled before it started: nothing writes into
+    the caller's arrays after the caller sees the error."""
+    import time
+
+    started, finished = set(), set()
+    lock = threading.Lock()
+
+    def work(i, j):
+        with lock:
+            started.add(i)
+        if i == 0:
+            raise ValueError("slice 0")
+        time.sleep(0.05)
+        with lock:
+            finished.add(i)
+        return i
+
+    with pytest.raises(ValueError, match="slice 0"):
+        TH.map_slices(work, 16, 2)
+    with lock:
+        assert started - {0} == finished and finished
