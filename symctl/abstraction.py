@@ -597,15 +597,14 @@ def build_abstraction(spec, progress=None, chunk=None):
     off_lo, ext, valid, radius = class_boxes(spec, grid, U, radius, coords, progress, chunk,
                                              stats)
     if not valid.any():
-        centres = grid.lower[None, :] + (coords + 0.5) * grid.width[None, :]
-        n = spec.substeps
         k, total = int(stats.get("rk4_unreliable", 0)), int(valid.size)
         if k:
             rest = "" if k == total else "; the others are not finite"
             raise SynthesisError(
                 f"no (cell, input) pair has a reliable RK4 error estimate ({k} of the "
                 f"{total} pairs of the abstraction's classes fail the check{rest}): raise "
-                f"integration.substeps (now {n}) or shorten sampling_time")
+                f"integration.substeps (now {spec.substeps}) or shorten sampling_time")
+        centres = grid.lower[None, :] + (coords + 0.5) * grid.width[None, :]
         raise SynthesisError(
             "the dynamics are not finite at any cell and input (e.g. at state "
             f"{centres[0].tolist()} and input {U[0].tolist()}): check the dynamics expressions")

@@ -269,7 +269,7 @@ def _warm_rows():
     counts, per = np.array([4], np.int64), np.zeros(1, np.uint8)
     inp, forbidden = np.zeros(4, np.int32), np.zeros(4, np.uint8)
     V = np.zeros((1, 1), np.uint64)
-    T, wit = V.copy(), np.zeros((1, R.NWIT), np.int32)
+    T, wit = V.copy(), np.zeros((1, ROW_WITNESSES), np.int32)
     off_lo, ext, valid = np.zeros((1, 1, 1), np.int32), np.ones((1, 1, 1), np.int32), \
         np.ones((1, 1), np.uint8)
     R.rows_from_cells(inp, forbidden, 4, 1, V, T, wit)
@@ -339,12 +339,26 @@ def _bit_dim(art, force):
 
 
 #: Inputs the row engine remembers per row as the first ones to try
-#: (``symctl.rowsets.NWIT``; the kernels read the count from the array).
+#: (:func:`symctl.rowsets.fix_round`; the kernels read the count from the
+#: array).
 ROW_WITNESSES = 8
 
 #: Rows of a round from which :func:`_stopgap_rows` splits the round over
 #: threads (below, waking them costs more than they save).
 THREAD_ROWS = 2048
+
+
+def row_geometry(counts, b):
+    """The bit rows' layout (:mod:`symctl.rowsets`) for bit dimension ``b``
+    of a grid with ``counts`` (d,) int64: (rows, 64-bit words per row,
+    row-major strides (d,) int64 of the row grid, 0 at ``b``)."""
+    rstrides = np.zeros(counts.shape[0], dtype=np.int64)
+    acc = 1
+    for i in range(counts.shape[0] - 1, -1, -1):
+        if i != b:
+            rstrides[i] = acc
+            acc *= int(counts[i])
+    return acc, (int(counts[b]) + 63) // 64, rstrides
 
 
 def _stopgap_rows(art, b, inp, forbidden, F, threads=None):
@@ -380,15 +394,8 @@ def _stopgap_rows(art, b, inp, forbidden, F, threads=None):
     off_lo = np.ascontiguousarray(ab.off_lo, dtype=np.int32)
     ext = np.ascontiguousarray(ab.ext, dtype=np.int32)
     valid = np.ascontiguousarray(ab.valid, dtype=np.uint8)
-    d = counts.shape[0]
     nb, sb = int(counts[b]), int(strides[b])
-    rstrides = np.zeros(d, dtype=np.int64)
-    acc = 1
-    for i in range(d - 1, -1, -1):
-        if i != b:
-            rstrides[i] = acc
-            acc *= int(counts[i])
-    nrows, W = acc, (nb + 63) // 64
+    nrows, W, rstrides = row_geometry(counts, b)
     nu = off_lo.shape[1]
     V = np.empty((nrows, W), dtype=np.uint64)
     T = np.empty((nrows, W), dtype=np.uint64)

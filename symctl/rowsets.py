@@ -33,9 +33,11 @@ the end and hence is the first input valid in ``S``; a cell whose input stays
 valid in ``S`` is never re-examined.
 
 Conventions: ``counts``, ``periodic``, ``strides`` (d,) as in
-:mod:`symctl.kernels.boxes`; ``rstrides`` (d,) int64 are the row-major strides of the
-row grid (0 at ``b``); ``cls_stride`` (d,) int64 maps the coordinates of a
-cell to its class (0 outside the dimensions ``f`` reads, so 0 at ``b``).
+:mod:`symctl.kernels.boxes`; ``rstrides`` (d,) int64 are the row-major
+strides of the row grid (0 at ``b``), as ``symctl.insertion.row_geometry``
+computes them with the row count and the words per row; ``cls_stride``
+(d,) int64 maps the coordinates of a cell to its class (0 outside the
+dimensions ``f`` reads, so 0 at ``b``).
 """
 
 from __future__ import annotations
@@ -45,27 +47,6 @@ from .kernels._jit import njit
 
 _ONE = np.uint64(1)
 _ALL = np.uint64(0xFFFFFFFFFFFFFFFF)
-
-
-@njit(cache=True)
-def row_geometry(counts, b):
-    """Row count, words per row and row strides for bit dimension ``b``
-    (``counts`` (d,) int64).
-
-    Returns
-    -------
-    R : int
-    W : int
-    rstrides : ndarray (d,), int64
-    """
-    d = counts.shape[0]
-    rstrides = np.zeros(d, dtype=np.int64)
-    acc = 1
-    for i in range(d - 1, -1, -1):
-        if i != b:
-            rstrides[i] = acc
-            acc *= counts[i]
-    return acc, (counts[b] + 63) // 64, rstrides
 
 
 # ------------------------------------------------------------------ row words
@@ -193,18 +174,13 @@ def _cls(c, cls_stride):
     return k
 
 
-#: Inputs remembered per row as the first ones to try (see :func:`fix_round`;
-#: the kernels read the count from the array, ``symctl.insertion`` sizes it).
-NWIT = 8
-
-
 @njit(cache=True, nogil=True)
 def rows_from_cells(inp, forbidden, nb, sb, V, T, wit):
     """Bit rows of the valid cells ``V`` (not forbidden, ``inp >= 0`` or a
     target ``inp == -2``) and of the targets ``T`` among them: (R, W) uint64
     each, written in place.  Row ``r = hi * sb + lo`` holds the cells
     ``hi * nb * sb + x * sb + lo``, ``sb`` the cell stride of ``b``.
-    ``wit`` (R, NWIT) int32 receives the first distinct inputs of each row's
+    ``wit`` (R, K) int32 receives the first distinct inputs of each row's
     cells (-1 after the last)."""
     R, W = V.shape
     K = wit.shape[1]
@@ -304,7 +280,7 @@ def fix_round(V, T, todo, changed, okc, seen, wit, counts, periodic, rstrides, b
     ``okc`` (R, nu, W) uint64 holds, per row and input, a superset of ok_u
     (all ones until the row is first ``seen``): ``V`` only shrinks, so ok_u
     does too, and an input whose cached bits miss every cell still to cover is
-    not evaluated again.  ``wit`` (R, NWIT) int32: inputs to try first (at
+    not evaluated again.  ``wit`` (R, K) int32: inputs to try first (at
     first the cells' own inputs, then those that covered the row last time),
     so that a row whose cells are still served is decided in a few
     evaluations.  Every removal is justified by a superset of the
